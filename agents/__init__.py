@@ -1,0 +1,1 @@
+"""One aircraft's own computation, without I/O: models, feedback linearization, limits."""

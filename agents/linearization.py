@@ -1,0 +1,145 @@
+"""Exact feedback linearization of (2.2) and (2.3): Sec. 3.1 (3.1)-(3.12), Sec. 3.2 (3.13)-(3.31).
+
+The new inputs u = (u1, u2, u3) are the air-relative Cartesian accelerations, i.e. the time
+derivatives of x4, x5, x6 in (3.3)/(3.15); with them both models become the double integrator
+(3.11)/(3.31). Everything is vectorized over the leading axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import elementwise
+
+from agents.atmosphere import G0, isa_density
+from agents.models import GAMMA, MASS, PSI, V, Z, complex_drag_lift, rates, simple_kd
+from agents.params import AircraftParams
+
+Array = NDArray[np.float64]
+
+# alpha is searched first in a bracket covering every flyable angle of attack; only if that
+# bracket holds no sign change is the whole domain (-pi/2, pi/2) of (3.27) used.
+ALPHA_BRACKET_RAD = 0.35
+_ALPHA_EDGE = np.pi / 2 - 1e-9
+
+
+def accelerations(
+    v: Array, psi: Array, gam: Array, vdot: Array, psidot: Array, gamdot: Array
+) -> Array:
+    """u = d/dt (V cos psi cos gamma, V sin psi cos gamma, V sin gamma): (3.4), (3.18)."""
+    cp, sp, cg, sg = np.cos(psi), np.sin(psi), np.cos(gam), np.sin(gam)
+    u = np.empty(np.shape(v) + (3,))
+    u[..., 0] = vdot * cp * cg - v * cg * sp * psidot - v * cp * sg * gamdot
+    u[..., 1] = vdot * sp * cg + v * cg * cp * psidot - v * sp * sg * gamdot
+    u[..., 2] = vdot * sg + v * cg * gamdot
+    return u
+
+
+def forward(state: Array, inputs: Array, p: AircraftParams) -> Array:
+    """Original inputs -> u, for the model named by ``p.model`` (..., 3)."""
+    vdot, psidot, gamdot = rates(state, inputs, p)
+    return accelerations(state[..., V], state[..., PSI], state[..., GAMMA], vdot, psidot, gamdot)
+
+
+def _tau_nu(state: Array, u: Array) -> tuple[Array, Array, Array]:
+    """tau (3.7)/(3.23) and nu1, nu2 (3.24)."""
+    psi, gam = state[..., PSI], state[..., GAMMA]
+    cp, sp, cg, sg = np.cos(psi), np.sin(psi), np.cos(gam), np.sin(gam)
+    u1, u2, u3 = u[..., 0], u[..., 1], u[..., 2]
+    tau = cg * (u1 * cp + u2 * sp) + u3 * sg
+    nu1 = u3 - tau * sg + G0 * cg**2
+    nu2 = -u1 * sp + u2 * cp
+    return tau, nu1, nu2
+
+
+@dataclass(frozen=True)
+class InverseResult:
+    """Original inputs from u, with diagnostics. ``inputs`` follows agents.models' layout."""
+
+    inputs: Array  # (..., 4)
+    tau: Array  # longitudinal acceleration V' [m/s^2]
+    well_posed: Array  # bool: (3.28) holds (complex model) / always True (simple)
+    converged: Array  # bool: alpha root found (complex) / always True (simple)
+
+
+def inverse_simple(state: Array, u: Array, p: AircraftParams) -> InverseResult:
+    """u -> (T, phi, gamma, gamma_rate) for the simple model, (3.6)-(3.10).
+
+    gamma is the current path angle arcsin(x6/V) (3.10); its rate follows from (3.4c).
+    """
+    z, v, gam, m = state[..., Z], state[..., V], state[..., GAMMA], state[..., MASS]
+    tau, _, nu2 = _tau_nu(state, u)
+    cg = np.cos(gam)
+    phi = np.arctan(nu2 / (G0 * cg))  # (3.6), (3.9)
+    gamdot = (u[..., 2] - tau * np.sin(gam)) / (v * cg)  # (3.4c)
+    thrust = simple_kd(z, v, phi, m, p) * v**2 + m * G0 * np.sin(gam) + m * tau  # (3.8)
+    inputs = np.stack([thrust, phi, np.broadcast_to(gam, thrust.shape), gamdot], axis=-1)
+    ones = np.ones(np.shape(thrust), dtype=bool)
+    return InverseResult(inputs=inputs, tau=tau, well_posed=ones, converged=ones)
+
+
+def well_posed(state: Array, tau: Array, p: AircraftParams) -> Array:
+    """Condition (3.28): m (tau + g sin gamma) > (-(pi/2)^2 b2 + (pi/2) b1 - 1) 1/2 rho S V^2 Cd."""
+    z, v, gam, m = state[..., Z], state[..., V], state[..., GAMMA], state[..., MASS]
+    half = np.pi / 2
+    qs = 0.5 * isa_density(z) * p.wing_area_m2 * v**2
+    return m * (tau + G0 * np.sin(gam)) > (-(half**2) * p.b2 + half * p.b1 - 1.0) * qs * p.cd
+
+
+def _alpha_residual(alpha, lhs, qs, m_tau_g, cd, cl, b1, b2, a):
+    """Right-hand side minus left-hand side of (3.27)."""
+    rhs = qs * cl * (1.0 + a * alpha) + (
+        m_tau_g + qs * cd * (1.0 + b1 * alpha + b2 * alpha**2)
+    ) * np.tan(alpha)
+    return rhs - lhs
+
+
+def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
+    """u -> (T, phi, alpha) for the complex model: tau (3.23), phi (3.25), alpha (3.27), T (3.13).
+
+    alpha is found with Chandrupatla's bracketed method (scipy.optimize.elementwise.find_root)
+    instead of the thesis' bisection: same root, guaranteed bracket, vectorized over aircraft.
+    """
+    z, v, gam, m = state[..., Z], state[..., V], state[..., GAMMA], state[..., MASS]
+    tau, nu1, nu2 = _tau_nu(state, u)
+    cg, sg = np.cos(gam), np.sin(gam)
+    both_zero = (nu1 == 0) & (nu2 == 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(both_zero, 0.0, np.arctan(nu2 * cg / nu1))  # (3.25)
+    lhs = m * np.sqrt(nu1**2 / cg**2 + nu2**2) * np.sign(nu1)  # (3.26)
+    qs = 0.5 * isa_density(z) * p.wing_area_m2 * v**2
+    m_tau_g = m * tau + G0 * m * sg
+    shape = np.shape(tau)
+    coef = [
+        np.broadcast_to(np.asarray(c, dtype=float), shape) for c in (p.cd, p.cl, p.b1, p.b2, p.a)
+    ]
+    args = (lhs, qs, m_tau_g, *coef)
+
+    lo = np.full(shape, -ALPHA_BRACKET_RAD)
+    hi = np.full(shape, ALPHA_BRACKET_RAD)
+    f_lo = _alpha_residual(lo, *args)
+    f_hi = _alpha_residual(hi, *args)
+    narrow_ok = np.sign(f_lo) * np.sign(f_hi) <= 0
+    lo = np.where(narrow_ok, lo, -_ALPHA_EDGE)
+    hi = np.where(narrow_ok, hi, _ALPHA_EDGE)
+    tol = {"xatol": 1e-15, "xrtol": 4 * np.finfo(float).eps, "fatol": 0.0, "frtol": 0.0}
+    res = elementwise.find_root(_alpha_residual, (lo, hi), args=args, tolerances=tol)
+    alpha = np.asarray(res.x, dtype=float)
+    drag, _ = complex_drag_lift(z, v, alpha, p)
+    thrust = (drag + m * G0 * sg + tau * m) / np.cos(alpha)  # (3.13)
+    inputs = np.stack([thrust, phi, alpha, np.zeros(shape)], axis=-1)
+    return InverseResult(
+        inputs=inputs,
+        tau=tau,
+        well_posed=well_posed(state, tau, p),
+        converged=np.asarray(res.success, dtype=bool) & np.isfinite(alpha),
+    )
+
+
+def inverse(state: Array, u: Array, p: AircraftParams) -> InverseResult:
+    """u -> original inputs for the model named by ``p.model``."""
+    if p.model == "simple":
+        return inverse_simple(state, u, p)
+    return inverse_complex(state, u, p)

@@ -1,0 +1,109 @@
+"""The message bus interface, and its in-process implementation.
+
+Every component talks through ``publish(key, payload)`` and ``subscribe(pattern, callback)``
+with Zenoh-style key expressions (comms.keyexpr). Payloads are bytes. A callback that raises is
+counted in ``errors`` and never reaches the publisher, as with Zenoh's subscribers.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from comms.keyexpr import _chunks, matches, validate_key
+
+Callback = Callable[[str, bytes], None]
+
+
+class Subscription(Protocol):
+    def undeclare(self) -> None: ...
+
+
+class Bus(Protocol):
+    """What every transport offers."""
+
+    def publish(self, key: str, payload: bytes) -> None: ...
+
+    def subscribe(self, pattern: str, callback: Callback) -> Subscription: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(eq=False)
+class _LocalSubscription:
+    bus: InProcessBus
+    pattern: str
+    callback: Callback
+    active: bool = field(default=True)
+
+    def undeclare(self) -> None:
+        self.bus._remove(self)
+
+
+class InProcessBus:
+    """Synchronous in-process bus: ``publish`` calls every matching callback before returning,
+    in subscription order. Thread-safe; callbacks run on the publisher's thread."""
+
+    def __init__(self) -> None:
+        self._subs: list[_LocalSubscription] = []
+        self._route: dict[str, tuple[_LocalSubscription, ...]] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+        self.published = 0
+        self.delivered = 0
+        self.errors = 0
+        self.last_error: BaseException | None = None
+
+    def publish(self, key: str, payload: bytes) -> None:
+        if self._closed:
+            raise RuntimeError("publish on a closed bus")
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+        with self._lock:
+            route = self._route.get(key)
+            if route is None:
+                validate_key(key)
+                route = tuple(s for s in self._subs if matches(s.pattern, key))
+                self._route[key] = route
+            self.published += 1
+        data = bytes(payload)
+        for sub in route:
+            if not sub.active:
+                continue
+            try:
+                sub.callback(key, data)
+                self.delivered += 1
+            except Exception as exc:  # a faulty subscriber must not break the publisher
+                self.errors += 1
+                self.last_error = exc
+
+    def subscribe(self, pattern: str, callback: Callback) -> Subscription:
+        _chunks(pattern)  # validate now, not at the first publish
+        sub = _LocalSubscription(self, pattern, callback)
+        with self._lock:
+            self._subs.append(sub)
+            self._route.clear()
+        return sub
+
+    def _remove(self, sub: _LocalSubscription) -> None:
+        with self._lock:
+            sub.active = False
+            if sub in self._subs:
+                self._subs.remove(sub)
+            self._route.clear()
+
+    def close(self) -> None:
+        with self._lock:
+            for s in self._subs:
+                s.active = False
+            self._subs.clear()
+            self._route.clear()
+            self._closed = True
+
+    def __enter__(self) -> InProcessBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,156 @@
+"""The ``fleet`` command line: a thin layer over library functions.
+
+Exit status: 0 success, 1 runtime failure, 2 bad input (usage, or a scenario file that does not
+validate; the error names the file, the key and the reason on one line).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from functools import wraps
+from typing import Any
+
+import click
+
+from fleet.scenario import Scenario, ScenarioError, load_scenario, resolve_scenario_path
+
+
+def _load(name: str) -> Scenario:
+    return load_scenario(resolve_scenario_path(name))
+
+
+def _bad_input(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn ScenarioError into one stderr line and exit status 2."""
+
+    @wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except ScenarioError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+    return wrapper
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{what} must be comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise click.BadParameter(f"{what} is empty")
+    return vals
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="twfleet")
+def main() -> None:
+    """twfleet: multi-aircraft air-traffic simulation with Target Windows, stochastic MPC and
+    a shared correlated wind field (Deori, 2015)."""
+
+
+@main.command()
+@click.argument("scenario")
+@click.option(
+    "--plot", "plot", type=click.Path(dir_okay=False), help="Write the slices to this PNG."
+)
+@click.option(
+    "--t-s", "t_s", default="0,600,1200", show_default=True, help="Times [s], comma-separated."
+)
+@click.option("--z-km", "z_km", default=6.0, show_default=True, type=float, help="Altitude [km].")
+@click.option("--json", "json_out", is_flag=True, help="Print the statistics as JSON.")
+@_bad_input
+def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool) -> None:
+    """Draw the forecast and stochastic wind at one altitude (thesis Fig. 2.1, 2.2) and print
+    field statistics."""
+    from fleet.wind.build import build_truth_wind
+    from fleet.wind.slice import slice_statistics, wind_slice
+
+    times = sorted(_floats(t_s, "--t-s"))
+    if any(t < 0 for t in times):
+        raise click.BadParameter("times must be >= 0", param_hint="--t-s")
+    if not 0.0 <= z_km <= 16.0:
+        raise click.BadParameter(f"altitude {z_km} km outside [0, 16] km", param_hint="--z-km")
+    sc = _load(scenario)
+    t0 = time.perf_counter()
+    truth = build_truth_wind(sc)
+    build_s = time.perf_counter() - t0
+    sl = wind_slice(truth, z_km * 1e3, times)
+    stats = slice_statistics(sl)
+    g = truth.grid
+    header = {
+        "scenario": sc.name,
+        "seed": sc.seed,
+        "preset": sc.wind.preset,
+        "grid": {
+            "nx": g.nx,
+            "ny": g.ny,
+            "nz": g.nz,
+            "spacing_km": g.spacing_m / 1e3,
+            "x_km": [g.x_m[0] / 1e3, g.x_m[-1] / 1e3],
+            "y_km": [g.y_m[0] / 1e3, g.y_m[-1] / 1e3],
+            "z_km": [g.z_m[0] / 1e3, g.z_m[-1] / 1e3],
+        },
+        "build_s": build_s,
+        "z_km": z_km,
+        "times": stats,
+    }
+    if json_out:
+        click.echo(json.dumps(header, indent=2))
+    else:
+        gr = header["grid"]
+        click.echo(
+            f"{sc.name} (seed {sc.seed}, wind preset {sc.wind.preset!r}): grid {g.nx} x {g.ny} x "
+            f"{g.nz} at {gr['spacing_km']:g} km, x {gr['x_km'][0]:.0f}..{gr['x_km'][1]:.0f} km, "
+            f"y {gr['y_km'][0]:.0f}..{gr['y_km'][1]:.0f} km, levels {gr['z_km'][0]:.2f}.."
+            f"{gr['z_km'][1]:.2f} km; built in {build_s:.2f} s"
+        )
+        click.echo(
+            f"{'t [s]':>8} {'fc mean':>8} {'fc max':>8} {'fc |wz|':>8} {'st wx sd':>9} "
+            f"{'st wy sd':>9} {'st wz sd':>9} {'k(z)':>6} {'kz(z)':>6}   (km/h, z = {z_km:g} km)"
+        )
+        for r in stats:
+            click.echo(
+                f"{r['t_s']:8.0f} {r['forecast_speed_mean_kmh']:8.1f}"
+                f" {r['forecast_speed_max_kmh']:8.1f}"
+                f" {r['forecast_wz_absmax_kmh']:8.2f} {r['stoch_wx_std_kmh']:9.2f}"
+                f" {r['stoch_wy_std_kmh']:9.2f} {r['stoch_wz_std_kmh']:9.2f}"
+                f" {r['expected_k_kmh']:6.2f} {r['expected_kz_kmh']:6.2f}"
+            )
+    if plot:
+        from logs.wind_plot import plot_wind_slice
+
+        out = plot_wind_slice(sl, plot, title=f"{sc.name}: truth wind (seed {sc.seed})")
+        click.echo(f"wrote {out}", err=json_out)
+
+
+@main.group()
+def scenario() -> None:
+    """Scenario files."""
+
+
+@scenario.command("check")
+@click.argument("files", nargs=-1, required=True)
+@_bad_input
+def scenario_check(files: tuple[str, ...]) -> None:
+    """Validate scenario files; the first error is printed on one line, exit status 2."""
+    for f in files:
+        sc = _load(f)
+        click.echo(f"{f}: ok ({sc.name}, {len(sc.aircraft)} aircraft, {sc.duration_s:g} s)")
+
+
+@scenario.command("list")
+def scenario_list() -> None:
+    """List the shipped scenarios."""
+    from fleet.scenario import shipped_scenarios
+
+    for name in shipped_scenarios():
+        click.echo(name)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,51 @@
+"""Build a run's truth wind from its scenario: grid extent, forecast and stochastic field."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from fleet.scenario import Scenario
+from fleet.seeding import stream
+from fleet.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
+from fleet.wind.grid import WindGrid
+from fleet.wind.stochastic import THESIS, StochasticField
+from fleet.wind.truth import TruthWind
+
+PRESETS = ("thesis", "calm", "forecast-only", "stochastic-only")
+
+
+def scenario_extent(scenario: Scenario) -> tuple[float, float, float, float]:
+    """Box (x_min, x_max, y_min, y_max) [m] around every TW and initial position, plus margin."""
+    pts = [ac.initial.position_m[:2] for ac in scenario.aircraft]
+    pts += [(tw.x_m, tw.y_m) for ac in scenario.aircraft for tw in ac.tws]
+    arr = np.asarray(pts, dtype=float)
+    m = scenario.wind.margin_m
+    return arr[:, 0].min() - m, arr[:, 0].max() + m, arr[:, 1].min() - m, arr[:, 1].max() + m
+
+
+def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
+    cfg = scenario.wind
+    if cfg.preset in ("calm", "stochastic-only"):
+        return calm_forecast(grid)
+    jet = JetParams.random(
+        stream(scenario.seed, "wind", "forecast"), cfg.jet_speed_ms, cfg.jet_direction_rad
+    )
+    n = int(np.ceil(scenario.duration_s / cfg.forecast_interval_s)) + 1
+    times = cfg.forecast_interval_s * np.arange(n)
+    return synthetic_forecast(grid, times, jet)
+
+
+def build_truth_wind(scenario: Scenario, grid: WindGrid | None = None) -> TruthWind:
+    """The one truth wind of a run, drawn from the scenario seed."""
+    cfg = scenario.wind
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown wind preset {cfg.preset!r}")
+    grid = grid if grid is not None else WindGrid.covering(*scenario_extent(scenario))
+    forecast = None if cfg.preset == "calm" else build_forecast(scenario, grid)
+    field = None
+    if cfg.preset in ("thesis", "stochastic-only") and cfg.stochastic_scale > 0:
+        params = dataclasses.replace(THESIS, scale=cfg.stochastic_scale)
+        field = StochasticField(grid, params, cfg.step_s, stream(scenario.seed, "wind", "field"))
+    return TruthWind(grid, forecast, field)

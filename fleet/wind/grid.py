@@ -1,0 +1,119 @@
+"""The RAP-like wind grid (Sec. 2.4) and tri-linear interpolation weights on it.
+
+Horizontal: regular, 13 km spacing. Vertical: 37 pressure levels 2500 Pa apart (1000 hPa down to
+100 hPa), placed at the altitudes given by (2.11). Grid values are stored flat in the order
+``(ix * ny + iy) * nz + iz``, i.e. horizontal index outer and level inner, which is the order in
+which the covariance factorizes as R = Rxy (x) Rz (Kronecker product).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.atmosphere import LAPSE_ISA, altitude_from_pressure
+
+Array = NDArray[np.float64]
+
+RAP_SPACING_M = 13e3
+RAP_LEVELS = 37
+RAP_LEVEL_STEP_PA = 2500.0
+RAP_BOTTOM_PA = 100000.0
+
+
+def rap_pressure_levels(n: int = RAP_LEVELS, step_pa: float = RAP_LEVEL_STEP_PA) -> Array:
+    """The RAP isobaric levels, 1000 hPa upward in steps of 25 hPa (37 levels to 100 hPa)."""
+    return RAP_BOTTOM_PA - step_pa * np.arange(n)
+
+
+@dataclass(frozen=True)
+class WindGrid:
+    """A regular horizontal grid times a set of pressure levels."""
+
+    x0_m: float
+    y0_m: float
+    nx: int
+    ny: int
+    spacing_m: float
+    p_pa: Array  # (nz,), decreasing
+    z_m: Array  # (nz,), increasing, by (2.11)
+
+    @classmethod
+    def covering(
+        cls,
+        x_min: float,
+        x_max: float,
+        y_min: float,
+        y_max: float,
+        spacing_m: float = RAP_SPACING_M,
+        n_levels: int = RAP_LEVELS,
+        lapse: float = LAPSE_ISA,
+    ) -> WindGrid:
+        """The smallest grid (on multiples of the spacing) covering the given box."""
+        x0 = math.floor(x_min / spacing_m) * spacing_m
+        y0 = math.floor(y_min / spacing_m) * spacing_m
+        nx = max(2, math.ceil((x_max - x0) / spacing_m) + 1)
+        ny = max(2, math.ceil((y_max - y0) / spacing_m) + 1)
+        p = rap_pressure_levels(n_levels)
+        return cls(x0, y0, nx, ny, spacing_m, p, altitude_from_pressure(p, lapse))
+
+    @property
+    def nz(self) -> int:
+        return len(self.z_m)
+
+    @property
+    def n_points(self) -> int:
+        return self.nx * self.ny * self.nz
+
+    @property
+    def x_m(self) -> Array:
+        return self.x0_m + self.spacing_m * np.arange(self.nx)
+
+    @property
+    def y_m(self) -> Array:
+        return self.y0_m + self.spacing_m * np.arange(self.ny)
+
+    def horizontal_points(self) -> Array:
+        """(nx*ny, 2) coordinates in the grid's flat horizontal order (ix outer, iy inner)."""
+        xx, yy = np.meshgrid(self.x_m, self.y_m, indexing="ij")
+        return np.column_stack([xx.ravel(), yy.ravel()])
+
+    def points(self) -> Array:
+        """(n_points, 3) coordinates in flat order."""
+        h = self.horizontal_points()
+        return np.column_stack(
+            [np.repeat(h, self.nz, axis=0), np.tile(self.z_m, self.nx * self.ny)]
+        )
+
+    def weights(self, pos: Array) -> tuple[NDArray[np.intp], Array]:
+        """Flat indices (K, 8) and tri-linear weights (K, 8) of the cells holding ``pos`` (K, 3).
+
+        Positions outside the grid take the value at its boundary (constant extrapolation).
+        """
+        pos = np.atleast_2d(np.asarray(pos, dtype=float))
+        gx = (pos[:, 0] - self.x0_m) / self.spacing_m
+        gy = (pos[:, 1] - self.y0_m) / self.spacing_m
+        ix = np.clip(np.floor(gx).astype(np.intp), 0, self.nx - 2)
+        iy = np.clip(np.floor(gy).astype(np.intp), 0, self.ny - 2)
+        fx = np.clip(gx - ix, 0.0, 1.0)
+        fy = np.clip(gy - iy, 0.0, 1.0)
+        z = self.z_m
+        iz = np.clip(np.searchsorted(z, pos[:, 2], side="right") - 1, 0, self.nz - 2)
+        fz = np.clip((pos[:, 2] - z[iz]) / (z[iz + 1] - z[iz]), 0.0, 1.0)
+        nz, ny = self.nz, self.ny
+        base = (ix * ny + iy) * nz + iz
+        offs = np.array([0, 1, nz, nz + 1, ny * nz, ny * nz + 1, ny * nz + nz, ny * nz + nz + 1])
+        idx = base[:, None] + offs[None, :]
+        wx = np.stack([1 - fx, fx], axis=1)
+        wy = np.stack([1 - fy, fy], axis=1)
+        wz = np.stack([1 - fz, fz], axis=1)
+        w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
+        return idx, w
+
+
+def interpolate(values: Array, idx: NDArray[np.intp], w: Array) -> Array:
+    """Tri-linear interpolation of flat grid values (n_points, C) with weights from ``weights``."""
+    return np.einsum("kj,kjc->kc", w, values[idx])

@@ -1,0 +1,68 @@
+"""Horizontal slices of the truth wind at one altitude, and their statistics (Fig. 2.1, 2.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fleet.wind.grid import Array
+from fleet.wind.truth import TruthWind
+
+KMH = 3.6
+
+
+@dataclass(frozen=True)
+class WindSlice:
+    """Forecast and stochastic wind on the grid's horizontal points at altitude ``z_m``."""
+
+    z_m: float
+    times_s: Array  # (nt,)
+    x_m: Array  # (nx,)
+    y_m: Array  # (ny,)
+    forecast: Array  # (nt, nx, ny, 3) [m/s]
+    stochastic: Array  # (nt, nx, ny, 3) [m/s]
+    expected_std_ms: tuple[float, float]  # k(z), kz(z) of (2.12) in m/s (0 if no field)
+
+
+def wind_slice(wind: TruthWind, z_m: float, times_s: Array) -> WindSlice:
+    """Sample ``wind`` at every horizontal grid point at altitude z, at increasing times."""
+    times = np.asarray(times_s, dtype=float)
+    if np.any(np.diff(times) < 0):
+        raise ValueError("slice times must be non-decreasing (the field is generated forward)")
+    g = wind.grid
+    pts = np.column_stack([g.horizontal_points(), np.full(g.nx * g.ny, float(z_m))])
+    fc, st = [], []
+    for t in times:
+        f, s = wind.sample_parts(pts, float(t))
+        fc.append(f.reshape(g.nx, g.ny, 3))
+        st.append(s.reshape(g.nx, g.ny, 3))
+    std = (0.0, 0.0)
+    if wind.field is not None:
+        p = wind.field.params
+        std = (float(p.std_ms(z_m)), float(p.std_z_ms(z_m)))
+    return WindSlice(float(z_m), times, g.x_m, g.y_m, np.stack(fc), np.stack(st), std)
+
+
+def slice_statistics(s: WindSlice) -> list[dict[str, float]]:
+    """Per time: forecast speed mean/max, stochastic mean and std per component, in km/h."""
+    rows = []
+    for i, t in enumerate(s.times_s):
+        f = s.forecast[i].reshape(-1, 3)
+        w = s.stochastic[i].reshape(-1, 3)
+        hs = np.hypot(f[:, 0], f[:, 1])
+        rows.append(
+            {
+                "t_s": float(t),
+                "forecast_speed_mean_kmh": float(hs.mean() * KMH),
+                "forecast_speed_max_kmh": float(hs.max() * KMH),
+                "forecast_wz_absmax_kmh": float(np.abs(f[:, 2]).max() * KMH),
+                "stoch_wx_mean_kmh": float(w[:, 0].mean() * KMH),
+                "stoch_wx_std_kmh": float(w[:, 0].std() * KMH),
+                "stoch_wy_std_kmh": float(w[:, 1].std() * KMH),
+                "stoch_wz_std_kmh": float(w[:, 2].std() * KMH),
+                "expected_k_kmh": s.expected_std_ms[0] * KMH,
+                "expected_kz_kmh": s.expected_std_ms[1] * KMH,
+            }
+        )
+    return rows

@@ -1,0 +1,181 @@
+"""The correlated stochastic wind field (2.12), generated on the grid by the AR(1) recursion (2.13).
+
+Correlation (2.12), same point in time:  k(z) k(z') exp(-s2 ||dxy||) exp(-s3 |dz|), and in time
+exp(-s1 |dt|); the vertical component uses kz, s1z, s2z, s3z. Components are independent.
+
+Units reading (the thesis leaves them implicit; this is the one that fits its figures):
+t in s, distances in m, z in km inside k(z) = z/3 + 5, and k in km/h (a standard deviation:
+(2.12) at equal points gives the variance k(z)^2). Internally everything is converted to m/s.
+
+The extraction prints the time-decay constants of (2.13) as alpha, alpha_z; they are s1, s1z of
+(2.12): a = exp(-s1 Ts), az = exp(-s1z Ts), so that E[W(t) W(t+Ts)^T] = a R0.
+
+Factorization (SPEC item 4): with the grid's flat order (horizontal outer, level inner),
+R0 = D (Rxy (x) Rz) D, D = I (x) Dz, whose Cholesky factor is Lxy (x) (Dz Lz). A draw L e is
+computed as Lxy @ E @ (Dz Lz)^T with E the (n_xy, n_z) reshaping of e; the dense Cholesky of the
+whole grid is never formed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import numpy as np
+from scipy.linalg import cholesky
+from scipy.spatial.distance import cdist
+
+from fleet.wind.grid import Array, WindGrid
+
+KMH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class StochasticParams:
+    """Parameters of (2.12): s1 in 1/s, s2 and s3 in 1/m; k(z) = k_slope z_km + k0 in km/h."""
+
+    sigma1: float = 6e-4
+    sigma2: float = 1.6e-5
+    sigma3: float = 1.5e-4
+    sigma1z: float = 6e-4
+    sigma2z: float = 1.5e-4
+    sigma3z: float = 1.6e-5
+    k_slope_kmh_per_km: float = 1.0 / 3.0
+    k0_kmh: float = 5.0
+    kz_factor: float = 0.5  # kz(z) = 0.5 (z/3 + 5)
+    scale: float = 1.0  # multiplies k and kz
+
+    def std_ms(self, z_m: Array) -> Array:
+        """k(z) in m/s."""
+        return self.scale * (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh) * KMH
+
+    def std_z_ms(self, z_m: Array) -> Array:
+        """kz(z) in m/s."""
+        return self.kz_factor * self.std_ms(z_m)
+
+
+THESIS = StochasticParams()  # Sec. 5.5
+
+
+PANELS = 8  # row panels of the triangular factor; see KroneckerFactor.apply
+
+
+@dataclass(frozen=True)
+class KroneckerFactor:
+    """Cholesky factor Lxy (x) Mz of one component's covariance on the grid (Mz = Dz Lz).
+
+    Lxy is stored as row panels cut at the diagonal, ``panels[i] = Lxy[r_i:r_{i+1}, :r_{i+1}]``,
+    in ``dtype`` (float32 by default: the product is compute-bound and single precision doubles
+    the BLAS rate; relative error ~1e-6 of a wind of a few m/s). Skipping the zero upper part
+    saves ~40 % of a dense product; BLAS' own trmm is slower than panelled gemm here (bench/).
+    """
+
+    edges: tuple[int, ...]
+    panels: tuple[Array, ...]
+    mz: Array  # (n_z, n_z), lower, float64
+
+    @classmethod
+    def build(
+        cls,
+        grid: WindGrid,
+        sigma_h: float,
+        sigma_v: float,
+        std: Array,
+        dtype: type = np.float32,
+        n_panels: int = PANELS,
+    ) -> KroneckerFactor:
+        h = grid.horizontal_points()
+        rxy = np.exp(-sigma_h * cdist(h, h))
+        lxy = cholesky(rxy, lower=True, overwrite_a=True, check_finite=False)
+        rz = np.exp(-sigma_v * np.abs(grid.z_m[:, None] - grid.z_m[None, :]))
+        lz = cholesky(rz, lower=True, check_finite=False)
+        n = lxy.shape[0]
+        edges = tuple(int(e) for e in np.linspace(0, n, min(n_panels, n) + 1).round())
+        # Far-apart entries of the factor decay like exp(-sigma d); flush those that would be
+        # subnormal in ``dtype`` (they slow BLAS by an order of magnitude and weigh nothing).
+        lxy[np.abs(lxy) < np.finfo(dtype).tiny * 2**24] = 0.0
+        panels = tuple(
+            np.ascontiguousarray(lxy[a:b, :b], dtype=dtype) for a, b in pairwise(edges)
+        )
+        return cls(edges, panels, std[:, None] * lz)
+
+    @property
+    def n_xy(self) -> int:
+        return self.edges[-1]
+
+    def apply(self, e: Array) -> Array:
+        """L e for c independent draws e of shape (c, n_xy, n_z); returns (c, n_xy, n_z) float64."""
+        c, n_xy, n_z = e.shape
+        dt = self.panels[0].dtype
+        mzt = self.mz.T.astype(dt)
+        f = np.empty((n_xy, c * n_z), dtype=dt)  # [E_1 Mz^T | ... | E_c Mz^T]
+        for i in range(c):
+            np.matmul(e[i].astype(dt, copy=False), mzt, out=f[:, i * n_z : (i + 1) * n_z])
+        out = np.empty_like(f)
+        for (a, b), panel in zip(pairwise(self.edges), self.panels, strict=True):
+            np.matmul(panel, f[:b], out=out[a:b])
+        return out.reshape(n_xy, c, n_z).transpose(1, 0, 2).astype(np.float64)
+
+    def lxy_dense(self) -> Array:
+        """Lxy as a dense float64 matrix (tests on small grids only)."""
+        n = self.n_xy
+        out = np.zeros((n, n))
+        for (a, b), panel in zip(pairwise(self.edges), self.panels, strict=True):
+            out[a:b, :b] = panel
+        return out
+
+    def dense(self) -> Array:
+        """The full factor Lxy (x) Mz (tests on small grids only)."""
+        return np.kron(self.lxy_dense(), self.mz)
+
+
+class StochasticField:
+    """One realization of the field on the grid, advanced in time by (2.13).
+
+    ``values`` is (n_points, 3) [m/s] at time ``time_s``; ``advance()`` moves it by ``step_s``.
+    """
+
+    def __init__(
+        self,
+        grid: WindGrid,
+        params: StochasticParams,
+        step_s: float,
+        rng: np.random.Generator,
+        factors: tuple[KroneckerFactor, KroneckerFactor] | None = None,
+    ) -> None:
+        if not step_s > 0:
+            raise ValueError(f"stochastic wind step must be positive, got {step_s}")
+        self.grid, self.params, self.step_s, self._rng = grid, params, float(step_s), rng
+        self.fh, self.fz = factors if factors is not None else self.build_factors(grid, params)
+        self.a = float(np.exp(-params.sigma1 * step_s))
+        self.az = float(np.exp(-params.sigma1z * step_s))
+        self.time_s = 0.0
+        self.step_index = 0
+        self.values = self._draw()  # W(0) = Q0 e
+
+    @staticmethod
+    def build_factors(
+        grid: WindGrid, params: StochasticParams
+    ) -> tuple[KroneckerFactor, KroneckerFactor]:
+        fh = KroneckerFactor.build(grid, params.sigma2, params.sigma3, params.std_ms(grid.z_m))
+        fz = KroneckerFactor.build(grid, params.sigma2z, params.sigma3z, params.std_z_ms(grid.z_m))
+        return fh, fz
+
+    def _draw(self) -> Array:
+        g = self.grid
+        e = self._rng.standard_normal((3, g.nx * g.ny, g.nz), dtype=np.float32)
+        out = np.empty((g.n_points, 3))
+        out[:, 0:2] = self.fh.apply(e[0:2]).reshape(2, -1).T
+        out[:, 2] = self.fz.apply(e[2:3]).reshape(-1)
+        return out
+
+    def advance(self) -> Array:
+        """W(t+Ts) = a W(t) + Q e with Q Q^T = (1 - a^2) R0, (2.13); returns the new values."""
+        innov = self._draw()
+        new = np.empty_like(self.values)
+        new[:, 0:2] = self.a * self.values[:, 0:2] + np.sqrt(1 - self.a**2) * innov[:, 0:2]
+        new[:, 2] = self.az * self.values[:, 2] + np.sqrt(1 - self.az**2) * innov[:, 2]
+        self.values = new
+        self.step_index += 1
+        self.time_s = self.step_index * self.step_s
+        return new

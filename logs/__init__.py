@@ -1,0 +1,1 @@
+"""Telemetry at the edges: plots now; MCAP recording and Rerun replay come later."""

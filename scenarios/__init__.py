@@ -1,0 +1,1 @@
+"""Shipped scenario files (TOML), package data; see fleet.scenario for the format."""
