@@ -61,6 +61,7 @@ PROGRAMS = ("two-norm", "componentwise", "multi-chance", "no-wind")
 SCENARIO_RULES = ("finite-horizon", "receding")  # (5.15); (5.18)/(5.21)
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2.2
 DREFS = ("timed", "shortest")
+HOLDS = ("inputs", "linearized")
 WIND_PRESETS = ("thesis", "calm", "forecast-only", "stochastic-only")
 
 
@@ -200,6 +201,7 @@ class WindConfig:
 @dataclass(frozen=True)
 class WorldConfig:
     substeps: int
+    hold: str  # "inputs": original inputs held over Ts; "linearized": u held (continuous FL)
     position_noise_m: float
     velocity_noise_ms: float
 
@@ -250,6 +252,7 @@ class _WindIn(_Strict):
 
 class _WorldIn(_Strict):
     substeps: int = 10
+    hold: Literal["inputs", "linearized"] = "inputs"
     position_noise_m: float = 0.0
     velocity_noise_ms: float = 0.0
 
@@ -752,6 +755,7 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
     )
     world = WorldConfig(
         substeps=wo.substeps,
+        hold=wo.hold,
         position_noise_m=wo.position_noise_m,
         velocity_noise_ms=wo.velocity_noise_ms,
     )

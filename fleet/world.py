@@ -1,6 +1,7 @@
 """The world: K aircraft plants (2.2)/(2.3) with mass dynamics, flown under the truth wind.
 
-``World.step(inputs, dt)`` holds every aircraft's inputs constant over ``dt`` and integrates all
+``World.step(inputs, dt)`` holds every aircraft's original inputs constant over ``dt`` (zero-order
+hold; ``step_linearized(u, dt)`` holds u instead, see there) and integrates all
 plants at once with classic RK4 on ``substeps`` equal sub-steps (at least 10, i.e. sub-steps of
 at most Ts/10), querying the shared truth wind at every stage. For simple-model aircraft the
 commanded path angle is applied at the start of the interval and ramps at the commanded rate
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.linearization import inverse
 from agents.models import GAMMA, MASS, N_INPUT, N_STATE, PSI, linear_state, rhs
 from agents.models import speed_heading_path_angle as from_linear
 from agents.params import AircraftParams, stack
@@ -25,6 +27,7 @@ from fleet.wind.truth import TruthWind
 
 Array = NDArray[np.float64]
 MIN_SUBSTEPS = 10
+HOLDS = ("inputs", "linearized")
 
 
 class World:
@@ -35,6 +38,7 @@ class World:
         wind: TruthWind,
         *,
         substeps: int = MIN_SUBSTEPS,
+        hold: str = "inputs",
         t0_s: float = 0.0,
         position_noise_m: float = 0.0,
         velocity_noise_ms: float = 0.0,
@@ -47,11 +51,14 @@ class World:
             )
         if substeps < MIN_SUBSTEPS:
             raise ValueError(f"substeps must be >= {MIN_SUBSTEPS} (sub-steps of at most Ts/10)")
+        if hold not in HOLDS:
+            raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
         if (position_noise_m > 0 or velocity_noise_ms > 0) and rng is None:
             raise ValueError("measurement noise needs a random generator")
         self.params = list(params)
         self.wind = wind
         self.substeps = int(substeps)
+        self.hold = hold
         self.time_s = float(t0_s)
         self.state = states
         self.position_noise_m = float(position_noise_m)
@@ -76,24 +83,53 @@ class World:
             out[idx] = rhs(state[idx], inputs[idx], wind[idx], p)
         return out
 
+    def advance(self, commands: Array, dt: float) -> Array:
+        """One control step with this world's hold: original inputs (K, 4) or u (K, 3)."""
+        if self.hold == "linearized":
+            return self.step_linearized(commands, dt)
+        return self.step(commands, dt)
+
+    def fl_inputs(self, state: Array, u: Array) -> Array:
+        """Original inputs realizing the accelerations u at ``state`` (inverse FL, Sec. 3.1-3.2)."""
+        out = np.zeros((len(state), N_INPUT))
+        for idx, p in self._groups:
+            out[idx] = inverse(state[idx], u[idx], p).inputs
+        return out
+
     def step(self, inputs: Array, dt: float) -> Array:
         """Hold ``inputs`` (K, 4) over ``dt`` seconds, integrate, return the measured states."""
-        inputs = np.asarray(inputs, dtype=float)
-        if inputs.shape != (self.n_aircraft, N_INPUT):
-            raise ValueError(f"inputs must be ({self.n_aircraft}, {N_INPUT}), got {inputs.shape}")
-        if not np.all(np.isfinite(inputs)):
-            raise ValueError("inputs must be finite")
-        if not dt > 0:
-            raise ValueError(f"dt must be positive, got {dt}")
+        inputs = self._checked(inputs, N_INPUT, dt)
         s = self.state.copy()
         s[self._simple, GAMMA] = inputs[self._simple, 2]
+        return self._integrate(s, lambda st, t: self.derivative(st, inputs, t), dt)
+
+    def step_linearized(self, u: Array, dt: float) -> Array:
+        """Hold the FL inputs u (K, 3) over ``dt``: the plant's inner loop recomputes the original
+        inputs from u at every RK4 stage, i.e. the continuous feedback (3.8)-(3.10) / (3.13),
+        (3.23)-(3.27), so the plant is exactly the double integrator (3.11)/(3.31) plus wind."""
+        u = self._checked(u, 3, dt)
+        f = lambda st, t: self.derivative(st, self.fl_inputs(st, u), t)  # noqa: E731
+        return self._integrate(self.state.copy(), f, dt)
+
+    def _checked(self, a: Array, width: int, dt: float) -> Array:
+        a = np.asarray(a, dtype=float)
+        if a.shape != (self.n_aircraft, width):
+            raise ValueError(f"commands must be ({self.n_aircraft}, {width}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("commands must be finite")
+        if not dt > 0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        return a
+
+    def _integrate(self, s: Array, f, dt: float) -> Array:  # noqa: ANN001
+        """Classic RK4 on ``substeps`` equal sub-steps of the derivative f(state, t)."""
         h = dt / self.substeps
         t = self.time_s
         for _ in range(self.substeps):
-            k1 = self.derivative(s, inputs, t)
-            k2 = self.derivative(s + 0.5 * h * k1, inputs, t + 0.5 * h)
-            k3 = self.derivative(s + 0.5 * h * k2, inputs, t + 0.5 * h)
-            k4 = self.derivative(s + h * k3, inputs, t + h)
+            k1 = f(s, t)
+            k2 = f(s + 0.5 * h * k1, t + 0.5 * h)
+            k3 = f(s + 0.5 * h * k2, t + 0.5 * h)
+            k4 = f(s + h * k3, t + h)
             s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             t += h
         s[:, PSI] = np.mod(s[:, PSI], 2 * np.pi)
@@ -142,6 +178,7 @@ def world_from_scenario(scenario: Scenario, wind: TruthWind | None = None) -> Wo
         initial_states(scenario.aircraft),
         wind,
         substeps=w.substeps,
+        hold=w.hold,
         position_noise_m=w.position_noise_m,
         velocity_noise_ms=w.velocity_noise_ms,
         rng=stream(scenario.seed, "world", "measurement"),

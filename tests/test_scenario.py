@@ -201,7 +201,9 @@ def test_defaults_fill_in() -> None:
         jet_direction_rad=None,
         stochastic_scale=1.0,
     )
-    assert s.world == sc.WorldConfig(substeps=10, position_noise_m=0.0, velocity_noise_ms=0.0)
+    assert s.world == sc.WorldConfig(
+        substeps=10, hold="inputs", position_noise_m=0.0, velocity_noise_ms=0.0
+    )
     a = s.aircraft[0]
     assert a.controller == sc.ControllerConfig(
         ts_s=2.0,
@@ -251,7 +253,9 @@ velocity_noise_ms = 0.5
     assert w.jet_speed_ms == pytest.approx(50.0)
     assert w.jet_direction_rad == pytest.approx(math.pi / 2)
     assert w.stochastic_scale == 0.5
-    assert s.world == sc.WorldConfig(substeps=20, position_noise_m=3.0, velocity_noise_ms=0.5)
+    assert s.world == sc.WorldConfig(
+        substeps=20, hold="inputs", position_noise_m=3.0, velocity_noise_ms=0.5
+    )
     tw = s.aircraft[0].tws[1]
     assert (tw.half_width_m, tw.half_height_m, tw.time_tol_s) == (500.0, 60.5, 0.0)
     c = s.aircraft[0].controller

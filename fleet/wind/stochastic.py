@@ -57,20 +57,25 @@ class StochasticParams:
 THESIS = StochasticParams()  # Sec. 5.5
 
 
-PANELS = 8  # row panels of the triangular factor; see KroneckerFactor.apply
+PANELS = 12  # row panels of the triangular factor; see KroneckerFactor
 
 
 @dataclass(frozen=True)
 class KroneckerFactor:
     """Cholesky factor Lxy (x) Mz of one component's covariance on the grid (Mz = Dz Lz).
 
-    Lxy is stored as row panels cut at the diagonal, ``panels[i] = Lxy[r_i:r_{i+1}, :r_{i+1}]``,
-    in ``dtype`` (float32 by default: the product is compute-bound and single precision doubles
-    the BLAS rate; relative error ~1e-6 of a wind of a few m/s). Skipping the zero upper part
-    saves ~40 % of a dense product; BLAS' own trmm is slower than panelled gemm here (bench/).
+    Lxy is stored as row panels ``panels[i] = Lxy[r_i:r_{i+1}, c_i:r_{i+1}]`` in ``dtype``
+    (float32 by default: the product is compute-bound and single precision doubles the BLAS
+    rate; relative error ~1e-7 of a wind of a few m/s). Each panel stops at the diagonal
+    (the upper part is zero) and starts at ``c_i``, the first column holding an entry above
+    ``eps(dtype) * 1e-3`` of the largest: the factor decays like exp(-sigma d), so for short
+    correlation lengths (the vertical wind's sigma2z) it is a band, and the entries dropped
+    change the covariance far below the rounding of ``dtype``. Subnormal entries are flushed
+    for the same reason (they slow BLAS by an order of magnitude).
     """
 
     edges: tuple[int, ...]
+    starts: tuple[int, ...]
     panels: tuple[Array, ...]
     mz: Array  # (n_z, n_z), lower, float64
 
@@ -90,14 +95,17 @@ class KroneckerFactor:
         rz = np.exp(-sigma_v * np.abs(grid.z_m[:, None] - grid.z_m[None, :]))
         lz = cholesky(rz, lower=True, check_finite=False)
         n = lxy.shape[0]
+        info = np.finfo(dtype)
+        drop = max(float(info.eps) * 1e-3 * float(np.abs(lxy).max()), float(info.tiny) * 2**24)
+        lxy[np.abs(lxy) < drop] = 0.0
         edges = tuple(int(e) for e in np.linspace(0, n, min(n_panels, n) + 1).round())
-        # Far-apart entries of the factor decay like exp(-sigma d); flush those that would be
-        # subnormal in ``dtype`` (they slow BLAS by an order of magnitude and weigh nothing).
-        lxy[np.abs(lxy) < np.finfo(dtype).tiny * 2**24] = 0.0
-        panels = tuple(
-            np.ascontiguousarray(lxy[a:b, :b], dtype=dtype) for a, b in pairwise(edges)
-        )
-        return cls(edges, panels, std[:, None] * lz)
+        starts, panels = [], []
+        for a, b in pairwise(edges):
+            nz_cols = np.flatnonzero(np.any(lxy[a:b, :b] != 0.0, axis=0))
+            c = int(nz_cols[0]) if nz_cols.size else a
+            starts.append(c)
+            panels.append(np.ascontiguousarray(lxy[a:b, c:b], dtype=dtype))
+        return cls(edges, tuple(starts), tuple(panels), std[:, None] * lz)
 
     @property
     def n_xy(self) -> int:
@@ -112,16 +120,16 @@ class KroneckerFactor:
         for i in range(c):
             np.matmul(e[i].astype(dt, copy=False), mzt, out=f[:, i * n_z : (i + 1) * n_z])
         out = np.empty_like(f)
-        for (a, b), panel in zip(pairwise(self.edges), self.panels, strict=True):
-            np.matmul(panel, f[:b], out=out[a:b])
+        for (a, b), c0, panel in zip(pairwise(self.edges), self.starts, self.panels, strict=True):
+            np.matmul(panel, f[c0:b], out=out[a:b])
         return out.reshape(n_xy, c, n_z).transpose(1, 0, 2).astype(np.float64)
 
     def lxy_dense(self) -> Array:
         """Lxy as a dense float64 matrix (tests on small grids only)."""
         n = self.n_xy
         out = np.zeros((n, n))
-        for (a, b), panel in zip(pairwise(self.edges), self.panels, strict=True):
-            out[a:b, :b] = panel
+        for (a, b), c0, panel in zip(pairwise(self.edges), self.starts, self.panels, strict=True):
+            out[a:b, c0:b] = panel
         return out
 
     def dense(self) -> Array:

@@ -1,0 +1,99 @@
+"""The `fleet` command line: help, `fleet wind`, `fleet scenario check`, exit statuses."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from fleet.cli import main
+
+MALFORMED = sorted((Path(__file__).parent / "malformed").glob("*.toml"))
+
+
+def expected_key(path: Path) -> str:
+    first = path.read_text().splitlines()[0]
+    assert first.startswith("# expect: ")
+    return first.removeprefix("# expect: ").strip()
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "fleet", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_help_lists_subcommands():
+    r = run("--help")
+    assert r.returncode == 0
+    for cmd in ("wind", "scenario"):
+        assert cmd in r.stdout
+
+
+def test_malformed_corpus_is_large_enough():
+    assert len(MALFORMED) >= 15
+
+
+@pytest.mark.parametrize("path", MALFORMED, ids=lambda p: p.stem)
+def test_malformed_scenario_exits_2_with_one_line_naming_file_and_key(path):
+    r = CliRunner().invoke(main, ["scenario", "check", str(path)])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, lines
+    assert str(path) in lines[0]
+    assert expected_key(path) in lines[0]
+
+
+def test_malformed_scenario_real_process_exit_status(tmp_path):
+    path = next(p for p in MALFORMED if p.stem == "nan")
+    for args in (["scenario", "check", str(path)], ["wind", str(path), "--plot", "x.png"]):
+        r = run(*args)
+        assert r.returncode == 2
+        assert r.stderr.count("\n") == 1 and str(path) in r.stderr
+
+
+def test_missing_file_and_bad_option_exit_2(tmp_path):
+    r = run("wind", str(tmp_path / "nope.toml"))
+    assert r.returncode == 2 and "nope.toml" in r.stderr
+    r = run("wind", "thesis-sim2", "--t-s", "zero")
+    assert r.returncode == 2
+
+
+def test_every_shipped_scenario_checks():
+    r = CliRunner().invoke(main, ["scenario", "list"])
+    names = r.output.split()
+    assert {"thesis-sim1", "thesis-sim2", "thesis-sim3", "table41a", "table41c-shortest"} <= set(
+        names
+    )
+    r = CliRunner().invoke(main, ["scenario", "check", *names])
+    assert r.exit_code == 0, r.output
+    assert r.output.count(": ok") == len(names)
+
+
+def test_wind_command_plots_and_prints_statistics(tmp_path):
+    out = tmp_path / "wind.png"
+    r = run(
+        "wind",
+        "scenarios/thesis-sim2.toml",
+        "--plot",
+        str(out),
+        "--t-s",
+        "0,600,1200",
+        "--z-km",
+        "6",
+    )
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    assert "k(z)" in r.stdout and "1200" in r.stdout
+    r = CliRunner().invoke(main, ["wind", "thesis-sim2", "--t-s", "0,300", "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    assert data["grid"]["nz"] == 37 and data["grid"]["spacing_km"] == 13.0
+    assert [t["t_s"] for t in data["times"]] == [0.0, 300.0]
+    # at 6 km the thesis' k(z) = 7 km/h, kz = 3.5 km/h
+    assert data["times"][0]["expected_k_kmh"] == pytest.approx(7.0)
+    assert data["times"][0]["expected_kz_kmh"] == pytest.approx(3.5)
+    # the sampled stochastic part has about that spread (a few hundred correlated points)
+    assert 3.0 < data["times"][0]["stoch_wx_std_kmh"] < 11.0

@@ -1,0 +1,256 @@
+"""Truth wind: grid interpolation, forecast, Kronecker factor, statistics of (2.12), seeds."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fleet.scenario import load_scenario, resolve_scenario_path
+from fleet.wind.build import build_truth_wind
+from fleet.wind.forecast import JetParams, synthetic_forecast
+from fleet.wind.grid import WindGrid, interpolate
+from fleet.wind.stochastic import THESIS, KroneckerFactor, StochasticField, StochasticParams
+from fleet.wind.truth import TruthWind
+
+
+def test_trilinear_interpolation_is_exact_for_multilinear_functions(small_grid):
+    g = small_grid
+    pts = g.points()
+    f = lambda p: 3 + 2e-4 * p[:, 0] - 1e-4 * p[:, 1] + 5e-3 * p[:, 2] + 1e-9 * p[:, 0] * p[:, 1]  # noqa: E731
+    vals = np.column_stack([f(pts), -f(pts), 2 * f(pts)])
+    rng = np.random.default_rng(0)
+    q = np.column_stack(
+        [
+            rng.uniform(g.x_m[0], g.x_m[-1], 500),
+            rng.uniform(g.y_m[0], g.y_m[-1], 500),
+            rng.uniform(g.z_m[0], g.z_m[-1], 500),
+        ]
+    )
+    idx, w = g.weights(q)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=1e-14)
+    assert np.all(w >= 0)
+    out = interpolate(vals, idx, w)
+    # the z-levels are not evenly spaced, but the function is linear in z within each cell
+    np.testing.assert_allclose(out[:, 0], f(q), rtol=1e-12)
+    np.testing.assert_allclose(out[:, 2], 2 * f(q), rtol=1e-12)
+    # at the grid points themselves interpolation returns the stored values
+    idx, w = g.weights(pts)
+    np.testing.assert_allclose(interpolate(vals, idx, w), vals, rtol=1e-12)
+
+
+def test_outside_the_grid_takes_the_boundary_value(small_grid):
+    g = small_grid
+    vals = np.arange(g.n_points, dtype=float)[:, None].repeat(3, axis=1)
+    inside = np.array([[g.x_m[-1], g.y_m[0], g.z_m[-1]]])
+    outside = np.array([[g.x_m[-1] + 50e3, g.y_m[0] - 1e5, 30e3]])
+    a = interpolate(vals, *g.weights(inside))
+    b = interpolate(vals, *g.weights(outside))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_forecast_is_linear_in_time_and_wz_follows_omega(small_grid):
+    jet = JetParams()
+    fc = synthetic_forecast(small_grid, np.array([0.0, 3600.0]), jet)
+    pos = np.array([[1e4, -2e4, 6000.0], [0.0, 0.0, 9000.0]])
+    w0, w1, wm = fc.sample(pos, 0.0), fc.sample(pos, 3600.0), fc.sample(pos, 900.0)
+    np.testing.assert_allclose(wm, 0.75 * w0 + 0.25 * w1, rtol=1e-12)
+    np.testing.assert_array_equal(fc.sample(pos, 7200.0), w1)  # held after the last time
+    # wz on the grid = -Omega / (rho g), rho = p / (R_dry T)
+    p = np.tile(small_grid.p_pa, small_grid.nx * small_grid.ny)
+    rho = p / (287.05 * fc.temperature_k[0])
+    np.testing.assert_allclose(fc.wind[0, :, 2], -fc.omega_pa_s[0] / (rho * 9.80665), rtol=1e-12)
+    assert np.abs(fc.wind[0, :, 2]).max() < 0.5  # synoptic vertical motion: cm/s to dm/s
+
+
+def test_jet_strengthens_with_altitude(small_grid):
+    fc = synthetic_forecast(small_grid, np.zeros(1), JetParams())
+    g = small_grid
+    speed = np.hypot(fc.wind[0, :, 0], fc.wind[0, :, 1]).reshape(g.nx * g.ny, g.nz)
+    mean_by_level = speed.mean(axis=0)
+    low, high = np.searchsorted(g.z_m, 2000.0), np.searchsorted(g.z_m, 10000.0)
+    assert mean_by_level[high] > 2 * mean_by_level[low]
+    # meander and drift move the jet core slowly: 1 h later the field differs, smoothly
+    fc2 = synthetic_forecast(small_grid, np.array([0.0, 3600.0]), JetParams())
+    d = np.abs(fc2.wind[1] - fc2.wind[0]).max()
+    assert 0.1 < d < 30.0
+
+
+def test_kronecker_factor_reproduces_the_2_12_covariance_exactly():
+    g = WindGrid.covering(0, 30e3, 0, 45e3)
+    g = dataclasses.replace(g, p_pa=g.p_pa[10:15], z_m=g.z_m[10:15])
+    p = THESIS
+    std = p.std_ms(g.z_m)
+    f = KroneckerFactor.build(g, p.sigma2, p.sigma3, std, dtype=np.float64)
+    pts = g.points()
+    dxy = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+    dz = np.abs(pts[:, None, 2] - pts[None, :, 2])
+    k = p.std_ms(pts[:, 2])
+    r0 = k[:, None] * k[None, :] * np.exp(-p.sigma2 * dxy) * np.exp(-p.sigma3 * dz)  # (2.12)
+    lfull = f.dense()
+    np.testing.assert_allclose(lfull @ lfull.T, r0, rtol=1e-10, atol=1e-14)
+    assert np.allclose(lfull, np.tril(lfull))  # a Cholesky factor of R0
+    e = np.random.default_rng(1).standard_normal((2, g.nx * g.ny, g.nz))
+    np.testing.assert_allclose(
+        f.apply(e).reshape(2, -1), (lfull @ e.reshape(2, -1).T).T, rtol=1e-12, atol=1e-14
+    )
+    f32 = KroneckerFactor.build(g, p.sigma2, p.sigma3, std)  # the default single precision
+    np.testing.assert_allclose(f32.apply(e), f.apply(e), rtol=0, atol=5e-6)
+
+
+def _draws(grid, params, n):
+    """n independent draws W(0) = Q0 e of all three components, shape (n, n_points, 3)."""
+    rng = np.random.default_rng(2024)
+    fh, fz = StochasticField.build_factors(grid, params)
+    e = rng.standard_normal((3, n, grid.nx * grid.ny, grid.nz))
+    out = np.empty((n, grid.n_points, 3))
+    out[..., 0] = fh.apply(e[0]).reshape(n, -1)
+    out[..., 1] = fh.apply(e[1]).reshape(n, -1)
+    out[..., 2] = fz.apply(e[2]).reshape(n, -1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def stat_grid():
+    g = WindGrid.covering(0, 52e3, 0, 26e3)  # 5 x 3 horizontal points, 13 km apart
+    return dataclasses.replace(g, p_pa=g.p_pa[8:24:3], z_m=g.z_m[8:24:3])  # 6 levels
+
+
+N_DRAWS = 40000
+# With n independent samples the relative standard error of a variance is sqrt(2/n) (0.7 %)
+# and that of a correlation rho is (1 - rho^2)/sqrt(n) (< 0.005): tolerances are 5 sigma.
+VAR_RTOL = 5 * np.sqrt(2 / N_DRAWS)
+CORR_ATOL = 5 / np.sqrt(N_DRAWS)
+
+
+@pytest.mark.slow
+def test_variance_matches_k_squared(stat_grid):
+    g, p = stat_grid, THESIS
+    w = _draws(g, p, N_DRAWS)
+    z = g.points()[:, 2]
+    var = w.var(axis=0)
+    np.testing.assert_allclose(var[:, 0], p.std_ms(z) ** 2, rtol=VAR_RTOL)
+    np.testing.assert_allclose(var[:, 1], p.std_ms(z) ** 2, rtol=VAR_RTOL)
+    np.testing.assert_allclose(var[:, 2], p.std_z_ms(z) ** 2, rtol=VAR_RTOL)
+    # thesis numbers at z = 6 km: k = 6/3 + 5 = 7 km/h, kz = 3.5 km/h
+    assert p.std_ms(6000.0) * 3.6 == pytest.approx(7.0)
+    assert p.std_z_ms(6000.0) * 3.6 == pytest.approx(3.5)
+
+
+def _corr(a, b):
+    a, b = a - a.mean(0), b - b.mean(0)
+    return (a * b).mean(0) / (a.std(0) * b.std(0))
+
+
+@pytest.mark.slow
+def test_spatial_correlations_match_2_12(stat_grid):
+    g, p = stat_grid, THESIS
+    w = _draws(g, p, N_DRAWS)
+    nz = g.nz
+    flat = lambda ix, iy, iz: (ix * g.ny + iy) * nz + iz  # noqa: E731
+    for d_cells in (1, 2, 4):  # horizontal lags 13, 26, 52 km along x
+        i, j = flat(0, 1, 2), flat(d_cells, 1, 2)
+        d = 13e3 * d_cells
+        for c, s2 in ((0, p.sigma2), (1, p.sigma2), (2, p.sigma2z)):
+            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(np.exp(-s2 * d), abs=CORR_ATOL)
+    diag = flat(0, 0, 0), flat(1, 2, 0)  # a diagonal lag: Euclidean distance, isotropic
+    d = np.hypot(13e3, 26e3)
+    assert _corr(w[:, diag[0], 0], w[:, diag[1], 0]) == pytest.approx(
+        np.exp(-p.sigma2 * d), abs=CORR_ATOL
+    )
+    for lev in (1, 3, 5):  # vertical lags
+        i, j = flat(2, 1, 0), flat(2, 1, lev)
+        dz = g.z_m[lev] - g.z_m[0]
+        for c, s3 in ((0, p.sigma3), (2, p.sigma3z)):
+            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(np.exp(-s3 * dz), abs=CORR_ATOL)
+
+
+@pytest.mark.slow
+def test_components_are_uncorrelated(stat_grid):
+    w = _draws(stat_grid, THESIS, N_DRAWS)
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        r = _corr(w[:, :, a], w[:, :, b])
+        assert np.abs(r).max() < CORR_ATOL * 1.2  # max over 90 points: allow for the maximum
+    i, j = 0, 7  # and across points
+    assert abs(_corr(w[:, i, 0], w[:, j, 1])) < CORR_ATOL
+
+
+@pytest.mark.slow
+def test_time_lag_correlation_matches_exp_minus_sigma1_tau():
+    """AR(1) recursion (2.13) through TruthWind, many realizations: corr = exp(-s1 tau)."""
+    g = WindGrid.covering(0, 13e3, 0, 13e3)
+    g = dataclasses.replace(g, p_pa=g.p_pa[16:18], z_m=g.z_m[16:18])
+    p = StochasticParams()
+    fh, fz = StochasticField.build_factors(g, p)
+    lags = np.array([0, 20, 100, 200, 400])  # steps of 5 s: tau up to 2000 s
+    n_real = 4000
+    vals = np.empty((n_real, len(lags), 3))
+    pos = np.array([[0.0, 0.0, g.z_m[0]]])
+    for r in range(n_real):
+        f = StochasticField(g, p, 5.0, np.random.default_rng([99, r]), (fh, fz))
+        tw = TruthWind(g, None, f)
+        vals[r] = np.array([tw.sample(pos, 5.0 * k)[0] for k in lags])
+    tol = 5 / np.sqrt(n_real)
+    for k, lag in enumerate(lags[1:], start=1):
+        for c, s1 in ((0, p.sigma1), (1, p.sigma1), (2, p.sigma1z)):
+            expect = np.exp(-s1 * 5.0 * lag)
+            assert _corr(vals[:, 0, c], vals[:, k, c]) == pytest.approx(expect, abs=tol)
+    np.testing.assert_allclose(
+        vals[:, -1].var(0)[:2], p.std_ms(g.z_m[0]) ** 2, rtol=5 * np.sqrt(2 / n_real)
+    )
+
+
+def test_interpolated_field_is_continuous_in_space_and_time(small_grid):
+    g = small_grid
+    f = StochasticField(g, THESIS, 5.0, np.random.default_rng(5))
+    tw = TruthWind(g, None, f)
+    s = np.linspace(-60e3, 60e3, 120001)  # 1 m apart, crossing many cells
+    pos = np.column_stack([s, 0.3 * s, 5000.0 + 0.01 * s])
+    w = tw.sample(pos, 3.0)
+    step = np.abs(np.diff(w, axis=0)).max()
+    grid_jump = np.abs(np.diff(f.values.reshape(g.nx, g.ny, g.nz, 3), axis=0)).max()
+    assert step < 2 * grid_jump / 13e3 * 1.05  # Lipschitz: at most the steepest cell slope x 1 m
+    # across snapshot times (t = 5 s, 10 s): no jump
+    a = tw.sample(pos[:5], 10.0 - 1e-9)
+    b = tw.sample(pos[:5], 10.0 + 1e-9)
+    np.testing.assert_allclose(a, b, atol=1e-8)
+
+
+def test_truth_wind_refuses_to_go_back_in_time(small_grid):
+    tw = TruthWind(
+        small_grid, None, StochasticField(small_grid, THESIS, 5.0, np.random.default_rng(0))
+    )
+    tw.sample(np.zeros((1, 3)), 30.0)
+    with pytest.raises(ValueError, match="before the oldest kept snapshot"):
+        tw.sample(np.zeros((1, 3)), 10.0)
+
+
+def _scenario(seed):
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    return dataclasses.replace(sc, seed=seed)
+
+
+def test_same_seed_same_field_bitwise_other_seed_differs():
+    a, b, c = (build_truth_wind(_scenario(s)) for s in (7, 7, 8))
+    np.testing.assert_array_equal(a.forecast.wind, b.forecast.wind)
+    np.testing.assert_array_equal(a.field.values, b.field.values)
+    for _ in range(3):
+        np.testing.assert_array_equal(a.field.advance(), b.field.advance())
+    assert not np.array_equal(a.field.values, c.field.values)
+    assert not np.array_equal(a.forecast.wind, c.forecast.wind)
+
+
+def test_presets_select_the_parts():
+    base = _scenario(7)
+    calm = build_truth_wind(
+        dataclasses.replace(base, wind=dataclasses.replace(base.wind, preset="calm"))
+    )
+    assert calm.forecast is None and calm.field is None
+    np.testing.assert_array_equal(calm.sample(np.zeros((2, 3)), 5.0), 0.0)
+    fo = build_truth_wind(
+        dataclasses.replace(base, wind=dataclasses.replace(base.wind, preset="forecast-only"))
+    )
+    assert fo.field is None and fo.forecast is not None
+    so = build_truth_wind(
+        dataclasses.replace(base, wind=dataclasses.replace(base.wind, preset="stochastic-only"))
+    )
+    assert so.field is not None and np.all(so.forecast.wind == 0)
