@@ -3,7 +3,7 @@
 For each limit the report gives the worst value reached and that value divided by its bound.
 ``ratio = worst / bound``; for an upper bound (or a negative lower bound such as gamma_min) the
 limit holds when ratio <= 1, for a positive lower bound (V_min, T_min) when ratio >= 1.
-``satisfied`` states it without that case split.
+``satisfied`` states it without that case split; ``ratio`` is NaN for a zero bound.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def _check(name: str, eq: str, side: str, values: Array, bound: float, rtol: flo
     worst = float(np.max(values)) if side == "upper" else float(np.min(values))
     slack = rtol * abs(bound)
     ok = worst <= bound + slack if side == "upper" else worst >= bound - slack
-    return LimitCheck(name, eq, side, worst, float(bound), worst / bound, bool(ok))
+    ratio = worst / bound if bound != 0 else float("nan")
+    return LimitCheck(name, eq, side, worst, float(bound), ratio, bool(ok))
 
 
 @dataclass(frozen=True)

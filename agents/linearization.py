@@ -60,8 +60,18 @@ class InverseResult:
 
     inputs: Array  # (..., 4)
     tau: Array  # longitudinal acceleration V' [m/s^2]
-    well_posed: Array  # bool: (3.28) holds (complex model) / always True (simple)
+    well_posed: Array  # bool: (3.28) holds and not (nu1 = 0, nu2 != 0) (complex) / True (simple)
     converged: Array  # bool: alpha root found (complex) / always True (simple)
+
+    @property
+    def thrust_positive(self) -> Array:
+        """T > 0: the root of (3.27) is unique only then (Sec. 3.2), and T >= 0 is the domain of
+        (2.1)-(2.3); the convexified thrust constraints (Sec. 3.3) are what enforce it."""
+        return self.inputs[..., 0] > 0
+
+    @property
+    def valid(self) -> Array:
+        return self.well_posed & self.converged & self.thrust_positive
 
 
 def inverse_simple(state: Array, u: Array, p: AircraftParams) -> InverseResult:
@@ -130,10 +140,12 @@ def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     drag, _ = complex_drag_lift(z, v, alpha, p)
     thrust = (drag + m * G0 * sg + tau * m) / np.cos(alpha)  # (3.13)
     inputs = np.stack([thrust, phi, alpha, np.zeros(shape)], axis=-1)
+    # nu1 = 0 with nu2 != 0 would need phi = +-pi/2, outside the domain (below (3.25))
+    singular = (nu1 == 0) & (nu2 != 0)
     return InverseResult(
         inputs=inputs,
         tau=tau,
-        well_posed=well_posed(state, tau, p),
+        well_posed=well_posed(state, tau, p) & ~singular,
         converged=np.asarray(res.success, dtype=bool) & np.isfinite(alpha),
     )
 

@@ -49,8 +49,12 @@ class AircraftParams:
 
     @property
     def a_z_ms2(self) -> float:
-        """Vertical acceleration bound aZ = aN - aL sin(gamma_max), Sec. 2.3 below (2.10)."""
-        return self.a_n_ms2 - self.a_l_ms2 * np.sin(self.gamma_max_rad)
+        """Vertical acceleration bound aZ = aN - aL sin(gamma_max), Sec. 2.3 below (2.10).
+
+        The guarantee behind it needs the largest |sin(gamma)|, so with |gamma_min| > gamma_max
+        the bound uses gamma_min (the thesis' values, -3/+5 deg, give its printed formula)."""
+        g = np.maximum(np.sin(self.gamma_max_rad), -np.sin(self.gamma_min_rad))
+        return self.a_n_ms2 - self.a_l_ms2 * g
 
     def replace(self, **changes: object) -> AircraftParams:
         return dataclasses.replace(self, **changes)

@@ -97,8 +97,23 @@ class World:
         return out
 
     def step(self, inputs: Array, dt: float) -> Array:
-        """Hold ``inputs`` (K, 4) over ``dt`` seconds, integrate, return the measured states."""
+        """Hold ``inputs`` (K, 4) over ``dt`` seconds, integrate, return the measured states.
+
+        Inputs outside the models' domain (T < 0, |phi| or |alpha| >= pi/2, Sec. 2.2) are
+        rejected with ValueError naming the aircraft; the limits themselves are the controller's
+        business. For simple-model aircraft the path angle is set to the commanded one (an input
+        of (2.2)): a controller that commands its measured gamma feeds measurement noise into
+        the true path angle, as an autopilot holding a sensed gamma would."""
         inputs = self._checked(inputs, N_INPUT, dt)
+        bad = (inputs[:, 0] < 0) | (np.abs(inputs[:, 1]) >= np.pi / 2)
+        bad |= ~self._simple & (np.abs(inputs[:, 2]) >= np.pi / 2)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"aircraft {i}: inputs outside the model domain (T >= 0, |phi|, |alpha| < pi/2): "
+                f"T = {inputs[i, 0]:.1f} N, phi = {inputs[i, 1]:.3f} rad, alpha/gamma = "
+                f"{inputs[i, 2]:.3f} rad"
+            )
         s = self.state.copy()
         s[self._simple, GAMMA] = inputs[self._simple, 2]
         return self._integrate(s, lambda st, t: self.derivative(st, inputs, t), dt)

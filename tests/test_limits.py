@@ -56,3 +56,13 @@ def test_vertical_bound_is_aN_minus_aL_sin_gamma_max():
         inp = fl.inverse(st, np.array([[0.0, 0.0, scale * p.a_z_ms2]]), p).inputs
         rep = {c.name: c for c in Limits(p).report(st, inp)}
         assert rep["vertical_accel"].satisfied is ok
+
+
+def test_zero_bound_gives_nan_ratio_and_az_uses_the_steeper_path_angle():
+    p = preset("thesis-sim2").replace(thrust_min_n=0.0)
+    st = level_state()
+    inp = fl.inverse(st, np.zeros((1, 3)), p).inputs
+    rep = {c.name: c for c in Limits(p).report(st, inp)}
+    assert np.isnan(rep["thrust_min"].ratio) and rep["thrust_min"].satisfied
+    steep = preset("thesis-sim2").replace(gamma_min_rad=np.radians(-10.0))
+    assert steep.a_z_ms2 == pytest.approx(5 * FT - 2 * FT * np.sin(np.radians(10.0)))

@@ -135,3 +135,25 @@ def test_discrete_model_is_the_exact_zoh_of_the_double_integrator():
     np.testing.assert_allclose(m.step(x, u, w), x @ m.A.T + u @ m.B.T + w @ m.Bw.T)
     with pytest.raises(ValueError):
         DiscreteModel.build(0.0)
+
+
+@pytest.mark.parametrize("name", ["thesis-sim1", "thesis-sim2"])
+def test_negative_thrust_is_flagged_not_hidden(name):
+    """A strong deceleration in a descent at altitude needs T < 0 (outside (2.6) and the model
+    domain): the inverse still returns the algebraic solution but flags it invalid."""
+    p = preset(name)
+    st = np.array([[0.0, 0.0, 11000.0, 650 / 3.6, 0.0, np.radians(-3.0), 150e3]])
+    inv = fl.inverse(st, np.array([[-0.6, 0.0, -0.03]]), p)
+    assert inv.inputs[0, 0] < 0
+    assert not inv.thrust_positive[0] and not inv.valid[0]
+    ok = fl.inverse(st, np.zeros((1, 3)), p)
+    assert ok.valid[0] and ok.inputs[0, 0] > 0
+
+
+def test_nu1_zero_with_lateral_acceleration_is_not_well_posed():
+    """nu1 = 0 and nu2 != 0 would need phi = +-pi/2 (below (3.25))."""
+    p = preset("thesis-sim2")
+    st = np.array([[0.0, 0.0, 6000.0, 230.0, 0.0, 0.0, 150e3]])
+    u = np.array([[0.0, 1.0, -9.80665]])  # u3 = -g cos^2(gamma) at gamma = 0: nu1 = 0
+    inv = fl.inverse(st, u, p)
+    assert not inv.well_posed[0]

@@ -44,8 +44,11 @@ TABLE41 = {
           (100, 80, 4, 1820)],
     "c": [(-60, -60, 6, 0), (-40, -30, 5, 160), (0, -30, 4, 350), (-15, 0, 5, 520),
           (20, 0, 5, 720), (40, 20, 4, 840), (60, 40, 4, 960), (30, 70, 4, 1170),
-          (40, 100, 5, 1340), (60, 80, 4, 1600), (70, 20, 3, 1780), (60, -20, 2, 1960)],
+          (40, 100, 5, 1340), (80, 60, 4, 1600), (70, 20, 3, 1780), (60, -20, 2, 1960)],
 }  # fmt: skip
+# TW 10 of Table 4.1(c): the extracted text reads (60, 80) km, but that is 60.8 km from TW 11,
+# which 180 s at the constant 850 km/h the thesis reports cannot cover (42.5 km); (80, 60) fits
+# every leg and the x range of Fig. 4.6. tests/test_trajectory.py pins the consequence.
 
 MINIMAL = """
 [scenario]

@@ -117,9 +117,13 @@ def stat_grid():
 
 N_DRAWS = 40000
 # With n independent samples the relative standard error of a variance is sqrt(2/n) (0.7 %)
-# and that of a correlation rho is (1 - rho^2)/sqrt(n) (< 0.005): tolerances are 5 sigma.
+# and that of a correlation rho is (1 - rho^2)/sqrt(n): tolerances are 5 standard errors.
 VAR_RTOL = 5 * np.sqrt(2 / N_DRAWS)
-CORR_ATOL = 5 / np.sqrt(N_DRAWS)
+CORR_ATOL = 5 / np.sqrt(N_DRAWS)  # for rho = 0
+
+
+def corr_tol(rho: float, n: int = N_DRAWS) -> float:
+    return 5 * (1 - rho**2) / np.sqrt(n)
 
 
 @pytest.mark.slow
@@ -151,17 +155,18 @@ def test_spatial_correlations_match_2_12(stat_grid):
         i, j = flat(0, 1, 2), flat(d_cells, 1, 2)
         d = 13e3 * d_cells
         for c, s2 in ((0, p.sigma2), (1, p.sigma2), (2, p.sigma2z)):
-            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(np.exp(-s2 * d), abs=CORR_ATOL)
+            rho = np.exp(-s2 * d)
+            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(rho, abs=corr_tol(rho))
     diag = flat(0, 0, 0), flat(1, 2, 0)  # a diagonal lag: Euclidean distance, isotropic
     d = np.hypot(13e3, 26e3)
-    assert _corr(w[:, diag[0], 0], w[:, diag[1], 0]) == pytest.approx(
-        np.exp(-p.sigma2 * d), abs=CORR_ATOL
-    )
+    rho = np.exp(-p.sigma2 * d)
+    assert _corr(w[:, diag[0], 0], w[:, diag[1], 0]) == pytest.approx(rho, abs=corr_tol(rho))
     for lev in (1, 3, 5):  # vertical lags
         i, j = flat(2, 1, 0), flat(2, 1, lev)
         dz = g.z_m[lev] - g.z_m[0]
         for c, s3 in ((0, p.sigma3), (2, p.sigma3z)):
-            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(np.exp(-s3 * dz), abs=CORR_ATOL)
+            rho = np.exp(-s3 * dz)
+            assert _corr(w[:, i, c], w[:, j, c]) == pytest.approx(rho, abs=corr_tol(rho))
 
 
 @pytest.mark.slow
@@ -189,10 +194,10 @@ def test_time_lag_correlation_matches_exp_minus_sigma1_tau():
         f = StochasticField(g, p, 5.0, np.random.default_rng([99, r]), (fh, fz))
         tw = TruthWind(g, None, f)
         vals[r] = np.array([tw.sample(pos, 5.0 * k)[0] for k in lags])
-    tol = 5 / np.sqrt(n_real)
     for k, lag in enumerate(lags[1:], start=1):
         for c, s1 in ((0, p.sigma1), (1, p.sigma1), (2, p.sigma1z)):
             expect = np.exp(-s1 * 5.0 * lag)
+            tol = corr_tol(expect, n_real)
             assert _corr(vals[:, 0, c], vals[:, k, c]) == pytest.approx(expect, abs=tol)
     np.testing.assert_allclose(
         vals[:, -1].var(0)[:2], p.std_ms(g.z_m[0]) ** 2, rtol=5 * np.sqrt(2 / n_real)
@@ -206,9 +211,16 @@ def test_interpolated_field_is_continuous_in_space_and_time(small_grid):
     s = np.linspace(-60e3, 60e3, 120001)  # 1 m apart, crossing many cells
     pos = np.column_stack([s, 0.3 * s, 5000.0 + 0.01 * s])
     w = tw.sample(pos, 3.0)
-    step = np.abs(np.diff(w, axis=0)).max()
-    grid_jump = np.abs(np.diff(f.values.reshape(g.nx, g.ny, g.nz, 3), axis=0)).max()
-    assert step < 2 * grid_jump / 13e3 * 1.05  # Lipschitz: at most the steepest cell slope x 1 m
+    step = np.abs(np.diff(w, axis=0)).max(axis=0)
+    # Lipschitz bound: per-axis steepest cell slope times the per-axis step of the line
+    grid_vals = f.values.reshape(g.nx, g.ny, g.nz, 3)
+    dz_min = np.diff(g.z_m).min()
+    slope = [
+        np.abs(np.diff(grid_vals, axis=a)).max(axis=(0, 1, 2)) / h
+        for a, h in ((0, 13e3), (1, 13e3), (2, dz_min))
+    ]
+    bound = slope[0] * 1.0 + slope[1] * 0.3 + slope[2] * 0.01  # the line moves (1, 0.3, 0.01) m
+    assert np.all(step <= bound * (1 + 1e-9)), (step, bound)
     # across snapshot times (t = 5 s, 10 s): no jump
     a = tw.sample(pos[:5], 10.0 - 1e-9)
     b = tw.sample(pos[:5], 10.0 + 1e-9)

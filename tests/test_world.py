@@ -164,3 +164,12 @@ def test_advance_dispatches_on_the_hold_mode(calm):
     assert not np.array_equal(a.state, b.state)
     with pytest.raises(ValueError, match="hold"):
         World([p], level_state(), calm, hold="foh")
+
+
+def test_inputs_outside_the_model_domain_are_rejected(calm):
+    w = World([preset("thesis-sim2")], level_state(), calm)
+    with pytest.raises(ValueError, match="aircraft 0: inputs outside the model domain"):
+        w.step(np.array([[-1000.0, 0.0, 0.0, 0.0]]), TS)
+    with pytest.raises(ValueError, match="outside the model domain"):
+        w.step(np.array([[1e5, 0.0, 1.6, 0.0]]), TS)
+    assert w.time_s == 0.0  # nothing was integrated
