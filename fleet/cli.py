@@ -128,6 +128,54 @@ def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool)
         click.echo(f"wrote {out}", err=json_out)
 
 
+@main.command("plan")
+@click.argument("scenario")
+@click.option("--aircraft", "aircraft_id", help="Plan only this aircraft (default: all).")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the plan here.")
+@click.option("--plot", "plot", type=click.Path(dir_okay=False), help="Write a PNG here.")
+@_bad_input
+def plan_cmd(
+    scenario: str, aircraft_id: str | None, json_out: str | None, plot: str | None
+) -> None:
+    """Plan the 4-D reference through each aircraft's Target Windows (thesis Chapter 4)."""
+    from agents.trajectory import PlanError
+    from agents.trajectory.export import trajectory_document
+    from fleet.planning import plan_aircraft
+
+    sc = _load(scenario)
+    chosen = [ac for ac in sc.aircraft if aircraft_id in (None, ac.id)]
+    if not chosen:
+        ids = ", ".join(ac.id for ac in sc.aircraft)
+        raise click.BadParameter(
+            f"no aircraft {aircraft_id!r} (have: {ids})", param_hint="--aircraft"
+        )
+    plans = []
+    for ac in chosen:
+        t0 = time.perf_counter()
+        try:
+            traj = plan_aircraft(ac)
+        except PlanError as exc:
+            click.echo(f"error: {sc.source}: aircraft {ac.id}: {exc}", err=True)
+            sys.exit(2)
+        dt = time.perf_counter() - t0
+        plans.append((ac.id, traj))
+        kinds = "".join("c" if leg.profile.kind == "constant" else "p" for leg in traj.legs)
+        click.echo(
+            f"{ac.id}: {len(traj.tws)} TWs, {len(traj.legs)} legs ({kinds}: c constant, p PWA), "
+            f"path {traj.total_length / 1e3:.2f} km, {len(traj.primitives)} primitives, "
+            f"planned in {dt:.3f} s"
+        )
+    if json_out:
+        doc = {"aircraft": [trajectory_document(i, t) for i, t in plans]}
+        with open(json_out, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh)
+        click.echo(f"wrote {json_out}")
+    if plot:
+        from logs.plan_plot import plot_plans
+
+        click.echo(f"wrote {plot_plans(plans, plot)}")
+
+
 @main.group()
 def scenario() -> None:
     """Scenario files."""

@@ -97,3 +97,29 @@ def test_wind_command_plots_and_prints_statistics(tmp_path):
     assert data["times"][0]["expected_kz_kmh"] == pytest.approx(3.5)
     # the sampled stochastic part has about that spread (a few hundred correlated points)
     assert 3.0 < data["times"][0]["stoch_wx_std_kmh"] < 11.0
+
+
+def test_plan_command_writes_json_and_png(tmp_path):
+    js, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    r = run("plan", "scenarios/table41b.toml", "--json", str(js), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    assert "cccpcpcc" in r.stdout
+    doc = json.loads(js.read_text())
+    (ac,) = doc["aircraft"]
+    assert ac["id"] == "AC1" and len(ac["legs"]) == 8
+    assert ac["legs"][3] == {**ac["legs"][3], "from_tw": 4, "to_tw": 5, "speed_profile": "pwa"}
+    assert len(ac["samples"]["t_s"]) == 1821
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 50_000
+
+
+def test_plan_command_aircraft_filter_and_errors(tmp_path):
+    r = CliRunner().invoke(main, ["plan", "table41a", "--aircraft", "AC1"])
+    assert r.exit_code == 0 and r.output.startswith("AC1: 9 TWs")
+    r = CliRunner().invoke(main, ["plan", "table41a", "--aircraft", "NOPE"])
+    assert r.exit_code == 2 and "NOPE" in r.output
+    bad = tmp_path / "impossible.toml"
+    text = Path("scenarios/table41a.toml").read_text()
+    bad.write_text(text.replace("t_s = 180", "t_s = 60"))  # TW 1 -> 2: 40 km in 60 s
+    r = CliRunner().invoke(main, ["plan", str(bad)])
+    assert r.exit_code == 2
+    assert "TW 1 -> TW 2" in r.stderr and str(bad) in r.stderr and "km/h" in r.stderr

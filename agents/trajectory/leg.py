@@ -1,0 +1,421 @@
+"""The seven-primitive path between two TW centres, (4.15)-(4.39), solved as in Algorithm 1.
+
+Composition: Cxy1 (turn at the initial path angle) - Cz2 (path angle to gamma2) - R3 (straight)
+- Cxy4 (turn) - R5 (straight) - Cz6 (path angle to the final one) - Cxy7 (turn to the final
+heading). R3, Cxy4 and R5 share the path angle gamma2.
+
+Given the direction parameters and (s1, s2, sVII) -- here the turn of Cxy1 ``dpsi1``, the path
+angle ``gamma2`` after Cz2 and the turn of Cxy7 ``dpsi7`` -- everything else follows in closed
+form (Sec. 4.2.4): the horizontal lengths of R3 and R5 from the 2x2 linear system (4.60), the
+turn of Cxy4 as the shortest one from the heading of R3 to that of R5 (4.55), and the path
+length (4.39). Two equations remain: the altitude continuity between Cxy4 and R5 (4.31)/(4.63)
+and the length D = Dref (4.39).
+
+Departures from the thesis' procedure (same primitives, same feasibility, same outputs):
+
+- (4.31) is solved for gamma2 by bisection on the bracket [gamma_min, gamma_max] instead of a
+  MATLAB minimization of |eps_Z| over S2; the thesis' choice of lu1 (Sec. 4.2.3: the sign of
+  eps_Z with Cz2 skipped) is exactly which half of that bracket holds the root.
+- The bounds of Sec. 4.2.5 on s1 (s3, s5 >= 0), which the thesis derives analytically for a
+  guessed lr4 and then checks (the guess-and-check on lr4, Sec. 4.2.5), are found here by
+  evaluating the closed-form solution on a fine grid of dpsi1 over a whole turn with lr4 taken
+  from (4.55) at every point, so no guess is needed and every admissible sub-interval is seen,
+  not only one. (4.39) is then solved by bisection inside each sign change of D - Dref, and the
+  smallest admissible dpsi1 is kept (the least initial turning).
+- When no exact solution exists, the admissible candidate with the smallest |D - Dref| is
+  refined by a bounded scalar minimization; the leg then needs a PWA speed profile (Sec. 4.4).
+
+As in Algorithm 1, sVII is gridded starting from Cxy7 skipped and growing in both turning
+directions up to a whole circle, and the first grid value giving an exact solution wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import elementwise
+
+from agents.trajectory.primitives import (
+    HEADING,
+    PATH_ANGLE,
+    STRAIGHT,
+    Array,
+    Primitive,
+    heading_arc_displacement,
+    path_angle_arc,
+)
+
+DPSI1_STEP = np.radians(1.0)  # grid of the root search on (4.39)
+DPSI1_STEP_MIN = np.radians(2.0)  # grid of the minimization when Dref = 0 (no root exists)
+DPSI7_STEP = np.radians(5.0)
+CHUNK7 = 24  # sVII grid values evaluated at once
+LENGTH_TOL_M = 1e-6  # |D - Dref| below this is an exact solution
+Z_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9, "frtol": 0.0}  # (4.31) to 1 nm
+D_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-7, "frtol": 0.0}
+MIN_LENGTH_M = 1e-9
+CLOSE_TOL_M = 1e-3  # the assembled path must end within this of the final TW centre
+
+
+class LegInfeasible(ValueError):
+    """No admissible path between two TW centres."""
+
+
+@dataclass(frozen=True)
+class PathLimits:
+    """Turn radius R (4.8)/(4.9), vertical radius R_gamma (4.14), path-angle bounds (4.13)."""
+
+    turn_radius_m: float
+    vertical_radius_m: float
+    gamma_min_rad: float
+    gamma_max_rad: float
+
+
+@dataclass(frozen=True)
+class LegEnds:
+    p_i: Array  # (3,)
+    psi_i: float
+    gamma_i: float
+    p_f: Array
+    psi_f: float
+    gamma_f: float | None  # None: vzF not defined (Cz6 skipped), Algorithm 2
+
+
+@dataclass
+class LegPath:
+    primitives: list[Primitive]
+    length_m: float
+    dref_m: float
+    exact: bool
+    gamma2: float
+    gamma_f: float
+    detail: dict[str, float] = field(default_factory=dict)
+
+
+def _wrap(a: Array) -> Array:
+    """Angle in (-pi, pi]."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def _horizontal(
+    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
+) -> tuple[Array, ...]:
+    """The gamma2-independent part of the resolution (Sec. 4.2.4): headings of R3 and R5, the
+    turn of Cxy4 (4.55), the heading arcs' displacements and the matrix of (4.60)."""
+    r = lim.turn_radius_m
+    psi3 = ends.psi_i + lr1 * dpsi1
+    psi5 = ends.psi_f - lr7 * dpsi7
+    d4 = _wrap(psi5 - psi3)  # (4.55): the shortest turn from R3 to R5
+    dx1, dy1 = heading_arc_displacement(np.full_like(psi3, ends.psi_i), lr1 * dpsi1, r)
+    dx4, dy4 = heading_arc_displacement(psi3, d4, r)
+    dx7, dy7 = heading_arc_displacement(psi5, lr7 * dpsi7, r)
+    c3, s3, c5, s5 = np.cos(psi3), np.sin(psi3), np.cos(psi5), np.sin(psi5)
+    bx0 = ends.p_f[0] - ends.p_i[0] - dx1 - dx4 - dx7
+    by0 = ends.p_f[1] - ends.p_i[1] - dy1 - dy4 - dy7
+    det = c3 * s5 - s3 * c5  # (4.60); zero when R3 and R5 are parallel
+    return c3, s3, c5, s5, det, bx0, by0, d4, dpsi1, dpsi7
+
+
+def _vertical(
+    ends: LegEnds,
+    lim: PathLimits,
+    gam2: Array,
+    c3: Array,
+    s3: Array,
+    c5: Array,
+    s5: Array,
+    det: Array,
+    bx0: Array,
+    by0: Array,
+    d4: Array,
+    dpsi1: Array,
+    dpsi7: Array,
+) -> tuple[Array, Array, Array, Array, Array]:
+    """(eps_Z of (4.31)/(4.63), h3, h5, D of (4.39), gamma_F) for path angles gamma2."""
+    r, rg = lim.turn_radius_m, lim.vertical_radius_m
+    gam_i = ends.gamma_i
+    gam_f = gam2 if ends.gamma_f is None else np.full_like(gam2, ends.gamma_f)
+    h2, dz2, l2 = path_angle_arc(np.full_like(gam2, gam_i), gam2, rg)
+    h6, dz6, l6 = path_angle_arc(gam2, gam_f, rg)
+    bx = bx0 - h2 * c3 - h6 * c5
+    by = by0 - h2 * s3 - h6 * s5
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h3 = (bx * s5 - by * c5) / det
+        h5 = (c3 * by - s3 * bx) / det
+    # R3 and R5 on one line with the same direction: one straight, all of it in R3
+    par = (np.abs(det) < 1e-12) & (np.cos(d4) > 0)
+    if np.any(par):
+        along = bx * c3 + by * s3
+        ok = np.abs(-bx * s3 + by * c3) < 1e-6
+        h3 = np.where(par, np.where(ok, along, np.nan), h3)
+        h5 = np.where(par, np.where(ok, 0.0, np.nan), h5)
+    mid = h3 + r * np.abs(d4) + h5  # horizontal length of R3 + Cxy4 + R5, all at gamma2
+    with np.errstate(invalid="ignore"):  # NaN h3/h5 (no straight solution) stay NaN
+        ez = (
+            ends.p_i[2]
+            + r * dpsi1 * np.tan(gam_i)
+            + dz2
+            + mid * np.tan(gam2)
+            + dz6
+            + r * dpsi7 * np.tan(gam_f)
+            - ends.p_f[2]
+        )
+        length = (
+            r * dpsi1 / np.cos(gam_i) + l2 + mid / np.cos(gam2) + l6 + r * dpsi7 / np.cos(gam_f)
+        )
+    return ez, h3, h5, length, gam_f
+
+
+def _closure(
+    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, gam2: Array, lr7: Array, dpsi7: Array
+) -> dict[str, Array]:
+    """Closed-form resolution (Sec. 4.2.4) for arrays of (dpsi1, gamma2, lr7, dpsi7)."""
+    hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
+    ez, h3, h5, length, gam_f = _vertical(ends, lim, gam2, *hz)
+    return {"h3": h3, "h5": h5, "d4": hz[7], "ez": ez, "length": length, "gamma_f": gam_f}
+
+
+def _solve_gamma2(
+    ends: LegEnds,
+    lim: PathLimits,
+    lr1: float,
+    dpsi1: Array,
+    lr7: Array,
+    dpsi7: Array,
+    where: Array | None = None,
+) -> tuple[Array, Array]:
+    """gamma2 satisfying (4.31) for each candidate (Chandrupatla's bracketed method on
+    [gamma_min, gamma_max]); NaN where the bracket holds no root or ``where`` is False."""
+    shape = np.broadcast_shapes(np.shape(dpsi1), np.shape(lr7), np.shape(dpsi7))
+    dpsi1, lr7, dpsi7 = (np.broadcast_to(x, shape) for x in (dpsi1, lr7, dpsi7))
+    hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
+    lo = np.full(shape, lim.gamma_min_rad)
+    hi = np.full(shape, lim.gamma_max_rad)
+
+    def ez(g, *h):  # noqa: ANN001, ANN002, ANN202
+        return _vertical(ends, lim, g, *h)[0]
+
+    f_lo, f_hi = ez(lo, *hz), ez(hi, *hz)
+    ok = np.isfinite(f_lo) & np.isfinite(f_hi) & (np.sign(f_lo) * np.sign(f_hi) <= 0)
+    if where is not None:
+        ok &= where
+    gam2 = np.full(shape, np.nan)
+    if np.any(ok):
+        res = elementwise.find_root(
+            ez, (lo[ok], hi[ok]), args=tuple(h[ok] for h in hz), tolerances=Z_TOL
+        )
+        gam2[ok] = np.where(res.success, res.x, np.nan)
+    return gam2, np.isfinite(gam2)
+
+
+def _candidates(
+    ends: LegEnds,
+    lim: PathLimits,
+    lr1: float,
+    dpsi1: Array,
+    lr7: Array,
+    dpsi7: Array,
+    where: Array | None = None,
+) -> dict[str, Array]:
+    gam2, ok = _solve_gamma2(ends, lim, lr1, dpsi1, lr7, dpsi7, where)
+    c = _closure(ends, lim, lr1, dpsi1, np.where(ok, gam2, 0.0), lr7, dpsi7)
+    gf = c["gamma_f"]
+    admissible = (
+        ok
+        & (c["h3"] >= -1e-6)
+        & (c["h5"] >= -1e-6)
+        & (gf >= lim.gamma_min_rad - 1e-12)
+        & (gf <= lim.gamma_max_rad + 1e-12)
+    )
+    c["gamma2"] = gam2
+    c["admissible"] = admissible
+    return c
+
+
+def turn_direction_1(ends: LegEnds) -> float:
+    """lr1 of Sec. 4.2.3: turn toward the final point; if it is straight ahead, away from the
+    final velocity; +1 (counter-clockwise) if that is aligned too."""
+    bearing = np.arctan2(ends.p_f[1] - ends.p_i[1], ends.p_f[0] - ends.p_i[0])
+    d = float(_wrap(np.asarray(bearing - ends.psi_i)))
+    if abs(d) > 1e-12:
+        return float(np.sign(d))
+    d = float(_wrap(np.asarray(ends.psi_i - ends.psi_f)))
+    return float(np.sign(d)) if abs(d) > 1e-12 else 1.0
+
+
+def _assemble(
+    ends: LegEnds,
+    lim: PathLimits,
+    lr1: float,
+    dpsi1: float,
+    lr7: float,
+    dpsi7: float,
+    dref: float,
+) -> LegPath | None:
+    """The primitives of one solution; None if it is not admissible or does not close."""
+    c = _evaluate(ends, lim, lr1, np.array([dpsi1]), np.array([lr7]), np.array([dpsi7]))
+    if not c["admissible"][0]:
+        return None
+    gam2 = float(c["gamma2"][0])
+    h3, h5 = max(float(c["h3"][0]), 0.0), max(float(c["h5"][0]), 0.0)
+    d4 = float(c["d4"][0])
+    gam_f = float(c["gamma_f"][0])
+    r, rg = lim.turn_radius_m, lim.vertical_radius_m
+    psi3, psi5 = ends.psi_i + lr1 * dpsi1, ends.psi_f - lr7 * dpsi7
+    specs = [
+        (HEADING, ends.psi_i, ends.gamma_i, r * dpsi1 / np.cos(ends.gamma_i), r, int(lr1)),
+        (
+            PATH_ANGLE,
+            psi3,
+            ends.gamma_i,
+            rg * abs(gam2 - ends.gamma_i),
+            rg,
+            int(np.sign(gam2 - ends.gamma_i)),
+        ),
+        (STRAIGHT, psi3, gam2, h3 / np.cos(gam2), 0.0, 0),
+        (HEADING, psi3, gam2, r * abs(d4) / np.cos(gam2), r, int(np.sign(d4))),
+        (STRAIGHT, psi5, gam2, h5 / np.cos(gam2), 0.0, 0),
+        (PATH_ANGLE, psi5, gam2, rg * abs(gam_f - gam2), rg, int(np.sign(gam_f - gam2))),
+        (HEADING, psi5, gam_f, r * dpsi7 / np.cos(gam_f), r, int(lr7)),
+    ]
+    prims: list[Primitive] = []
+    p = np.asarray(ends.p_i, dtype=float)
+    for kind, psi0, gam0, length, rad, turn in specs:
+        if length <= MIN_LENGTH_M:
+            continue
+        prim = Primitive(
+            kind,
+            (float(p[0]), float(p[1]), float(p[2])),
+            float(psi0),
+            float(gam0),
+            float(length),
+            float(rad),
+            int(turn),
+        )
+        prims.append(prim)
+        p, _, _ = prim.end()
+    length = float(sum(pr.length for pr in prims))
+    if np.linalg.norm(p - ends.p_f) > CLOSE_TOL_M:
+        return None
+    return LegPath(
+        primitives=prims,
+        length_m=length,
+        dref_m=dref,
+        exact=abs(length - dref) <= LENGTH_TOL_M,
+        gamma2=float(gam2),
+        gamma_f=gam_f,
+        detail={
+            "lr1": lr1,
+            "dpsi1": dpsi1,
+            "lr7": lr7,
+            "dpsi7": dpsi7,
+            "d4": d4,
+            "h3": h3,
+            "h5": h5,
+            "end_error_m": float(np.linalg.norm(p - ends.p_f)),
+        },
+    )
+
+
+def _s1_admissible(ends: LegEnds, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array) -> Array:
+    """S1 (Sec. 4.2.5): s1 runs from sI up to the first singularity of (4.64)-(4.65), where
+    R3 becomes parallel or anti-parallel to R5 (Delta = 0)."""
+    delta = np.mod(lr1 * (ends.psi_f - lr7 * dpsi7 - ends.psi_i), np.pi)
+    return dpsi1 <= delta + 1e-12
+
+
+def _evaluate(
+    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
+) -> dict[str, Array]:
+    s1 = _s1_admissible(ends, lr1, dpsi1, lr7, dpsi7)
+    return _candidates(ends, lim, lr1, dpsi1, lr7, dpsi7, where=s1)
+
+
+def _length_roots(
+    ends: LegEnds,
+    lim: PathLimits,
+    lr1: float,
+    a: Array,
+    b: Array,
+    lr7: Array,
+    dpsi7: Array,
+    dref: float,
+) -> tuple[Array, Array]:
+    """dpsi1 in each [a, b] with D = Dref (4.39), by Chandrupatla's method; NaN if none."""
+
+    def err(d1, l7, d7):  # noqa: ANN001, ANN202
+        c = _evaluate(ends, lim, lr1, d1, l7, d7)
+        return np.where(c["admissible"], c["length"] - dref, np.nan)
+
+    res = elementwise.find_root(err, (a, b), args=(lr7, dpsi7), tolerances=D_TOL)
+    ok = res.success & (np.abs(res.f_x) <= LENGTH_TOL_M / 2)
+    return np.where(ok, res.x, np.nan), ok
+
+
+def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
+    """Algorithm 1: the path between two TW centres with length Dref if one exists, else the
+    admissible path closest to Dref. Raises LegInfeasible when no admissible path exists.
+
+    sVII (here dpsi7, lr7) is visited in Algorithm 1's order -- Cxy7 skipped, then growing in
+    both directions -- in chunks evaluated at once; the first with an exact solution wins."""
+    lr1 = turn_direction_1(ends)
+    step = DPSI1_STEP if dref > 0 else DPSI1_STEP_MIN
+    dpsi1 = np.arange(0.0, 2 * np.pi, step)
+    grid7 = [(1.0, 0.0)] + [
+        (lr7, k * DPSI7_STEP)
+        for k in range(1, int(round(2 * np.pi / DPSI7_STEP)))
+        for lr7 in (1.0, -1.0)
+    ]
+    chunks = [grid7[:1]] + [grid7[i : i + CHUNK7] for i in range(1, len(grid7), CHUNK7)]
+    best: tuple[float, int, float, float] | None = None  # (|eps_D|, index in dpsi1, lr7, dpsi7)
+    z_solvable = False
+    for chunk in chunks:
+        lr7 = np.array([c[0] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
+        d7 = np.array([c[1] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
+        d1 = np.broadcast_to(dpsi1, lr7.shape)
+        c = _evaluate(ends, lim, lr1, d1, lr7, d7)
+        z_solvable |= bool(np.any(np.isfinite(c["gamma2"])))
+        adm = c["admissible"]
+        if not np.any(adm):
+            continue
+        err = c["length"] - dref
+        change = adm[:, :-1] & adm[:, 1:] & (np.sign(err[:, :-1]) * np.sign(err[:, 1:]) <= 0)
+        rows, cols = np.nonzero(change)
+        if rows.size:
+            roots, ok = _length_roots(
+                ends, lim, lr1, dpsi1[cols], dpsi1[cols + 1], lr7[rows, 0], d7[rows, 0], dref
+            )
+            for r in range(len(chunk)):  # Algorithm 1's order, then the least initial turn
+                sel = np.flatnonzero(ok & (rows == r))
+                for k in sel[np.argsort(roots[sel])]:
+                    leg = _assemble(ends, lim, lr1, float(roots[k]), chunk[r][0], chunk[r][1], dref)
+                    if leg is not None and leg.exact:
+                        return leg
+        e = np.where(adm, np.abs(err), np.inf)
+        r, j = np.unravel_index(int(np.argmin(e)), e.shape)
+        if best is None or e[r, j] < best[0]:
+            best = (float(e[r, j]), int(j), chunk[r][0], chunk[r][1])
+    if best is None:
+        if not z_solvable:
+            raise LegInfeasible(
+                f"the altitude change of {ends.p_f[2] - ends.p_i[2]:+.0f} m cannot be flown "
+                f"within the path angle limits [{np.degrees(lim.gamma_min_rad):.1f}, "
+                f"{np.degrees(lim.gamma_max_rad):.1f}] deg with R_gamma = "
+                f"{lim.vertical_radius_m / 1e3:.1f} km over this distance"
+            )
+        dist = np.linalg.norm(ends.p_f[:2] - ends.p_i[:2]) / 1e3
+        raise LegInfeasible(
+            f"no admissible path: the TW centres are {dist:.1f} km apart horizontally, too close "
+            f"for the turn radius R = {lim.turn_radius_m / 1e3:.1f} km and the boundary headings"
+        )
+    _, j, lr7b, d7b = best
+    # closest admissible length: refine on a fine local grid around the best grid point
+    fine = np.linspace(dpsi1[max(j - 1, 0)], dpsi1[min(j + 1, len(dpsi1) - 1)], 401)
+    c = _evaluate(ends, lim, lr1, fine, np.full_like(fine, lr7b), np.full_like(fine, d7b))
+    e = np.where(c["admissible"], np.abs(c["length"] - dref), np.inf)
+    a = float(fine[int(np.argmin(e))]) if np.isfinite(e.min()) else float(dpsi1[j])
+    leg = _assemble(ends, lim, lr1, a, lr7b, d7b, dref)
+    if leg is None:
+        leg = _assemble(ends, lim, lr1, float(dpsi1[j]), lr7b, d7b, dref)
+    assert leg is not None
+    return leg
