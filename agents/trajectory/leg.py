@@ -166,15 +166,6 @@ def _vertical(
     return ez, h3, h5, length, gam_f
 
 
-def _closure(
-    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, gam2: Array, lr7: Array, dpsi7: Array
-) -> dict[str, Array]:
-    """Closed-form resolution (Sec. 4.2.4) for arrays of (dpsi1, gamma2, lr7, dpsi7)."""
-    hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
-    ez, h3, h5, length, gam_f = _vertical(ends, lim, gam2, *hz)
-    return {"h3": h3, "h5": h5, "d4": hz[7], "ez": ez, "length": length, "gamma_f": gam_f}
-
-
 def _solve_gamma2(
     ends: LegEnds,
     lim: PathLimits,
@@ -183,9 +174,10 @@ def _solve_gamma2(
     lr7: Array,
     dpsi7: Array,
     where: Array | None = None,
-) -> tuple[Array, Array]:
+) -> tuple[Array, tuple[Array, ...]]:
     """gamma2 satisfying (4.31) for each candidate (Chandrupatla's bracketed method on
-    [gamma_min, gamma_max]); NaN where the bracket holds no root or ``where`` is False."""
+    [gamma_min, gamma_max]); NaN where the bracket holds no root or ``where`` is False.
+    Also returns the gamma2-independent part of the resolution, for reuse."""
     shape = np.broadcast_shapes(np.shape(dpsi1), np.shape(lr7), np.shape(dpsi7))
     dpsi1, lr7, dpsi7 = (np.broadcast_to(x, shape) for x in (dpsi1, lr7, dpsi7))
     hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
@@ -205,7 +197,7 @@ def _solve_gamma2(
             ez, (lo[ok], hi[ok]), args=tuple(h[ok] for h in hz), tolerances=Z_TOL
         )
         gam2[ok] = np.where(res.success, res.x, np.nan)
-    return gam2, np.isfinite(gam2)
+    return gam2, hz
 
 
 def _candidates(
@@ -217,9 +209,10 @@ def _candidates(
     dpsi7: Array,
     where: Array | None = None,
 ) -> dict[str, Array]:
-    gam2, ok = _solve_gamma2(ends, lim, lr1, dpsi1, lr7, dpsi7, where)
-    c = _closure(ends, lim, lr1, dpsi1, np.where(ok, gam2, 0.0), lr7, dpsi7)
-    gf = c["gamma_f"]
+    gam2, hz = _solve_gamma2(ends, lim, lr1, dpsi1, lr7, dpsi7, where)
+    ok = np.isfinite(gam2)
+    ez, h3, h5, length, gf = _vertical(ends, lim, np.where(ok, gam2, 0.0), *hz)
+    c = {"h3": h3, "h5": h5, "d4": hz[7], "ez": ez, "length": length, "gamma_f": gf}
     admissible = (
         ok
         & (c["h3"] >= -1e-6)
