@@ -1,0 +1,108 @@
+"""Wind as a time series, Sec. 5.2.2.1: past winds reconstructed by (5.6), AR(ma) models with a
+constant term identified by RLS with forgetting (5.7)-(5.8), the noise-variance estimate, and
+scenario generation over the horizon. The three components (x, y, z) are independent models,
+handled together as arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def reconstruct_wind(x_prev: Array, x_next: Array, u_prev: Array, ts: float) -> Array:
+    """(5.6): w_l = [p_{l+1} - p_l - Ts v_l - Ts^2/2 u_l] / Ts from the linear states (..., 6)
+    at l and l+1 and the applied u_l (..., 3)."""
+    return (x_next[..., 0:3] - x_prev[..., 0:3] - ts * x_prev[..., 3:6] - 0.5 * ts**2 * u_prev) / ts
+
+
+class ARRLS:
+    """AR(ma) + constant for each wind component, identified recursively, (5.7)-(5.8).
+
+    theta (3, ma + 1) with regressor phi_l = [w_{l-1}, ..., w_{l-ma}, 1]. RLS with forgetting
+    mu (5.8), printed with S_{j,k} in the denominator where the standard update (and the only
+    one that makes theta_k the weighted least-squares estimate) has S_{j,k-1}:
+        S_k = (S_{k-1} - S_{k-1} phi phi^T S_{k-1} / (mu + phi^T S_{k-1} phi)) / mu
+        theta_k = theta_{k-1} + S_k phi (w - phi^T theta_{k-1}).
+    The noise variance lambda^2 = sum mu^(k-i) (w_i - phi_i^T theta_k)^2 / sum mu^(k-i) is kept
+    exactly through the discounted sums of w^2, phi w and phi phi^T.
+    """
+
+    def __init__(self, order: int = 3, forgetting: float = 0.992, s0: float = 1e3) -> None:
+        if order < 1:
+            raise ValueError(f"AR order must be >= 1, got {order}")
+        if not 0 < forgetting <= 1:
+            raise ValueError(f"forgetting factor must be in (0, 1], got {forgetting}")
+        self.order, self.mu = order, forgetting
+        n = order + 1
+        self.theta = np.zeros((3, n))
+        self.S = np.tile(np.eye(n) * s0, (3, 1, 1))
+        self.history: list[Array] = []  # last `order` stochastic winds, newest last
+        self._sw2 = np.zeros(3)
+        self._sphiw = np.zeros((3, n))
+        self._sphiphi = np.zeros((3, n, n))
+        self._sweight = 0.0
+        self.n_updates = 0
+
+    def regressor(self, past: list[Array]) -> Array:
+        """phi (3, ma + 1) from the newest-last list of past winds (each (3,))."""
+        lags = [past[-1 - j] for j in range(self.order)]
+        return np.column_stack([*lags, np.ones(3)])
+
+    def update(self, w: Array) -> None:
+        """Add one reconstructed stochastic wind sample w (3,) [m/s]."""
+        w = np.asarray(w, dtype=float)
+        if len(self.history) >= self.order:
+            phi = self.regressor(self.history)
+            mu = self.mu
+            sphi = np.einsum("cij,cj->ci", self.S, phi)
+            denom = mu + np.einsum("ci,ci->c", phi, sphi)
+            self.S = (self.S - np.einsum("ci,cj->cij", sphi, sphi) / denom[:, None, None]) / mu
+            err = w - np.einsum("ci,ci->c", phi, self.theta)
+            self.theta = self.theta + np.einsum("cij,cj->ci", self.S, phi) * err[:, None]
+            self._sw2 = mu * self._sw2 + w**2
+            self._sphiw = mu * self._sphiw + phi * w[:, None]
+            self._sphiphi = mu * self._sphiphi + np.einsum("ci,cj->cij", phi, phi)
+            self._sweight = mu * self._sweight + 1.0
+            self.n_updates += 1
+        self.history.append(w)
+        if len(self.history) > self.order:
+            self.history.pop(0)
+
+    @property
+    def ready(self) -> bool:
+        return self.n_updates >= self.order + 1
+
+    def noise_variance(self) -> Array:
+        """lambda^2 (3,) with the current theta, Sec. 5.2.2.1."""
+        if self._sweight == 0:
+            return np.zeros(3)
+        th = self.theta
+        ss = (
+            self._sw2
+            - 2 * np.einsum("ci,ci->c", th, self._sphiw)
+            + np.einsum("ci,cij,cj->c", th, self._sphiphi, th)
+        )
+        return np.maximum(ss / self._sweight, 0.0)
+
+    def scenarios(self, n: int, horizon: int, rng: np.random.Generator) -> Array:
+        """n realizations (n, horizon, 3) of the stochastic wind at k, ..., k + horizon - 1,
+        started from the last reconstructed winds (the model "initialized with the last
+        available data")."""
+        lam = np.sqrt(self.noise_variance())
+        past = [np.broadcast_to(h, (n, 3)).copy() for h in self.history]
+        while len(past) < self.order:
+            past.insert(0, np.zeros((n, 3)))
+        out = np.empty((n, horizon, 3))
+        e = rng.standard_normal((horizon, n, 3))
+        a = self.theta[:, : self.order]  # (3, ma)
+        c = self.theta[:, self.order]
+        for i in range(horizon):
+            lags = np.stack([past[-1 - j] for j in range(self.order)], axis=-1)  # (n, 3, ma)
+            w = np.einsum("ncj,cj->nc", lags, a) + c + lam * e[i]
+            out[:, i] = w
+            past.append(w)
+            past.pop(0)
+        return out

@@ -1,0 +1,81 @@
+"""AR-RLS wind models (5.6)-(5.8) and their scenarios."""
+
+import numpy as np
+import pytest
+
+from agents.discrete import DiscreteModel
+from agents.wind_ar import ARRLS, reconstruct_wind
+
+
+def simulate_ar(n, a, c, lam, rng):
+    w = np.zeros((n, 3))
+    for k in range(2, n):
+        w[k] = a[0] * w[k - 1] + a[1] * w[k - 2] + c + lam * rng.standard_normal(3)
+    return w
+
+
+def test_reconstruction_5_6_inverts_the_discrete_model():
+    m = DiscreteModel.build(2.0)
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 100, (5, 6))
+    u = rng.normal(0, 1, (5, 3))
+    w = rng.normal(0, 5, (5, 3))
+    np.testing.assert_allclose(reconstruct_wind(x, m.step(x, u, w), u, 2.0), w, atol=1e-10)
+
+
+def test_rls_identifies_a_known_ar2_process():
+    rng = np.random.default_rng(1)
+    a, c, lam = (0.5, 0.3), np.array([0.2, -0.1, 0.0]), 0.1
+    w = simulate_ar(20000, a, c, lam, rng)
+    m = ARRLS(order=2, forgetting=1.0)
+    for s in w[100:]:
+        m.update(s)
+    # standard errors ~ lam / (std(w) sqrt(n)) ~ 1e-3: allow 10x
+    np.testing.assert_allclose(m.theta[:, 0], 0.5, atol=0.02)
+    np.testing.assert_allclose(m.theta[:, 1], 0.3, atol=0.02)
+    np.testing.assert_allclose(m.theta[:, 2], c, atol=0.02)
+    np.testing.assert_allclose(m.noise_variance(), lam**2, rtol=0.05)
+
+
+def test_rls_with_forgetting_equals_weighted_least_squares():
+    rng = np.random.default_rng(2)
+    w = simulate_ar(400, (0.7, 0.1), np.array([0.5, 0.0, -0.2]), 0.3, rng)
+    mu = 0.97
+    m = ARRLS(order=2, forgetting=mu, s0=1e8)
+    for s in w:
+        m.update(s)
+    k = len(w)
+    for comp in range(3):
+        phi = np.column_stack([w[1 : k - 1, comp], w[0 : k - 2, comp], np.ones(k - 2)])
+        y = w[2:, comp]
+        wt = mu ** np.arange(len(y) - 1, -1, -1)
+        theta = np.linalg.solve(phi.T @ (wt[:, None] * phi), phi.T @ (wt * y))
+        np.testing.assert_allclose(m.theta[comp], theta, rtol=1e-5, atol=1e-6)
+        res = y - phi @ theta
+        assert m.noise_variance()[comp] == pytest.approx(np.sum(wt * res**2) / wt.sum(), rel=1e-5)
+
+
+def test_scenarios_start_from_the_last_data_and_follow_the_model():
+    m = ARRLS(order=1, forgetting=1.0)
+    m.theta[:] = [[0.9, 1.0]] * 3  # w_k = 0.9 w_{k-1} + 1
+    m.history = [np.array([10.0, 0.0, -10.0])]
+    m._sweight = 0.0  # no noise estimate: deterministic scenarios
+    sc = m.scenarios(4, 3, np.random.default_rng(0))
+    assert sc.shape == (4, 3, 3)
+    np.testing.assert_allclose(sc[:, 0], [[10.0, 1.0, -8.0]] * 4)
+    np.testing.assert_allclose(sc[:, 1], [[10.0, 1.9, -6.2]] * 4)
+    a = ARRLS(order=3)
+    rng = np.random.default_rng(3)
+    for s in rng.normal(0, 1, (50, 3)):
+        a.update(s)
+    s1 = a.scenarios(59, 20, np.random.default_rng(9))
+    s2 = a.scenarios(59, 20, np.random.default_rng(9))
+    np.testing.assert_array_equal(s1, s2)
+    assert np.std(s1[:, 0, 0]) == pytest.approx(np.sqrt(a.noise_variance()[0]), rel=0.3)
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(ValueError, match="order"):
+        ARRLS(order=0)
+    with pytest.raises(ValueError, match="forgetting"):
+        ARRLS(forgetting=1.5)
