@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.trajectory.plan import Trajectory  # noqa: E402
+from agents.trajectory.planner import Trajectory  # noqa: E402
 from agents.trajectory.primitives import PrimitiveArrays, evaluate  # noqa: E402
 
 COLOURS = {"heading": "tab:blue", "path_angle": "tab:red", "straight": "tab:green"}

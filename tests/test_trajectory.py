@@ -39,16 +39,18 @@ def check_properties(traj: Trajectory, params) -> None:  # noqa: ANN001
     prims = traj.primitives
     arr = PrimitiveArrays.of(prims)
     idx = np.arange(len(prims) - 1)
-    end = evaluate(arr, idx, arr.length[:-1])
-    start = evaluate(arr, idx + 1, np.zeros(len(idx)))
-    assert np.linalg.norm(end.position - start.position, axis=1).max() < 1e-3
-    cos = np.clip(np.sum(end.tangent * start.tangent, axis=1), -1.0, 1.0)
-    assert np.arccos(cos).max() < 1e-6
+    if idx.size:
+        end = evaluate(arr, idx, arr.length[:-1])
+        start = evaluate(arr, idx + 1, np.zeros(len(idx)))
+        assert np.linalg.norm(end.position - start.position, axis=1).max() < 1e-3
+        cos = np.clip(np.sum(end.tangent * start.tangent, axis=1), -1.0, 1.0)
+        assert np.arccos(cos).max() < 1e-6
     # speed continuous: at every speed-piece boundary, left and right limits agree
     tb = traj._t[1:]  # noqa: SLF001
-    _, v_left, _ = traj.distance(tb - 1e-7)
-    _, v_right, _ = traj.distance(tb + 1e-7)
-    assert np.abs(v_left - v_right).max() < 1e-5
+    if tb.size:
+        _, v_left, _ = traj.distance(tb - 1e-7)
+        _, v_right, _ = traj.distance(tb + 1e-7)
+        assert np.abs(v_left - v_right).max() < 1e-5
     # limits along the sampled trajectory
     t = np.linspace(traj.t_start, traj.t_end, 20001)
     r = traj.reference(t)
@@ -64,8 +66,9 @@ def check_properties(traj: Trajectory, params) -> None:  # noqa: ANN001
     cross = np.abs(vxy[:, 0] * acc[:, 1] - vxy[:, 1] * acc[:, 0])
     speed_h = np.linalg.norm(vxy, axis=1)
     turning = cross > 1e-9
-    radius_h = speed_h[turning] ** 3 / cross[turning]
-    assert radius_h.min() >= lim.path.turn_radius_m * (1 - DISC)
+    if np.any(turning):
+        radius_h = speed_h[turning] ** 3 / cross[turning]
+        assert radius_h.min() >= lim.path.turn_radius_m * (1 - DISC)
     tan_phi = cross / speed_h / G0
     assert tan_phi.max() <= np.tan(params.phi_max_rad) * (1 + DISC)
     # vertical radius >= R_gamma on every path-angle arc: |d gamma / d sigma| <= 1/R_gamma
@@ -180,11 +183,21 @@ def test_impossible_sets_get_a_clear_error_naming_the_pair():
     slow = plan(_tws([(0, 0, 5000, 0), (40e3, 0, 5000, 170), (80e3, 0, 5000, 2000)]), lim, 0.0)
     assert slow.legs[1].profile.kind == "constant"
     assert slow.legs[1].path.length_m == pytest.approx(850 / 3.6 * 1830, abs=1e-5)
-    # closer than the turn radius allows, behind the aircraft
+    # behind the aircraft and 3 km away: the turn-around (radius R) makes an 88 km path
     with pytest.raises(PlanError) as exc:
         plan(_tws([(0, 0, 5000, 0), (-3e3, 1e3, 5000, 60)]), lim, 0.0)
     assert (exc.value.from_tw, exc.value.to_tw) == (1, 2)
-    assert "turn radius" in exc.value.reason or "path" in exc.value.reason
+    assert "88.43 km in 60 s" in exc.value.reason
+    # a TW 60 km behind, with time for the turn-around, plans (a reversal, no crash)
+    back = plan(_tws([(0, 0, 5000, 0), (-60e3, 0, 5000, 2.0 * 60e3 / (850 / 3.6))]), lim, 0.0)
+    check_properties(back, preset("thesis-sim2"))
+    # directly above: only a spiral would do, which seven primitives cannot close exactly
+    with pytest.raises(PlanError, match="0.0 km apart horizontally, too close"):
+        plan(_tws([(0, 0, 5000, 0), (0, 0, 6000, 300)]), lim, 0.0)
+    with pytest.raises(PlanError, match="same position"):
+        plan(_tws([(0, 0, 5000, 0), (0, 0, 5000, 300)]), lim, 0.0)
+    with pytest.raises(PlanError, match="not finite"):
+        plan(_tws([(0, 0, 5000, 0), (np.nan, 0, 5000, 300)]), lim, 0.0)
     # a 6 km climb over 30 km: at gamma_max the path must be 80 km long, which 130 s can't fly
     with pytest.raises(PlanError) as exc:
         plan(_tws([(0, 0, 3000, 0), (30e3, 0, 9000, 130)]), lim, 0.0)
@@ -192,6 +205,17 @@ def test_impossible_sets_get_a_clear_error_naming_the_pair():
     assert "80.49 km in 130 s" in exc.value.reason
     with pytest.raises(PlanError, match="increase"):
         plan(_tws([(0, 0, 3000, 0), (30e3, 0, 3000, 0)]), lim, 0.0)
+
+
+def test_nominal_speed_and_initial_path_angle_are_checked():
+    p = preset("thesis-sim1")
+    tws = _tws([(0, 0, 5000, 0), (40e3, 0, 5000, 170)])
+    with pytest.raises(PlanError, match="nominal speed 950 km/h outside"):
+        plan(tws, design_limits(p, 950 / 3.6), 0.0)
+    with pytest.raises(PlanError, match="R_gamma = 41.0 km exceed aZ above"):
+        plan(tws, design_limits(p, 900 / 3.6, 8000.0, 41000.0), 0.0)
+    with pytest.raises(PlanError, match="initial path angle"):
+        plan(tws, design_limits(p, 850 / 3.6), 0.0, gamma0=np.radians(10.0))
 
 
 def test_derived_radii_follow_the_limits():

@@ -1,5 +1,5 @@
 """The Target-Window trajectory generator of thesis Chapter 4."""
 
-from agents.trajectory.plan import TW, DesignLimits, PlanError, Trajectory, design_limits, plan
+from agents.trajectory.planner import TW, DesignLimits, PlanError, Trajectory, design_limits, plan
 
 __all__ = ["TW", "DesignLimits", "PlanError", "Trajectory", "design_limits", "plan"]

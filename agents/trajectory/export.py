@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.trajectory.plan import Trajectory
+from agents.trajectory.planner import Trajectory
 
 
 def sample_times(traj: Trajectory, step_s: float = 1.0) -> np.ndarray:

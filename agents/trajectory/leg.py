@@ -43,13 +43,15 @@ from agents.trajectory.primitives import (
     Array,
     Primitive,
     heading_arc_displacement,
-    path_angle_arc,
 )
 
 DPSI1_STEP = np.radians(1.0)  # grid of the root search on (4.39)
-DPSI1_STEP_MIN = np.radians(2.0)  # grid of the minimization when Dref = 0 (no root exists)
+DPSI1_STEP_MIN = np.radians(3.0)  # grid of the minimization when Dref = 0 (no root exists)
 DPSI7_STEP = np.radians(5.0)
+DPSI7_STEP_MIN = np.radians(10.0)  # sVII grid when Dref = 0 (the minimum is then refined)
 CHUNK7 = 24  # sVII grid values evaluated at once
+EDGE_SUB = 32  # sub-cells of a grid cell at an admissibility edge
+DET_MIN = 1e-9  # |sin| of the R3-R5 angle below which (4.60) is singular
 LENGTH_TOL_M = 1e-6  # |D - Dref| below this is an exact solution
 Z_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9, "frtol": 0.0}  # (4.31) to 1 nm
 D_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-7, "frtol": 0.0}
@@ -134,16 +136,29 @@ def _vertical(
     """(eps_Z of (4.31)/(4.63), h3, h5, D of (4.39), gamma_F) for path angles gamma2."""
     r, rg = lim.turn_radius_m, lim.vertical_radius_m
     gam_i = ends.gamma_i
-    gam_f = gam2 if ends.gamma_f is None else np.full_like(gam2, ends.gamma_f)
-    h2, dz2, l2 = path_angle_arc(np.full_like(gam2, gam_i), gam2, rg)
-    h6, dz6, l6 = path_angle_arc(gam2, gam_f, rg)
+    sg2, cg2 = np.sin(gam2), np.cos(gam2)
+    si, ci = np.sin(gam_i), np.cos(gam_i)
+    # Cz2: gamma_i -> gamma2; sin is increasing on the path-angle range, so the horizontal
+    # length is R_gamma |sin g2 - sin gi|, the rise R_gamma |cos gi - cos g2| (cf. (4.10))
+    h2 = rg * np.abs(sg2 - si)
+    dz2 = np.sign(gam2 - gam_i) * rg * (ci - cg2)
+    l2 = rg * np.abs(gam2 - gam_i)
+    if ends.gamma_f is None:  # vzF not defined: Cz6 skipped, gamma_F = gamma2
+        gam_f, sgf, cgf = gam2, sg2, cg2
+        h6 = dz6 = l6 = 0.0
+    else:
+        gam_f = np.full_like(gam2, ends.gamma_f)
+        sgf, cgf = np.sin(ends.gamma_f), np.cos(ends.gamma_f)
+        h6 = rg * np.abs(sgf - sg2)
+        dz6 = np.sign(ends.gamma_f - gam2) * rg * (cg2 - cgf)
+        l6 = rg * np.abs(ends.gamma_f - gam2)
     bx = bx0 - h2 * c3 - h6 * c5
     by = by0 - h2 * s3 - h6 * s5
     with np.errstate(divide="ignore", invalid="ignore"):
-        h3 = (bx * s5 - by * c5) / det
-        h5 = (c3 * by - s3 * bx) / det
+        h3 = np.where(np.abs(det) < DET_MIN, np.nan, (bx * s5 - by * c5) / det)
+        h5 = np.where(np.abs(det) < DET_MIN, np.nan, (c3 * by - s3 * bx) / det)
     # R3 and R5 on one line with the same direction: one straight, all of it in R3
-    par = (np.abs(det) < 1e-12) & (np.cos(d4) > 0)
+    par = (np.abs(det) < DET_MIN) & (np.cos(d4) > 0)
     if np.any(par):
         along = bx * c3 + by * s3
         ok = np.abs(-bx * s3 + by * c3) < 1e-6
@@ -310,18 +325,10 @@ def _assemble(
     )
 
 
-def _s1_admissible(ends: LegEnds, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array) -> Array:
-    """S1 (Sec. 4.2.5): s1 runs from sI up to the first singularity of (4.64)-(4.65), where
-    R3 becomes parallel or anti-parallel to R5 (Delta = 0)."""
-    delta = np.mod(lr1 * (ends.psi_f - lr7 * dpsi7 - ends.psi_i), np.pi)
-    return dpsi1 <= delta + 1e-12
-
-
 def _evaluate(
     ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
 ) -> dict[str, Array]:
-    s1 = _s1_admissible(ends, lr1, dpsi1, lr7, dpsi7)
-    return _candidates(ends, lim, lr1, dpsi1, lr7, dpsi7, where=s1)
+    return _candidates(ends, lim, lr1, dpsi1, lr7, dpsi7)
 
 
 def _length_roots(
@@ -345,51 +352,116 @@ def _length_roots(
     return np.where(ok, res.x, np.nan), ok
 
 
-def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
-    """Algorithm 1: the path between two TW centres with length Dref if one exists, else the
-    admissible path closest to Dref. Raises LegInfeasible when no admissible path exists.
+@dataclass
+class _Search:
+    exact: LegPath | None = None
+    best: tuple[float, float, float, float] | None = None  # (|D - Dref|, dpsi1, lr7, dpsi7)
+    best_length: float = np.nan
+    z_solvable: bool = False
 
-    sVII (here dpsi7, lr7) is visited in Algorithm 1's order -- Cxy7 skipped, then growing in
-    both directions -- in chunks evaluated at once; the first with an exact solution wins."""
-    lr1 = turn_direction_1(ends)
+
+def _grid7(step: float) -> list[tuple[float, float]]:
+    """sVII in Algorithm 1's order: Cxy7 skipped, then growing in both directions."""
+    n = int(round(2 * np.pi / step))
+    return [(1.0, 0.0)] + [(lr7, k * step) for k in range(1, n) for lr7 in (1.0, -1.0)]
+
+
+def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float) -> _Search:
+    """Algorithm 1 for one first-turn direction lr1 (see design_leg)."""
     step = DPSI1_STEP if dref > 0 else DPSI1_STEP_MIN
     dpsi1 = np.arange(0.0, 2 * np.pi, step)
-    grid7 = [(1.0, 0.0)] + [
-        (lr7, k * DPSI7_STEP)
-        for k in range(1, int(round(2 * np.pi / DPSI7_STEP)))
-        for lr7 in (1.0, -1.0)
-    ]
+    grid7 = _grid7(DPSI7_STEP if dref > 0 else DPSI7_STEP_MIN)
     chunks = [grid7[:1]] + [grid7[i : i + CHUNK7] for i in range(1, len(grid7), CHUNK7)]
-    best: tuple[float, int, float, float] | None = None  # (|eps_D|, index in dpsi1, lr7, dpsi7)
-    z_solvable = False
+    out = _Search()
     for chunk in chunks:
         lr7 = np.array([c[0] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
         d7 = np.array([c[1] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
         d1 = np.broadcast_to(dpsi1, lr7.shape)
         c = _evaluate(ends, lim, lr1, d1, lr7, d7)
-        z_solvable |= bool(np.any(np.isfinite(c["gamma2"])))
+        out.z_solvable |= bool(np.any(np.isfinite(c["gamma2"])))
         adm = c["admissible"]
         if not np.any(adm):
             continue
         err = c["length"] - dref
+        # brackets of D = Dref: adjacent admissible grid points with a sign change, and cells
+        # with one admissible end (an admissibility edge), resolved on a fine local grid
         change = adm[:, :-1] & adm[:, 1:] & (np.sign(err[:, :-1]) * np.sign(err[:, 1:]) <= 0)
         rows, cols = np.nonzero(change)
-        if rows.size:
-            roots, ok = _length_roots(
-                ends, lim, lr1, dpsi1[cols], dpsi1[cols + 1], lr7[rows, 0], d7[rows, 0], dref
+        lo, hi = dpsi1[cols], dpsi1[cols + 1]
+        er, ec = np.nonzero(adm[:, :-1] ^ adm[:, 1:])
+        if er.size:
+            frac = np.linspace(0.0, 1.0, EDGE_SUB + 1)
+            fd1 = dpsi1[ec][:, None] + step * frac[None, :]
+            fl7, fd7 = lr7[er, 0][:, None] + 0 * fd1, d7[er, 0][:, None] + 0 * fd1
+            fc = _evaluate(ends, lim, lr1, fd1, fl7, fd7)
+            fadm, ferr = fc["admissible"], fc["length"] - dref
+            fchange = (
+                fadm[:, :-1] & fadm[:, 1:] & (np.sign(ferr[:, :-1]) * np.sign(ferr[:, 1:]) <= 0)
             )
+            fr, fcol = np.nonzero(fchange)
+            rows = np.concatenate([rows, er[fr]])
+            lo = np.concatenate([lo, fd1[fr, fcol]])
+            hi = np.concatenate([hi, fd1[fr, fcol + 1]])
+        if rows.size:
+            roots, ok = _length_roots(ends, lim, lr1, lo, hi, lr7[rows, 0], d7[rows, 0], dref)
             for r in range(len(chunk)):  # Algorithm 1's order, then the least initial turn
                 sel = np.flatnonzero(ok & (rows == r))
                 for k in sel[np.argsort(roots[sel])]:
                     leg = _assemble(ends, lim, lr1, float(roots[k]), chunk[r][0], chunk[r][1], dref)
                     if leg is not None and leg.exact:
-                        return leg
+                        out.exact = leg
+                        return out
         e = np.where(adm, np.abs(err), np.inf)
         r, j = np.unravel_index(int(np.argmin(e)), e.shape)
-        if best is None or e[r, j] < best[0]:
-            best = (float(e[r, j]), int(j), chunk[r][0], chunk[r][1])
-    if best is None:
-        if not z_solvable:
+        if out.best is None or e[r, j] < out.best[0]:
+            out.best = (float(e[r, j]), float(dpsi1[j]), chunk[r][0], chunk[r][1])
+            out.best_length = float(c["length"][r, j])
+    return out
+
+
+def _closest(ends: LegEnds, lim: PathLimits, lr1: float, found: _Search, dref: float) -> LegPath:
+    """The admissible path closest to Dref: a fine local grid around the best grid point."""
+    assert found.best is not None
+    _, a0, lr7, d7 = found.best
+    fine = np.linspace(max(a0 - DPSI1_STEP_MIN, 0.0), a0 + DPSI1_STEP_MIN, 801)
+    c = _evaluate(ends, lim, lr1, fine, np.full_like(fine, lr7), np.full_like(fine, d7))
+    e = np.where(c["admissible"], np.abs(c["length"] - dref), np.inf)
+    for a in fine[np.argsort(e)[:8]] if np.isfinite(e.min()) else []:
+        leg = _assemble(ends, lim, lr1, float(a), lr7, d7, dref)
+        if leg is not None:
+            return leg
+    leg = _assemble(ends, lim, lr1, a0, lr7, d7, dref)
+    if leg is None:
+        raise LegInfeasible("no admissible path closes on the final TW centre")
+    return leg
+
+
+def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
+    """Algorithm 1: the path between two TW centres with length Dref if one exists, else the
+    admissible path closest to Dref. Raises LegInfeasible when no admissible path exists.
+
+    sVII (here dpsi7, lr7) is visited in Algorithm 1's order -- Cxy7 skipped, then growing in
+    both directions -- in chunks evaluated at once; the first with an exact solution wins.
+    The first turn lr1 follows Sec. 4.2.3; only when that gives no exact path and every path
+    found is too short is the opposite first turn tried as well (an extension: a turn away
+    from the final point lengthens the path where the thesis' rule cannot)."""
+    if not np.all(np.isfinite(ends.p_i)) or not np.all(np.isfinite(ends.p_f)):
+        raise LegInfeasible("TW centre is not finite")
+    if np.linalg.norm(ends.p_f - ends.p_i) < 1.0:
+        raise LegInfeasible("the two TW centres are at the same position")
+    lr1 = turn_direction_1(ends)
+    found = _search(ends, lim, lr1, dref)
+    if found.exact is not None:
+        return found.exact
+    if dref > 0 and (found.best is None or found.best_length < dref):
+        other = _search(ends, lim, -lr1, dref)
+        if other.exact is not None:
+            return other.exact
+        if other.best is not None and (found.best is None or other.best[0] < found.best[0]):
+            found, lr1 = other, -lr1
+        found.z_solvable |= other.z_solvable
+    if found.best is None:
+        if not found.z_solvable:
             raise LegInfeasible(
                 f"the altitude change of {ends.p_f[2] - ends.p_i[2]:+.0f} m cannot be flown "
                 f"within the path angle limits [{np.degrees(lim.gamma_min_rad):.1f}, "
@@ -401,14 +473,4 @@ def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
             f"no admissible path: the TW centres are {dist:.1f} km apart horizontally, too close "
             f"for the turn radius R = {lim.turn_radius_m / 1e3:.1f} km and the boundary headings"
         )
-    _, j, lr7b, d7b = best
-    # closest admissible length: refine on a fine local grid around the best grid point
-    fine = np.linspace(dpsi1[max(j - 1, 0)], dpsi1[min(j + 1, len(dpsi1) - 1)], 401)
-    c = _evaluate(ends, lim, lr1, fine, np.full_like(fine, lr7b), np.full_like(fine, d7b))
-    e = np.where(c["admissible"], np.abs(c["length"] - dref), np.inf)
-    a = float(fine[int(np.argmin(e))]) if np.isfinite(e.min()) else float(dpsi1[j])
-    leg = _assemble(ends, lim, lr1, a, lr7b, d7b, dref)
-    if leg is None:
-        leg = _assemble(ends, lim, lr1, float(dpsi1[j]), lr7b, d7b, dref)
-    assert leg is not None
-    return leg
+    return _closest(ends, lim, lr1, found, dref)

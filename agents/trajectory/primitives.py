@@ -134,11 +134,3 @@ def heading_arc_displacement(psi_a: Array, dpsi: Array, radius: float) -> tuple[
         d * radius * (np.sin(psi_b) - np.sin(psi_a)),
         -d * radius * (np.cos(psi_b) - np.cos(psi_a)),
     )
-
-
-def path_angle_arc(gamma_a: Array, gamma_b: Array, radius: float) -> tuple[Array, Array, Array]:
-    """(horizontal length, vertical displacement, arc length) of a Cz arc gamma_a -> gamma_b."""
-    d = np.sign(gamma_b - gamma_a)
-    horiz = d * radius * (np.sin(gamma_b) - np.sin(gamma_a))
-    dz = d * radius * (np.cos(gamma_a) - np.cos(gamma_b))
-    return horiz, dz, radius * np.abs(gamma_b - gamma_a)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.trajectory.plan import TW
+from agents.trajectory.planner import TW
 
 
 def random_tws(

@@ -77,7 +77,11 @@ def pwa_profile(
         t = feasible(vc)
         return (2 * t[0] - t[2]) ** 2 if t is not None else np.inf
 
-    grid = np.linspace(lo, hi, 401)
+    # a uniform grid plus points clustered geometrically at the mean speed, where the feasible
+    # window is tiny when D is within centimetres of the average-speed distance
+    side = 1.0 if hi > mean else -1.0
+    near = mean + side * np.geomspace(1e-9, max(hi - lo, 2e-9), 120)
+    grid = np.unique(np.concatenate([np.linspace(lo, hi, 401), np.clip(near, lo, hi)]))
     costs = np.array([cost(v) for v in grid])
     if not np.any(np.isfinite(costs)):
         need = d / dt

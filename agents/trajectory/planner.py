@@ -204,7 +204,7 @@ class Trajectory:
             "position": pos,
             "velocity": vel,
             "acceleration": accel,
-            "psi": ev.psi,
+            "psi": np.mod(ev.psi, 2 * np.pi),
             "gamma": ev.gamma,
             "speed": v,
             "primitive": idx,
@@ -225,6 +225,26 @@ def plan(
         if not tws[j + 1].t_s > tws[j].t_s:
             raise PlanError(j + 1, j + 2, "TW times must increase")
     v = limits.speed_ms
+    last = len(tws)
+    if not limits.v_min_ms <= v <= limits.v_max_ms:
+        raise PlanError(
+            1,
+            last,
+            f"nominal speed {v * 3.6:.0f} km/h outside [{limits.v_min_ms * 3.6:.0f}, "
+            f"{limits.v_max_ms * 3.6:.0f}] km/h (Vmin, and Vmax or the speed at which "
+            f"turns of R = {limits.path.turn_radius_m / 1e3:.1f} km keep phi_max)",
+        )
+    v_pull = np.sqrt(limits.a_z_ms2 * limits.path.vertical_radius_m)
+    if v > v_pull:
+        raise PlanError(
+            1,
+            last,
+            f"nominal speed {v * 3.6:.0f} km/h: path-angle arcs of R_gamma = "
+            f"{limits.path.vertical_radius_m / 1e3:.1f} km exceed aZ above "
+            f"{v_pull * 3.6:.0f} km/h (4.14)",
+        )
+    if not limits.path.gamma_min_rad <= gamma0 <= limits.path.gamma_max_rad:
+        raise PlanError(1, 2, f"initial path angle {np.degrees(gamma0):.2f} deg outside the limits")
     paths: list[LegPath] = []
     psi_i, gam_i = psi0, gamma0
     for j in range(len(tws) - 1):
