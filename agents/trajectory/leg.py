@@ -13,17 +13,22 @@ and the length D = Dref (4.39).
 
 Departures from the thesis' procedure (same primitives, same feasibility, same outputs):
 
-- (4.31) is solved for gamma2 by bisection on the bracket [gamma_min, gamma_max] instead of a
-  MATLAB minimization of |eps_Z| over S2; the thesis' choice of lu1 (Sec. 4.2.3: the sign of
-  eps_Z with Cz2 skipped) is exactly which half of that bracket holds the root.
+- (4.31) is solved for gamma2 by a bracketed root finder (Chandrupatla, scipy) on
+  [gamma_min, gamma_max] instead of a MATLAB minimization of |eps_Z| over S2; the thesis'
+  choice of lu1 (Sec. 4.2.3: the sign of eps_Z with Cz2 skipped) is exactly which half of that
+  bracket holds the root.
 - The bounds of Sec. 4.2.5 on s1 (s3, s5 >= 0), which the thesis derives analytically for a
   guessed lr4 and then checks (the guess-and-check on lr4, Sec. 4.2.5), are found here by
-  evaluating the closed-form solution on a fine grid of dpsi1 over a whole turn with lr4 taken
-  from (4.55) at every point, so no guess is needed and every admissible sub-interval is seen,
-  not only one. (4.39) is then solved by bisection inside each sign change of D - Dref, and the
+  evaluating the closed-form solution on a 1 deg grid of dpsi1 over a whole turn with lr4 taken
+  from (4.55) at every point, so no guess is needed and every admissible interval is seen, on
+  both sides of the singular points where R3 and R5 are parallel (Delta = 0 in (4.64)-(4.65);
+  excluded). (4.39) is then solved by a bracketed root finder inside each sign change of
+  D - Dref (cells at an admissibility edge are first resolved on a finer sub-grid), and the
   smallest admissible dpsi1 is kept (the least initial turning).
+- lr1 follows Sec. 4.2.3; when that gives no exact path and every path found is too short,
+  the opposite first turn is tried too (it lengthens the path where the rule cannot).
 - When no exact solution exists, the admissible candidate with the smallest |D - Dref| is
-  refined by a bounded scalar minimization; the leg then needs a PWA speed profile (Sec. 4.4).
+  refined on a fine local grid; the leg then needs a PWA speed profile (Sec. 4.4).
 
 As in Algorithm 1, sVII is gridded starting from Cxy7 skipped and growing in both turning
 directions up to a whole circle, and the first grid value giving an exact solution wins.
