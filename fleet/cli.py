@@ -176,6 +176,51 @@ def plan_cmd(
         click.echo(f"wrote {plot_plans(plans, plot)}")
 
 
+@main.command("run")
+@click.argument("scenario")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output dir.")
+@click.option("--steps", type=click.IntRange(min=1), help="Control steps (default: duration/Ts).")
+@click.option("--seed", type=click.IntRange(min=0), help="Override the scenario seed.")
+@_bad_input
+def run_cmd(scenario: str, out: str, steps: int | None, seed: int | None) -> None:
+    """Fly the scenario's aircraft under its scenario MPC; write OUT/summary.json."""
+    from pathlib import Path
+
+    from agents.trajectory import PlanError
+    from fleet.closed_loop import run_single, summary
+
+    sc = _load(scenario)
+    if len(sc.aircraft) != 1:
+        click.echo(
+            f"error: {sc.source}: aircraft: the closed loop flies one aircraft for now, "
+            f"got {len(sc.aircraft)}",
+            err=True,
+        )
+        sys.exit(2)
+    t0 = time.perf_counter()
+    try:
+        rec = run_single(sc, steps=steps, seed=seed)
+    except PlanError as exc:
+        click.echo(f"error: {sc.source}: aircraft {sc.aircraft[0].id}: {exc}", err=True)
+        sys.exit(2)
+    if seed is not None:
+        import dataclasses
+
+        sc = dataclasses.replace(sc, seed=seed)
+    doc = summary(sc, rec)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    path = Path(out) / "summary.json"
+    path.write_text(json.dumps(doc, indent=2))
+    a = doc["aircraft"][0]
+    click.echo(
+        f"{sc.name} seed {sc.seed}: {a['steps']} steps in {time.perf_counter() - t0:.1f} s, "
+        f"median |xi| {a['median_norm_xi_m']:.1f} m, max {a['max_norm_xi_m']:.1f} m, "
+        f"bound violations {100 * a['bound_violation_rate']:.1f} %, N = {a['n_scenarios']}, "
+        f"solve {a['solve_ms']['median']:.2f} ms median, {a['fallbacks']} fallbacks"
+    )
+    click.echo(f"wrote {path}")
+
+
 @main.group()
 def scenario() -> None:
     """Scenario files."""

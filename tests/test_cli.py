@@ -123,3 +123,29 @@ def test_plan_command_aircraft_filter_and_errors(tmp_path):
     r = CliRunner().invoke(main, ["plan", str(bad)])
     assert r.exit_code == 2
     assert "TW 1 -> TW 2" in r.stderr and str(bad) in r.stderr and "km/h" in r.stderr
+
+
+def test_run_command_writes_the_summary(tmp_path):
+    r = run("run", "thesis-sim2", "--out", str(tmp_path), "--steps", "8", "--seed", "11")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert doc["scenario"] == "thesis-sim2" and doc["seed"] == 11
+    (a,) = doc["aircraft"]
+    assert a["id"] == "AC1" and a["steps"] == 8 and a["n_scenarios"] == 59
+    assert set(a["limit_ratio_max"]) == {
+        "tas_max",
+        "tas_min",
+        "long_acc",
+        "bank",
+        "path_angle",
+        "vert_acc",
+        "thrust_max",
+        "thrust_min",
+    }
+    assert len(a["sum_abs_xi_m"]) == 3 and set(a["solve_ms"]) == {"median", "p95", "max"}
+    assert a["tw"][0] == {
+        "index": 1,
+        "time_error_s": 0.0,
+        "lateral_miss_m": 0.0,
+        "vertical_miss_m": 0.0,
+    }

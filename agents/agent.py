@@ -1,0 +1,141 @@
+"""The Agent: one aircraft's controller. It holds its TW plan (Chapter 4), its wind models
+(Sec. 5.2), its scenario MPC (Sec. 5.4) and the inverse feedback linearization (Sec. 3.1-3.2),
+and turns a measured state into the original inputs once every Ts.
+
+It never reads the truth wind: past winds are reconstructed from its own states by (5.6), and
+the forecast (public information, like the RAP) is reached through a callable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents import linearization as fl
+from agents.models import GAMMA, PSI, V, linear_state
+from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights
+from agents.params import AircraftParams
+from agents.trajectory.planner import Trajectory
+from agents.wind_ar import ARRLS, reconstruct_wind
+
+Array = NDArray[np.float64]
+ForecastFn = Callable[[Array, float], Array]  # (positions (K, 3), t) -> wind (K, 3) [m/s]
+
+
+def box_average_forecast(
+    forecast: ForecastFn,
+    state: Array,
+    t: float,
+    m: int,
+    ts: float,
+    gamma_min: float,
+    gamma_max: float,
+    n: int = 4,
+) -> Array:
+    """(5.4): the forecast averaged over the box [-V Ts, V M Ts] x [-V Ts M/2, V Ts M/2] x
+    [V Ts M sin(gamma_min), V Ts M sin(gamma_max)] around the aircraft, oriented by psi_k and
+    gamma_k, at each time k+i, i = 0..M-1 (a grid of n^3 points). Returns (M, 3)."""
+    v, psi, gam = state[V], state[PSI], state[GAMMA]
+    a = np.linspace(-v * ts, v * m * ts, n)
+    b = np.linspace(-v * ts * m / 2, v * ts * m / 2, n)
+    c = np.linspace(v * ts * m * np.sin(gamma_min), v * ts * m * np.sin(gamma_max), n)
+    box = np.stack(np.meshgrid(a, b, c, indexing="ij"), axis=-1).reshape(-1, 3)
+    cp, sp, cg, sg = np.cos(psi), np.sin(psi), np.cos(gam), np.sin(gam)
+    rot = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]]) @ np.array(
+        [[cg, 0.0, -sg], [0.0, 1.0, 0.0], [sg, 0.0, cg]]
+    )
+    pts = state[0:3] + box @ rot.T
+    return np.array([forecast(pts, t + i * ts).mean(axis=0) for i in range(m)])
+
+
+@dataclass
+class AgentStep:
+    inputs: Array  # (4,) original inputs (agents.models layout)
+    u: Array  # (3,) applied FL input
+    mpc: MPCResult
+    fallback: str | None  # reason, when u = 0 (or the previous tail) replaced the MPC's u
+    n_scenarios: int
+    wind_scenarios: Array  # (N, M, 3)
+    events: list[str] = field(default_factory=list)
+
+
+class Agent:
+    def __init__(
+        self,
+        params: AircraftParams,
+        plan: Trajectory,
+        ts: float,
+        horizon: int,
+        n_scenarios: int,
+        rng: np.random.Generator,
+        forecast: ForecastFn | None,
+        program: str = "componentwise",
+        wind_model: str = "ar-rls",
+        ar_order: int = 3,
+        forgetting: float = 0.992,
+        weights: MPCWeights = SIM2_WEIGHTS,
+    ) -> None:
+        if program not in ("componentwise", "no-wind"):
+            raise ValueError(f"program {program!r} is not available yet (componentwise, no-wind)")
+        if wind_model not in ("ar-rls", "none"):
+            raise ValueError(f"wind model {wind_model!r} is not available yet (ar-rls, none)")
+        self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
+        self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
+        self.program, self.wind_model = program, wind_model
+        self.mpc = ComponentwiseMPC(params, horizon, ts, weights)
+        self.ar = ARRLS(ar_order, forgetting)
+        self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
+        self._last: MPCResult | None = None
+
+    def _forecast_model(self, state: Array, t: float) -> Array:
+        """The deterministic wind model of the horizon, (5.4): (M, 3)."""
+        if self.forecast is None:
+            return np.zeros((self.m, 3))
+        return box_average_forecast(
+            self.forecast, state, t, self.m, self.ts, self.p.gamma_min_rad, self.p.gamma_max_rad
+        )
+
+    def _winds(self, wf: Array) -> Array:
+        if self.program == "no-wind":
+            return np.zeros((1, self.m, 3))
+        if self.wind_model == "none" or not self.ar.ready:
+            return wf[None]
+        return wf[None] + self.ar.scenarios(self.n_scenarios, self.m, self.rng)
+
+    def step(self, t: float, state: Array) -> AgentStep:
+        """The control for [t, t + Ts) from the measured state (7,)."""
+        x = linear_state(state)
+        events: list[str] = []
+        if self._prev is not None:
+            # (5.6), minus the deterministic model that was used for that step, so that the
+            # stochastic model identifies exactly what the deterministic one left out
+            x_prev, u_prev, wf_prev = self._prev
+            self.ar.update(reconstruct_wind(x_prev, x, u_prev, self.ts) - wf_prev)
+        wf = self._forecast_model(state, t)
+        winds = self._winds(wf)
+        ts_ref = t + self.ts * np.arange(1, self.m + 1)
+        ref = self.plan.reference(ts_ref)
+        res = self.mpc.solve(
+            state, ref["position"], np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0]), winds
+        )
+        fallback = None
+        u = res.u[0] if res.status == "solved" else None
+        if u is None:
+            fallback = f"mpc {res.status}"
+            tail = self._last.u[1] if self._last is not None else np.zeros(3)
+            u = tail
+        inv = fl.inverse(state[None], u[None], self.p)
+        if not inv.valid[0]:
+            if fallback is None:
+                fallback = "inverse FL invalid"
+            u = np.zeros(3)
+            inv = fl.inverse(state[None], u[None], self.p)
+        if fallback is not None:
+            events.append(fallback)
+        else:
+            self._last = res
+        self._prev = (x, u, wf[0])
+        return AgentStep(inv.inputs[0], u, res, fallback, len(winds), winds, events)

@@ -1,0 +1,183 @@
+"""The component-wise scenario MPC (5.23)-(5.25) reduced by (5.29), solved with piqp.
+
+Decision variables z = (u_0..u_{M-1}, h_1..h_M), u_i in R^3 (FL accelerations) and
+h_i = (h_L, h_l, h_v) the bounds on the longitudinal, lateral and vertical position error; the
+dynamics (3.32) are condensed, so positions are affine in u:
+
+    p_i = p_k + i Ts v_k + sum_{l<i} (Ts^2/2 + (i-1-l) Ts^2) u_l + Ts sum_{l<i} w_l.
+
+With xi_i = Rz(psi_R,i)(p_i - p_R,i) (Sec. 5.1) the N scenario constraints |xi_i(w^(j))| <= h_i
+are equivalent to the row-wise worst case (5.29):
+
+    Rz (p_i^0(u) - p_R,i) - h_i <= -max_j W_i^(j),   -Rz (p_i^0(u) - p_R,i) - h_i <= min_j W_i^(j),
+
+W_i^(j) = Rz Ts sum_{l<i} w_l^(j). Cost (5.23): sum mu_ud^i u_i' R u_i + sum_c mu_cc mu_cd^(i-1)
+h_c,i with R = Rrot' Rnor' Rc Rnor Rrot (Sec. 5.1). The limits are the rows of
+agents.constraints; the Vmax ball (3.34) is enforced exactly by a loop of tangent cuts.
+The constant matrices (condensation, cost structure) are built once; each step updates the
+parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and re-solves.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import piqp
+from numpy.typing import NDArray
+
+from agents.atmosphere import G0
+from agents.constraints import ball_cuts, horizon_rows
+from agents.models import PSI, linear_state
+from agents.params import AircraftParams
+
+Array = NDArray[np.float64]
+BALL_ITER = 25
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Weights of (5.23) (Sec. 5.5.2 values by default)."""
+
+    rc: tuple[float, float, float] = (0.125, 1.0, 0.25)
+    mu_ud: float = 0.72
+    mu_c: tuple[float, float, float] = (8.0, 6.0, 6.0)  # mu_Lc, mu_lc, mu_vc
+    mu_d: tuple[float, float, float] = (0.72, 0.72, 0.72)  # mu_Ld, mu_ld, mu_vd
+
+
+@dataclass
+class MPCResult:
+    u: Array  # (M, 3)
+    h: Array  # (M, 3): bounds for steps 1..M
+    status: str  # "solved" | a failure reason
+    solve_ms: float
+    cuts: int = 0
+    iterations: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def rz(psi: Array) -> Array:
+    """Rz(psi) of Sec. 5.1 for an array of headings: (..., 3, 3)."""
+    c, s = np.cos(psi), np.sin(psi)
+    out = np.zeros(np.shape(psi) + (3, 3))
+    out[..., 0, 0], out[..., 0, 1] = c, s
+    out[..., 1, 0], out[..., 1, 1] = -s, c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+SIM2_WEIGHTS = MPCWeights()
+
+
+class ComponentwiseMPC:
+    """One aircraft's component-wise MPC (5.25)/(5.29)."""
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        horizon: int,
+        ts: float,
+        weights: MPCWeights = SIM2_WEIGHTS,
+        path_angle: str = "3.44",
+    ) -> None:
+        self.p, self.m, self.ts, self.w = params, int(horizon), float(ts), weights
+        self.path_angle = path_angle
+        m = self.m
+        # condensed position map: p_i - p_k - i Ts v_k = Phi[i] u, i = 1..M
+        coef = np.zeros((m, m))
+        for i in range(1, m + 1):
+            for l in range(i):
+                coef[i - 1, l] = ts**2 / 2 + (i - 1 - l) * ts**2
+        self.phi = np.kron(coef, np.eye(3))  # (3M, 3M)
+        steps = np.arange(1, m + 1)
+        self.c_h = np.concatenate(
+            [[weights.mu_c[c] * weights.mu_d[c] ** (i - 1) for c in range(3)] for i in steps]
+        )
+        self.mu_u = weights.mu_ud ** np.arange(m)
+        self._solver: piqp.DenseSolver | None = None
+        self._shape: tuple[int, int] | None = None
+
+    def cost_matrix(self, psi: float) -> Array:
+        """Hessian block of (5.23): blockdiag(2 mu_ud^i R), R = Rrot' Rnor' Rc Rnor Rrot."""
+        p = self.p
+        rrot = rz(np.asarray(psi))
+        rnor = np.diag([1 / p.a_l_ms2, 1 / (G0 * np.tan(p.phi_max_rad)), 1 / p.a_n_ms2])
+        r = rrot.T @ rnor.T @ np.diag(self.w.rc) @ rnor @ rrot
+        return np.kron(np.diag(2 * self.mu_u), r)
+
+    def position_rows(
+        self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array
+    ) -> tuple[Array, Array]:
+        """Rows of (5.29) on z = (u, h): G (6M, 6M), bound (6M,).
+
+        ``ref_pos`` (M, 3) and ``ref_psi`` (M,) at k+1..k+M; ``wind`` (N, M, 3) scenario winds
+        at k..k+M-1 (forecast average included)."""
+        m, ts = self.m, self.ts
+        x = linear_state(state)
+        i = np.arange(1, m + 1)
+        p0 = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6]  # (M, 3): free motion
+        R = rz(ref_psi)  # (M, 3, 3)
+        cum = ts * np.cumsum(wind, axis=1)  # (N, M, 3): Ts sum_{l<i} w_l at i = 1..M
+        wr = np.einsum("mab,nmb->nma", R, cum)
+        wmax, wmin = wr.max(axis=0), wr.min(axis=0)  # (M, 3)
+        e0 = np.einsum("mab,mb->ma", R, p0 - ref_pos)  # (M, 3)
+        rphi = np.einsum("mab,mbk->mak", R, self.phi.reshape(m, 3, 3 * m)).reshape(3 * m, 3 * m)
+        eye = np.eye(3 * m)
+        g = np.block([[rphi, -eye], [-rphi, -eye]])
+        b = np.concatenate([(-wmax - e0).ravel(), (wmin + e0).ravel()])
+        return g, b
+
+    def solve(self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array) -> MPCResult:
+        t0 = time.perf_counter()
+        m, n = self.m, 6 * self.m
+        lim = horizon_rows(state, self.p, m, self.ts, path_angle=self.path_angle)
+        g_pos, b_pos = self.position_rows(state, ref_pos, ref_psi, wind)
+        g_lim = np.hstack([lim.G, np.zeros((lim.G.shape[0], 3 * m))])
+        G = np.vstack([g_lim, g_pos])
+        hu = np.concatenate([lim.h, b_pos])
+        P = np.zeros((n, n))
+        P[: 3 * m, : 3 * m] = self.cost_matrix(state[PSI])
+        P[3 * m :, 3 * m :] = 1e-9 * np.eye(3 * m)  # strictly convex in h too (well-posed)
+        c = np.concatenate([np.zeros(3 * m), self.c_h])
+        x_l = np.concatenate([np.full(3 * m, -np.inf), np.zeros(3 * m)])
+        cuts = 0
+        status = "solved"
+        z = None
+        iters = 0
+        for _ in range(BALL_ITER):
+            res = self._solve_qp(P, c, G, hu, x_l)
+            iters += int(res.info.iter)
+            if res.info.status != piqp.PIQP_SOLVED:
+                status = f"piqp: {res.info.status}"
+                z = None
+                break
+            z = np.asarray(res.x).copy()
+            cut = ball_cuts(state, z[: 3 * m], self.ts, self.p.v_max_ms)
+            if cut.G.shape[0] == 0:
+                break
+            cuts += cut.G.shape[0]
+            G = np.vstack([G, np.hstack([cut.G, np.zeros((cut.G.shape[0], 3 * m))])])
+            hu = np.concatenate([hu, cut.h])
+        else:
+            status = "ball cuts did not converge"
+        ms = (time.perf_counter() - t0) * 1e3
+        if z is None or status != "solved":
+            return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
+        return MPCResult(
+            z[: 3 * m].reshape(m, 3), z[3 * m :].reshape(m, 3), status, ms, cuts, iters
+        )
+
+    def _solve_qp(self, P: Array, c: Array, G: Array, hu: Array, x_l: Array):  # noqa: ANN202
+        shape = G.shape
+        Pf, Gf = np.asfortranarray(P), np.asfortranarray(G)
+        hl = np.full(len(hu), -np.inf)
+        if self._solver is None or self._shape != shape:
+            s = piqp.DenseSolver()
+            s.settings.verbose = False
+            s.setup(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
+            self._solver, self._shape = s, shape
+        else:
+            self._solver.update(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
+        self._solver.solve()
+        return self._solver.result

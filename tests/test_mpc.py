@@ -1,0 +1,102 @@
+"""The component-wise scenario MPC (5.25)/(5.29) on piqp, and a short closed loop."""
+
+import dataclasses
+
+import numpy as np
+import piqp
+import pytest
+
+from agents.mpc import ComponentwiseMPC, rz
+from agents.params import preset
+from fleet.closed_loop import run_single, summary
+from fleet.scenario import load_scenario, resolve_scenario_path
+
+M, TS = 20, 2.0
+
+
+def setup_problem(seed=0, n=59):
+    p = preset("thesis-sim2")
+    mpc = ComponentwiseMPC(p, M, TS)
+    st = np.array([100.0, -50.0, 6000.0, 236.0, 0.3, 0.0, 150e3])
+    t = TS * np.arange(1, M + 1)
+    ref = np.column_stack([236 * np.cos(0.35) * t, 236 * np.sin(0.35) * t, 6000 + 0 * t])
+    psi_r = np.full(M, 0.35)
+    rng = np.random.default_rng(seed)
+    wind = rng.normal(0, 2.0, (n, M, 3)) + np.array([10.0, -3.0, 0.0])
+    return p, mpc, st, ref, psi_r, wind
+
+
+def test_row_wise_reduction_5_29_equals_all_scenario_constraints():
+    """(5.29) (6M rows) and the program with every scenario row written out (6MN rows)
+    have the same solution within solver tolerance."""
+    p, mpc, st, ref, psi_r, wind = setup_problem()
+    red = mpc.solve(st, ref, psi_r, wind)
+    assert red.status == "solved"
+    # the same program with every scenario row, solved directly with piqp
+    from agents.constraints import horizon_rows
+
+    lim = horizon_rows(st, p, M, TS)
+    rows_g, rows_h = [np.hstack([lim.G, np.zeros((lim.G.shape[0], 3 * M))])], [lim.h]
+    for w in wind:
+        g, b = mpc.position_rows(st, ref, psi_r, w[None])
+        rows_g.append(g)
+        rows_h.append(b)
+    G, hu = np.vstack(rows_g), np.concatenate(rows_h)
+    assert G.shape[0] == lim.G.shape[0] + 6 * M * len(wind)
+    n = 6 * M
+    P = np.zeros((n, n))
+    P[: 3 * M, : 3 * M] = mpc.cost_matrix(st[4])
+    P[3 * M :, 3 * M :] = 1e-9 * np.eye(3 * M)
+    c = np.concatenate([np.zeros(3 * M), mpc.c_h])
+    s = piqp.DenseSolver()
+    s.settings.verbose = False
+    s.setup(
+        P=np.asfortranarray(P),
+        c=c,
+        G=np.asfortranarray(G),
+        h_l=np.full(len(hu), -np.inf),
+        h_u=hu,
+        x_l=np.concatenate([np.full(3 * M, -np.inf), np.zeros(3 * M)]),
+    )
+    assert s.solve() == piqp.PIQP_SOLVED
+    full = s.result.x
+    np.testing.assert_allclose(red.u.ravel(), full[: 3 * M], atol=1e-5)
+    np.testing.assert_allclose(red.h.ravel(), full[3 * M :], atol=1e-4)
+
+
+def test_bounds_cover_every_scenario_and_are_tight():
+    p, mpc, st, ref, psi_r, wind = setup_problem(seed=1)
+    res = mpc.solve(st, ref, psi_r, wind)
+    phi = mpc.phi.reshape(M, 3, 3 * M) @ res.u.ravel()
+    x = np.array([st[3] * np.cos(0.3), st[3] * np.sin(0.3), 0.0])
+    i = np.arange(1, M + 1)
+    p0 = st[None, 0:3] + (i * TS)[:, None] * x[None] + phi
+    xi = np.einsum("mab,nmb->nma", rz(psi_r), p0[None] + TS * np.cumsum(wind, axis=1) - ref)
+    worst = np.abs(xi).max(axis=0)
+    assert np.all(worst <= res.h + 1e-5)  # every scenario inside its bound
+    np.testing.assert_allclose(worst, res.h, atol=1e-3)  # and the bounds are the worst case
+
+
+def test_no_wind_program_with_the_aircraft_on_its_reference_stays_put():
+    p, mpc, st, _, _, _ = setup_problem()
+    t = TS * np.arange(1, M + 1)
+    ref = st[None, 0:3] + np.column_stack([236 * np.cos(0.3) * t, 236 * np.sin(0.3) * t, 0 * t])
+    res = mpc.solve(st, ref, np.full(M, 0.3), np.zeros((1, M, 3)))
+    assert res.status == "solved"
+    np.testing.assert_allclose(res.u, 0.0, atol=1e-6)
+    np.testing.assert_allclose(res.h, 0.0, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_short_sim2_closed_loop_respects_the_limits():
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    rec = run_single(sc, steps=120)
+    s = summary(sc, rec)["aircraft"][0]
+    assert s["steps"] == 120 and s["n_scenarios"] == 59
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
+    assert s["fallbacks"] == 0
+    assert s["median_norm_xi_m"] < 100.0
+    assert np.all(np.isfinite(rec.bounds))
+    # the same seed gives the same run
+    rec2 = run_single(dataclasses.replace(sc), steps=20)
+    np.testing.assert_array_equal(rec2.states, rec.states[:21])
