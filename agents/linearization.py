@@ -106,11 +106,49 @@ def _alpha_residual(alpha, lhs, qs, m_tau_g, cd, cl, b1, b2, a):
     return rhs - lhs
 
 
+def _alpha_residual_and_slope(alpha, lhs, qs, m_tau_g, cd, cl, b1, b2, a):  # noqa: ANN001, ANN202
+    """(3.27) residual and its derivative (3.29)."""
+    t = np.tan(alpha)
+    quad = m_tau_g + qs * cd * (1.0 + b1 * alpha + b2 * alpha**2)
+    f = qs * cl * (1.0 + a * alpha) + quad * t - lhs
+    df = qs * cl * a + quad / np.cos(alpha) ** 2 + qs * cd * (b1 + 2 * b2 * alpha) * t
+    return f, df
+
+
+def _newton_in_bracket(lo: Array, hi: Array, args: tuple, iters: int = 40) -> tuple[Array, Array]:
+    """Safeguarded Newton on (3.27) inside [lo, hi] (a sign-changing bracket): a Newton step
+    that leaves the bracket is replaced by bisection, and the bracket shrinks every step.
+    Converged where the step is below 1e-15 rad (or the residual is exactly 0)."""
+    lo, hi = lo.copy(), hi.copy()
+    f_lo = _alpha_residual(lo, *args)
+    x = np.clip(np.zeros_like(lo), lo, hi)
+    done = np.zeros(lo.shape, dtype=bool)
+    for _ in range(iters):
+        f, df = _alpha_residual_and_slope(x, *args)
+        done |= f == 0  # an exact root: keep it
+        left = np.sign(f) == np.sign(f_lo)
+        lo = np.where(left & ~done, x, lo)
+        f_lo = np.where(left & ~done, f, f_lo)
+        hi = np.where(~left & ~done, x, hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = x - f / df
+        bad = ~np.isfinite(xn) | (xn < lo) | (xn > hi)
+        xn = np.where(bad, 0.5 * (lo + hi), xn)
+        step = np.abs(xn - x)
+        x = np.where(done, x, xn)
+        done |= step < 1e-15
+        if np.all(done):
+            break
+    return x, done
+
+
 def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     """u -> (T, phi, alpha) for the complex model: tau (3.23), phi (3.25), alpha (3.27), T (3.13).
 
-    alpha is found with Chandrupatla's bracketed method (scipy.optimize.elementwise.find_root)
-    instead of the thesis' bisection: same root, guaranteed bracket, vectorized over aircraft.
+    alpha is found by a safeguarded Newton iteration inside a sign-changing bracket (Newton
+    steps with the derivative (3.29), bisection whenever a step would leave the bracket), with
+    Chandrupatla's method (scipy.optimize.elementwise.find_root) as the fallback, instead of
+    the thesis' bisection: same root, guaranteed bracket, vectorized over aircraft.
     """
     z, v, gam, m = state[..., Z], state[..., V], state[..., GAMMA], state[..., MASS]
     tau, nu1, nu2 = _tau_nu(state, u)
@@ -134,9 +172,15 @@ def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     narrow_ok = np.sign(f_lo) * np.sign(f_hi) <= 0
     lo = np.where(narrow_ok, lo, -_ALPHA_EDGE)
     hi = np.where(narrow_ok, hi, _ALPHA_EDGE)
-    tol = {"xatol": 1e-15, "xrtol": 4 * np.finfo(float).eps, "fatol": 0.0, "frtol": 0.0}
-    res = elementwise.find_root(_alpha_residual, (lo, hi), args=args, tolerances=tol)
-    alpha = np.asarray(res.x, dtype=float)
+    alpha, converged = _newton_in_bracket(lo, hi, args)
+    if not np.all(converged):  # rare: Chandrupatla's method on the same brackets
+        tol = {"xatol": 1e-15, "xrtol": 4 * np.finfo(float).eps, "fatol": 0.0, "frtol": 0.0}
+        bad = ~converged
+        res = elementwise.find_root(
+            _alpha_residual, (lo[bad], hi[bad]), args=tuple(a[bad] for a in args), tolerances=tol
+        )
+        alpha[bad] = res.x
+        converged[bad] = res.success
     drag, _ = complex_drag_lift(z, v, alpha, p)
     thrust = (drag + m * G0 * sg + tau * m) / np.cos(alpha)  # (3.13)
     inputs = np.stack([thrust, phi, alpha, np.zeros(shape)], axis=-1)
@@ -146,7 +190,7 @@ def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
         inputs=inputs,
         tau=tau,
         well_posed=well_posed(state, tau, p) & ~singular,
-        converged=np.asarray(res.success, dtype=bool) & np.isfinite(alpha),
+        converged=converged & np.isfinite(alpha),
     )
 
 
