@@ -15,8 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import linearization as fl
+from agents.constraints import horizon_rows
 from agents.models import GAMMA, PSI, V, linear_state
-from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights
+from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights, TwoNormMPC
 from agents.params import AircraftParams
 from agents.trajectory.planner import Trajectory
 from agents.wind_ar import ARRLS, reconstruct_wind
@@ -78,17 +79,34 @@ class Agent:
         forgetting: float = 0.992,
         weights: MPCWeights = SIM2_WEIGHTS,
     ) -> None:
-        if program not in ("componentwise", "no-wind"):
-            raise ValueError(f"program {program!r} is not available yet (componentwise, no-wind)")
+        if program not in ("componentwise", "no-wind", "two-norm"):
+            raise ValueError(
+                f"program {program!r} is not available yet (componentwise, two-norm, no-wind)"
+            )
         if wind_model not in ("ar-rls", "none"):
             raise ValueError(f"wind model {wind_model!r} is not available yet (ar-rls, none)")
         self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
         self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
         self.program, self.wind_model = program, wind_model
-        self.mpc = ComponentwiseMPC(params, horizon, ts, weights)
+        self.mpc = (
+            TwoNormMPC(params, horizon, ts)
+            if program == "two-norm"
+            else ComponentwiseMPC(params, horizon, ts, weights)
+        )
         self.ar = ARRLS(ar_order, forgetting)
         self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
         self._last: MPCResult | None = None
+        self._age = 0  # steps since the last solved MPC
+
+    def _tail(self, state: Array) -> Array:
+        """The next input of the last solution if it still satisfies the first-step limits at
+        the current state, else u = 0 (always feasible, Sec. 3.4)."""
+        k = self._age + 1
+        if self._last is None or k >= self.m:
+            return np.zeros(3)
+        u = self._last.u[k]
+        rows = horizon_rows(state, self.p, 1, self.ts)
+        return u if np.all(rows.G @ u <= rows.h + 1e-9) else np.zeros(3)
 
     def _forecast_model(self, state: Array, t: float) -> Array:
         """The deterministic wind model of the horizon, (5.4): (M, 3)."""
@@ -125,8 +143,7 @@ class Agent:
         u = res.u[0] if res.status == "solved" else None
         if u is None:
             fallback = f"mpc {res.status}"
-            tail = self._last.u[1] if self._last is not None else np.zeros(3)
-            u = tail
+            u = self._tail(state)
         inv = fl.inverse(state[None], u[None], self.p)
         if not inv.valid[0]:
             if fallback is None:
@@ -135,7 +152,8 @@ class Agent:
             inv = fl.inverse(state[None], u[None], self.p)
         if fallback is not None:
             events.append(fallback)
+            self._age += 1
         else:
-            self._last = res
+            self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
         return AgentStep(inv.inputs[0], u, res, fallback, len(winds), winds, events)

@@ -34,6 +34,7 @@ from agents.params import AircraftParams
 
 Array = NDArray[np.float64]
 BALL_ITER = 25
+PIQP_MAX_ITER = 500
 
 
 @dataclass(frozen=True)
@@ -175,9 +176,116 @@ class ComponentwiseMPC:
         if self._solver is None or self._shape != shape:
             s = piqp.DenseSolver()
             s.settings.verbose = False
+            s.settings.max_iter = PIQP_MAX_ITER
             s.setup(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
             self._solver, self._shape = s, shape
         else:
             self._solver.update(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
         self._solver.solve()
         return self._solver.result
+
+
+@dataclass(frozen=True)
+class TwoNormWeights:
+    """Weights of (5.2) (Sec. 5.5.1 values by default): Rc, mu_ud, mu_hc, mu_hd."""
+
+    rc: tuple[float, float, float] = (0.02, 0.02, 0.02)
+    mu_ud: float = 1.0
+    mu_hc: float = 10.0
+    mu_hd: float = 0.64
+
+
+SIM1_WEIGHTS = TwoNormWeights()
+CUT_RTOL = 1e-6
+MAX_CUT_ROUNDS = 60
+
+
+class TwoNormMPC(ComponentwiseMPC):
+    """The 2-norm scenario program (5.14): ||xi_i(w^(j))||^2 <= h_i for every scenario j,
+    h_i (i = 1..M) squared-distance bounds, cost (5.2).
+
+    Rz does not change a 2-norm, so xi_i(w) = p_i^0(u) - p_R,i + Ts sum_{l<i} w_l. The
+    quadratic scenario constraints are solved exactly by a cutting-plane loop of piqp QPs: at
+    the current solution u*, the most violated scenario of every step i gets its tangent cut
+    ||d*||^2 + 2 d*' Phi_i (u - u*) <= h_i (valid: the constraint is convex), until every
+    scenario holds within 1e-6 relative.
+    """
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        horizon: int,
+        ts: float,
+        weights: TwoNormWeights = SIM1_WEIGHTS,
+        path_angle: str = "3.44",
+    ) -> None:
+        super().__init__(
+            params, horizon, ts, MPCWeights(rc=weights.rc, mu_ud=weights.mu_ud), path_angle
+        )
+        self.w2 = weights
+        self.c_h = weights.mu_hc * weights.mu_hd ** np.arange(self.m)
+
+    def scenario_errors(self, state: Array, u: Array, ref_pos: Array, wind: Array) -> Array:
+        """d_ij = p_i^0(u) - p_R,i + Ts sum w^(j): (N, M, 3)."""
+        m, ts = self.m, self.ts
+        x = linear_state(state)
+        i = np.arange(1, m + 1)
+        p = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6] + (self.phi @ u).reshape(m, 3)
+        return (p - ref_pos)[None] + ts * np.cumsum(wind, axis=1)
+
+    def solve(self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array) -> MPCResult:
+        t0 = time.perf_counter()
+        m, nu = self.m, 3 * self.m
+        n = nu + m
+        lim = horizon_rows(state, self.p, m, self.ts, path_angle=self.path_angle)
+        rows_g = [np.hstack([lim.G, np.zeros((lim.G.shape[0], m))])]
+        rows_h = [lim.h]
+        P = np.zeros((n, n))
+        P[:nu, :nu] = self.cost_matrix(state[PSI])
+        P[nu:, nu:] = 1e-9 * np.eye(m)
+        c = np.concatenate([np.zeros(nu), self.c_h])
+        x_l = np.concatenate([np.full(nu, -np.inf), np.zeros(m)])
+        phi = self.phi.reshape(m, 3, nu)
+        u = np.zeros(nu)
+        cuts, iters, status = 0, 0, "solved"
+        z = None
+        for _ in range(MAX_CUT_ROUNDS):
+            d = self.scenario_errors(state, u, ref_pos, wind)  # (N, M, 3)
+            f = np.einsum("nma,nma->nm", d, d)
+            h = z[nu:] if z is not None else np.zeros(m)
+            j = np.argmax(f, axis=0)  # most violated scenario per step
+            worst = f[j, np.arange(m)]
+            viol = worst > h * (1 + CUT_RTOL) + 1e-9
+            ball = ball_cuts(state, u, self.ts, self.p.v_max_ms) if z is not None else None
+            if z is not None and not np.any(viol) and ball.G.shape[0] == 0:
+                break
+            new_g, new_h = [], []
+            for i in np.flatnonzero(viol):
+                di = d[j[i], i]
+                g_u = 2 * di @ phi[i]
+                row = np.zeros(n)
+                row[:nu] = g_u
+                row[nu + i] = -1.0
+                scale = np.linalg.norm(row)  # unit-norm rows keep the IPM well conditioned
+                new_g.append(row / scale)
+                new_h.append((g_u @ u - worst[i]) / scale)
+            if new_g:
+                rows_g.append(np.array(new_g))
+                rows_h.append(np.array(new_h))
+            cuts += len(new_g)
+            if ball is not None and ball.G.shape[0]:
+                rows_g.append(np.hstack([ball.G, np.zeros((ball.G.shape[0], m))]))
+                rows_h.append(ball.h)
+            res = self._solve_qp(P, c, np.vstack(rows_g), np.concatenate(rows_h), x_l)
+            iters += int(res.info.iter)
+            if res.info.status != piqp.PIQP_SOLVED:
+                status, z = f"piqp: {res.info.status}", None
+                break
+            z = np.asarray(res.x).copy()
+            u = z[:nu]
+        else:
+            status = "cutting planes did not converge"
+        ms = (time.perf_counter() - t0) * 1e3
+        if z is None or status != "solved":
+            return MPCResult(np.zeros((m, 3)), np.full((m, 1), np.nan), status, ms, cuts, iters)
+        return MPCResult(u.reshape(m, 3), z[nu:].reshape(m, 1), status, ms, cuts, iters)

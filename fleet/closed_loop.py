@@ -176,7 +176,10 @@ def summary(scenario: Scenario, rec: RunRecord, plan=None) -> dict:  # noqa: ANN
     ac = scenario.aircraft[0]
     xi = rec.xi[1:]
     norm = np.linalg.norm(xi, axis=1)
-    viol = np.any(np.abs(rec.xi[1:]) > rec.bounds + 1e-9, axis=1)
+    if rec.bounds.shape[1] == 1:  # 2-norm program: h bounds the squared norm (5.14)
+        viol = norm**2 > rec.bounds[:, 0] + 1e-9
+    else:  # component-wise (5.25): |xi| <= (h_L, h_l, h_v)
+        viol = np.any(np.abs(xi) > rec.bounds + 1e-9, axis=1)
     return {
         "scenario": scenario.name,
         "seed": scenario.seed,

@@ -100,3 +100,56 @@ def test_short_sim2_closed_loop_respects_the_limits():
     # the same seed gives the same run
     rec2 = run_single(dataclasses.replace(sc), steps=20)
     np.testing.assert_array_equal(rec2.states, rec.states[:21])
+
+
+def two_norm_problem(seed=3, n=120):
+    from agents.mpc import TwoNormMPC
+
+    p = preset("thesis-sim1")
+    m, ts = 12, 5.0
+    mpc = TwoNormMPC(p, m, ts)
+    st = np.array([0.0, 0.0, 3000.0, 236.0, 0.5, 0.0, 150e3])
+    t = ts * np.arange(1, m + 1)
+    ref = np.column_stack([236 * np.cos(0.55) * t + 150, 236 * np.sin(0.55) * t, 3000 + 2 * t])
+    wind = np.random.default_rng(seed).normal(0, 1.5, (n, m, 3)) + np.array([5.0, 2.0, 0.0])
+    return p, mpc, st, ref, wind
+
+
+def test_two_norm_cutting_planes_match_a_conic_solver():
+    """(5.14) by piqp cutting planes against the same QCQP solved by Clarabel (via cvxpy)."""
+    cp = pytest.importorskip("cvxpy")
+    from agents.constraints import horizon_rows, velocity_map
+    from agents.models import linear_state
+
+    p, mpc, st, ref, wind = two_norm_problem()
+    res = mpc.solve(st, ref, np.zeros(12), wind)
+    assert res.status == "solved" and res.cuts > 0
+    d = mpc.scenario_errors(st, res.u.ravel(), ref, wind)
+    f = np.einsum("nma,nma->nm", d, d)
+    assert np.all(f.max(axis=0) <= res.h[:, 0] * (1 + 1e-6) + 1e-9)  # every scenario holds
+    # the conic reference
+    m, ts = 12, 5.0
+    lim = horizon_rows(st, p, m, ts)
+    u, h = cp.Variable(3 * m), cp.Variable(m)
+    q = mpc.cost_matrix(st[4]) / 2
+    x = linear_state(st)
+    i = np.arange(1, m + 1)
+    free = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6] - ref
+    cons = [lim.G @ u <= lim.h, h >= 0]
+    pos = cp.reshape(mpc.phi @ u, (m, 3), order="C")
+    cum = ts * np.cumsum(wind, axis=1)
+    for k in range(m):
+        e = cum[:, k, :] + free[k]  # (N, 3)
+        cons += [cp.sum_squares(e[j] + pos[k]) <= h[k] for j in range(len(wind))]
+    vk = x[3:6]
+    vel = cp.reshape(np.tile(vk, m) + velocity_map(m, ts) @ u, (m, 3), order="C")
+    cons += [cp.norm(vel[k]) <= p.v_max_ms for k in range(m)]
+    prob = cp.Problem(cp.Minimize(cp.quad_form(u, q) + mpc.c_h @ h), cons)
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == "optimal"
+    ours = res.u.ravel() @ q @ res.u.ravel() + mpc.c_h @ res.h[:, 0]
+    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative), the bounds to
+    # 1e-3; u is weakly determined (its weight is small next to the bounds'): 1 % of |u|
+    assert ours == pytest.approx(prob.value, rel=1e-5)
+    np.testing.assert_allclose(res.h[:, 0], h.value, rtol=1e-3)
+    np.testing.assert_allclose(res.u.ravel(), u.value, atol=0.01 * np.abs(u.value).max())
