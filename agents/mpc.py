@@ -14,8 +14,8 @@ are equivalent to the row-wise worst case (5.29):
 W_i^(j) = Rz Ts sum_{l<i} w_l^(j). Cost (5.23): sum mu_ud^i u_i' R u_i + sum_c mu_cc mu_cd^(i-1)
 h_c,i with R = Rrot' Rnor' Rc Rnor Rrot (Sec. 5.1). The limits are the rows of
 agents.constraints; the Vmax ball (3.34) is enforced exactly by a loop of tangent cuts.
-The constant matrices (condensation, cost structure) are built once; each step updates the
-parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and re-solves.
+The constant matrices (condensation, cost structure) are built once; each step rebuilds the
+parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and solves.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import piqp
 from numpy.typing import NDArray
+from scipy import sparse
 
 from agents.atmosphere import G0
 from agents.constraints import ball_cuts, horizon_rows
@@ -74,6 +75,8 @@ SIM2_WEIGHTS = MPCWeights()
 class ComponentwiseMPC:
     """One aircraft's component-wise MPC (5.25)/(5.29)."""
 
+    dense_qp = False  # sparse piqp: the condensed rows are ~9 % dense
+
     def __init__(
         self,
         params: AircraftParams,
@@ -96,8 +99,6 @@ class ComponentwiseMPC:
             [[weights.mu_c[c] * weights.mu_d[c] ** (i - 1) for c in range(3)] for i in steps]
         )
         self.mu_u = weights.mu_ud ** np.arange(m)
-        self._solver: piqp.DenseSolver | None = None
-        self._shape: tuple[int, int] | None = None
 
     def cost_matrix(self, psi: float) -> Array:
         """Hessian block of (5.23): blockdiag(2 mu_ud^i R), R = Rrot' Rnor' Rc Rnor Rrot."""
@@ -170,19 +171,29 @@ class ComponentwiseMPC:
         )
 
     def _solve_qp(self, P: Array, c: Array, G: Array, hu: Array, x_l: Array):  # noqa: ANN202
-        shape = G.shape
-        Pf, Gf = np.asfortranarray(P), np.asfortranarray(G)
+        """piqp: the sparse solver for the component-wise rows (~9 % dense, ~1.6x faster than
+        the dense one), the dense solver for the 2-norm cuts (dense rows). Set up anew each
+        call: the pattern changes with the state (zero sines) and with the cuts."""
         hl = np.full(len(hu), -np.inf)
-        if self._solver is None or self._shape != shape:
+        if self.dense_qp:
             s = piqp.DenseSolver()
             s.settings.verbose = False
             s.settings.max_iter = PIQP_MAX_ITER
-            s.setup(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
-            self._solver, self._shape = s, shape
+            s.setup(P=np.asfortranarray(P), c=c, G=np.asfortranarray(G), h_l=hl, h_u=hu, x_l=x_l)
         else:
-            self._solver.update(P=Pf, c=c, G=Gf, h_l=hl, h_u=hu, x_l=x_l)
-        self._solver.solve()
-        return self._solver.result
+            s = piqp.SparseSolver()
+            s.settings.verbose = False
+            s.settings.max_iter = PIQP_MAX_ITER
+            s.setup(
+                P=sparse.csc_matrix(np.triu(P)),
+                c=c,
+                G=sparse.csc_matrix(G),
+                h_l=hl,
+                h_u=hu,
+                x_l=x_l,
+            )
+        s.solve()
+        return s.result
 
 
 @dataclass(frozen=True)
@@ -210,6 +221,8 @@ class TwoNormMPC(ComponentwiseMPC):
     ||d*||^2 + 2 d*' Phi_i (u - u*) <= h_i (valid: the constraint is convex), until every
     scenario holds within 1e-6 relative.
     """
+
+    dense_qp = True  # the tangent cuts are dense rows: piqp's dense solver is faster here
 
     def __init__(
         self,
