@@ -21,6 +21,9 @@ from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights, Tw
 from agents.params import AircraftParams
 from agents.trajectory.planner import Trajectory
 from agents.wind_ar import ARRLS, reconstruct_wind
+from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
+
+WIND_MODELS = ("ar-rls", "field", "ar1", "none")
 
 Array = NDArray[np.float64]
 ForecastFn = Callable[[Array, float], Array]  # (positions (K, 3), t) -> wind (K, 3) [m/s]
@@ -78,13 +81,14 @@ class Agent:
         ar_order: int = 3,
         forgetting: float = 0.992,
         weights: MPCWeights = SIM2_WEIGHTS,
+        field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
     ) -> None:
         if program not in ("componentwise", "no-wind", "two-norm"):
             raise ValueError(
                 f"program {program!r} is not available yet (componentwise, two-norm, no-wind)"
             )
-        if wind_model not in ("ar-rls", "none"):
-            raise ValueError(f"wind model {wind_model!r} is not available yet (ar-rls, none)")
+        if wind_model not in WIND_MODELS:
+            raise ValueError(f"unknown wind model {wind_model!r} (known: {', '.join(WIND_MODELS)})")
         self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
         self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
         self.program, self.wind_model = program, wind_model
@@ -94,6 +98,9 @@ class Agent:
             else ComponentwiseMPC(params, horizon, ts, weights)
         )
         self.ar = ARRLS(ar_order, forgetting)
+        self.field_model = field_model
+        self.field = FieldReconstruction(field_model)
+        self._ws_last = np.zeros(3)
         self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
         self._last: MPCResult | None = None
         self._age = 0  # steps since the last solved MPC
@@ -116,12 +123,39 @@ class Agent:
             self.forecast, state, t, self.m, self.ts, self.p.gamma_min_rad, self.p.gamma_max_rad
         )
 
-    def _winds(self, wf: Array) -> Array:
+    def _future_positions(self, state: Array) -> Array:
+        """Positions at k..k+M-1 under the previous solution (shifted by one step), the
+        approximation of Sec. 5.2.2.2; straight flight before the first solution."""
+        m, ts = self.m, self.ts
+        x = linear_state(state)
+        u = np.zeros((m, 3))
+        if self._last is not None:
+            u[: m - 1] = self._last.u[1:]
+        i = np.arange(m)
+        p = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6]
+        p[1:] += (self.mpc.phi @ u.ravel()).reshape(m, 3)[:-1]
+        return p
+
+    def _winds(self, wf: Array, state: Array, t: float) -> Array:
+        m, n = self.m, self.n_scenarios
         if self.program == "no-wind":
-            return np.zeros((1, self.m, 3))
-        if self.wind_model == "none" or not self.ar.ready:
+            return np.zeros((1, m, 3))
+        if self.wind_model == "none":
             return wf[None]
-        return wf[None] + self.ar.scenarios(self.n_scenarios, self.m, self.rng)
+        if self.wind_model == "ar-rls":
+            if not self.ar.ready:
+                return wf[None]
+            return wf[None] + self.ar.scenarios(n, m, self.rng)
+        if self.wind_model == "ar1":
+            p1 = state[0:3] + self.ts * linear_state(state)[3:6]
+            ws = ar1_scenarios(
+                self.field_model, self._ws_last, state[0:3], p1, self.ts, n, m, self.rng
+            )
+            return wf[None] + ws
+        if not self.field.ready:  # "field"
+            return wf[None]
+        pos = self._future_positions(state)
+        return wf[None] + self.field.scenarios(pos, t + self.ts * np.arange(m), n, self.rng)
 
     def step(self, t: float, state: Array) -> AgentStep:
         """The control for [t, t + Ts) from the measured state (7,)."""
@@ -131,9 +165,12 @@ class Agent:
             # (5.6), minus the deterministic model that was used for that step, so that the
             # stochastic model identifies exactly what the deterministic one left out
             x_prev, u_prev, wf_prev = self._prev
-            self.ar.update(reconstruct_wind(x_prev, x, u_prev, self.ts) - wf_prev)
+            ws = reconstruct_wind(x_prev, x, u_prev, self.ts) - wf_prev
+            self.ar.update(ws)
+            self.field.update(x_prev[0:3], t - self.ts, ws)
+            self._ws_last = ws
         wf = self._forecast_model(state, t)
-        winds = self._winds(wf)
+        winds = self._winds(wf, state, t)
         ts_ref = t + self.ts * np.arange(1, self.m + 1)
         ref = self.plan.reference(ts_ref)
         res = self.mpc.solve(
