@@ -26,7 +26,9 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FieldModel:
-    """(2.12) as the agent knows it: sigmas (1/s, 1/m), k(z) = (k_slope z_km + k0) km/h."""
+    """Parameters of (2.12) (Sec. 5.5 values by default): s1 in 1/s, s2 and s3 in 1/m;
+    k(z) = scale (k_slope z_km + k0) in km/h, kz = kz_factor k. The truth field of the world
+    (fleet.wind.stochastic) uses the same class."""
 
     sigma1: float = 6e-4
     sigma2: float = 1.6e-5
@@ -36,12 +38,20 @@ class FieldModel:
     sigma3z: float = 1.6e-5
     k_slope_kmh_per_km: float = 1.0 / 3.0
     k0_kmh: float = 5.0
-    kz_factor: float = 0.5
+    kz_factor: float = 0.5  # kz(z) = 0.5 (z/3 + 5)
+    scale: float = 1.0  # multiplies k and kz
+
+    def std_ms(self, z_m: Array) -> Array:
+        """k(z) in m/s."""
+        return self.scale * (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh) / 3.6
+
+    def std_z_ms(self, z_m: Array) -> Array:
+        """kz(z) in m/s."""
+        return self.kz_factor * self.std_ms(z_m)
 
     def std(self, z_m: Array) -> tuple[Array, Array]:
         """(k(z), kz(z)) in m/s."""
-        k = (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh) / 3.6
-        return k, self.kz_factor * k
+        return self.std_ms(z_m), self.std_z_ms(z_m)
 
     def covariance(self, pos: Array, t: Array) -> tuple[Array, Array]:
         """Covariances (n, n) of the horizontal and of the vertical components at points

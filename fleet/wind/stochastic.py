@@ -25,33 +25,10 @@ import numpy as np
 from scipy.linalg import cholesky
 from scipy.spatial.distance import cdist
 
+from agents.wind_field_models import FieldModel
 from fleet.wind.grid import Array, WindGrid
 
-KMH = 1 / 3.6
-
-
-@dataclass(frozen=True)
-class StochasticParams:
-    """Parameters of (2.12): s1 in 1/s, s2 and s3 in 1/m; k(z) = k_slope z_km + k0 in km/h."""
-
-    sigma1: float = 6e-4
-    sigma2: float = 1.6e-5
-    sigma3: float = 1.5e-4
-    sigma1z: float = 6e-4
-    sigma2z: float = 1.5e-4
-    sigma3z: float = 1.6e-5
-    k_slope_kmh_per_km: float = 1.0 / 3.0
-    k0_kmh: float = 5.0
-    kz_factor: float = 0.5  # kz(z) = 0.5 (z/3 + 5)
-    scale: float = 1.0  # multiplies k and kz
-
-    def std_ms(self, z_m: Array) -> Array:
-        """k(z) in m/s."""
-        return self.scale * (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh) * KMH
-
-    def std_z_ms(self, z_m: Array) -> Array:
-        """kz(z) in m/s."""
-        return self.kz_factor * self.std_ms(z_m)
+StochasticParams = FieldModel  # the parameters of (2.12); one definition, in agents/
 
 
 THESIS = StochasticParams()  # Sec. 5.5
