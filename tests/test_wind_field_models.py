@@ -69,3 +69,16 @@ def test_closed_loop_with_the_field_based_wind_models(model):
     s = summary(sc, run_single(sc, steps=60))["aircraft"][0]
     assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9
     assert s["fallbacks"] == 0 and s["median_norm_xi_m"] < 100
+
+
+@pytest.mark.slow
+def test_one_step_prediction_ar_rls_is_best_as_in_fig_5_5_to_5_7():
+    from fleet.wind_eval import one_step_errors
+
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    rec = run_single(sc, steps=200)
+    err = {k: float(np.linalg.norm(v)) for k, v in one_step_errors(sc, rec).items()}
+    print("one-step RMS wind prediction error [m/s]:", err)
+    others = min(err["field"], err["ar1"])
+    assert err["ar-rls"] <= 1.1 * others  # best or close to it
+    assert max(err["ar-rls"], err["field"], err["ar1"]) < 0.2 * err["none"]  # all beat no model
