@@ -80,6 +80,7 @@ class Agent:
         wind_model: str = "ar-rls",
         ar_order: int = 3,
         forgetting: float = 0.992,
+        noise_variance: str = "innovations",
         weights: MPCWeights = SIM2_WEIGHTS,
         field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
     ) -> None:
@@ -97,7 +98,7 @@ class Agent:
             if program == "two-norm"
             else ComponentwiseMPC(params, horizon, ts, weights)
         )
-        self.ar = ARRLS(ar_order, forgetting)
+        self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
         self.field_model = field_model
         self.field = FieldReconstruction(field_model)
         self._ws_last = np.zeros(3)

@@ -200,13 +200,19 @@ def predicted_velocities(state: Array, u: Array, ts: float) -> Array:
     return (np.tile(vk, m) + velocity_map(m, ts) @ u).reshape(m, 3)
 
 
-def ball_cuts(state: Array, u: Array, ts: float, v_max: float, rtol: float = 1e-9) -> Rows:
+def ball_cuts(
+    state: Array, u: Array, ts: float, v_max: float, rtol: float = 1e-9, near: float | None = None
+) -> Rows:
     """Tangent cuts of the ball (3.34) at the predicted velocities that leave it:
-    n_i . v_i <= Vmax with n_i = v_i/|v_i| (valid for the ball, exact at the point)."""
+    n_i . v_i <= Vmax with n_i = v_i/|v_i| (valid for the ball, exact at the point). With
+    ``near``, once any step leaves the ball every step faster than near * Vmax gets its cut
+    too (fewer rounds of the cutting-plane loop)."""
     m = len(u) // 3
     v = predicted_velocities(state, u, ts)
     speed = np.linalg.norm(v, axis=1)
     bad = np.flatnonzero(speed > v_max * (1 + rtol))
+    if near is not None and bad.size:
+        bad = np.flatnonzero(speed > near * v_max)
     vk = linear_state(state)[3:6]
     S = velocity_map(m, ts)
     g, h = [], []

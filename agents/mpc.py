@@ -35,6 +35,7 @@ from agents.params import AircraftParams
 
 Array = NDArray[np.float64]
 BALL_ITER = 25
+BALL_NEAR = 0.98  # once a step leaves the ball, cut every step above 0.98 Vmax
 PIQP_MAX_ITER = 500
 
 
@@ -155,7 +156,7 @@ class ComponentwiseMPC:
                 z = None
                 break
             z = np.asarray(res.x).copy()
-            cut = ball_cuts(state, z[: 3 * m], self.ts, self.p.v_max_ms)
+            cut = ball_cuts(state, z[: 3 * m], self.ts, self.p.v_max_ms, near=BALL_NEAR)
             if cut.G.shape[0] == 0:
                 break
             cuts += cut.G.shape[0]

@@ -30,12 +30,17 @@ class ARRLS:
     exactly through the discounted sums of w^2, phi w and phi phi^T.
     """
 
-    def __init__(self, order: int = 3, forgetting: float = 0.992, s0: float = 1e3) -> None:
+    def __init__(
+        self, order: int = 3, forgetting: float = 0.992, s0: float = 1e3, variance: str = "thesis"
+    ) -> None:
         if order < 1:
             raise ValueError(f"AR order must be >= 1, got {order}")
         if not 0 < forgetting <= 1:
             raise ValueError(f"forgetting factor must be in (0, 1], got {forgetting}")
-        self.order, self.mu = order, forgetting
+        if variance not in ("thesis", "innovations"):
+            raise ValueError(f"variance must be 'thesis' or 'innovations', got {variance!r}")
+        self.order, self.mu, self.variance = order, forgetting, variance
+        self._se2 = np.zeros(3)  # discounted sum of squared a-priori prediction errors
         n = order + 1
         self.theta = np.zeros((3, n))
         self.S = np.tile(np.eye(n) * s0, (3, 1, 1))
@@ -60,7 +65,8 @@ class ARRLS:
             sphi = np.einsum("cij,cj->ci", self.S, phi)
             denom = mu + np.einsum("ci,ci->c", phi, sphi)
             self.S = (self.S - np.einsum("ci,cj->cij", sphi, sphi) / denom[:, None, None]) / mu
-            err = w - np.einsum("ci,ci->c", phi, self.theta)
+            err = w - np.einsum("ci,ci->c", phi, self.theta)  # a-priori (innovation)
+            self._se2 = mu * self._se2 + err**2
             self.theta = self.theta + np.einsum("cij,cj->ci", self.S, phi) * err[:, None]
             self._sw2 = mu * self._sw2 + w**2
             self._sphiw = mu * self._sphiw + phi * w[:, None]
@@ -76,9 +82,15 @@ class ARRLS:
         return self.n_updates >= self.order + 1
 
     def noise_variance(self) -> Array:
-        """lambda^2 (3,) with the current theta, Sec. 5.2.2.1."""
+        """lambda^2 (3,): by default the thesis' estimate, Sec. 5.2.2.1 (residuals of all past
+        data with the current theta); with ``variance="innovations"`` the discounted mean of
+        the a-priori one-step prediction errors, the unbiased estimate of the one-step
+        prediction variance (the in-sample residuals are smaller than the errors the model
+        actually makes one step ahead)."""
         if self._sweight == 0:
             return np.zeros(3)
+        if self.variance == "innovations":
+            return self._se2 / self._sweight
         th = self.theta
         ss = (
             self._sw2

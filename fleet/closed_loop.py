@@ -77,6 +77,7 @@ def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = 
         wind_model=ac.controller.wind_model,
         ar_order=ac.controller.ar_order,
         forgetting=ac.controller.forgetting,
+        noise_variance=ac.controller.noise_variance,
     )
     t0 = ac.tws[0].t_s
     states = [world.state[0].copy()]

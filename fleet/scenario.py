@@ -168,6 +168,7 @@ class ControllerConfig:
     wind_model: str
     ar_order: int
     forgetting: float
+    noise_variance: str = "innovations"  # AR-RLS lambda^2: "innovations" | "thesis"
 
 
 @dataclass(frozen=True)
@@ -286,6 +287,7 @@ class _ControllerIn(_Strict):
     wind_model: Literal["ar-rls", "field", "ar1", "none"] = "ar-rls"
     ar_order: int = 3
     forgetting: float = 0.992
+    noise_variance: Literal["innovations", "thesis"] = "innovations"
 
 
 class _AircraftIn(_Strict):
@@ -610,6 +612,7 @@ def _controller(c: _ControllerIn, at: str) -> ControllerConfig:
         wind_model=c.wind_model,
         ar_order=c.ar_order,
         forgetting=c.forgetting,
+        noise_variance=c.noise_variance,
     )
 
 

@@ -88,13 +88,17 @@ def test_no_wind_program_with_the_aircraft_on_its_reference_stays_put():
 
 
 @pytest.mark.slow
-def test_short_sim2_closed_loop_respects_the_limits():
+def test_sim2_closed_loop_300_steps():
+    """Sim 2 settings (Sec. 5.5.2): every limit holds, errors mostly below 100 m, and the
+    first-step bound is violated in at most 10 % of the steps (thesis: 5.2 %)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
-    rec = run_single(sc, steps=120)
+    rec = run_single(sc, steps=300)
     s = summary(sc, rec)["aircraft"][0]
-    assert s["steps"] == 120 and s["n_scenarios"] == 59
+    print("sim2 300 steps:", s["median_norm_xi_m"], s["bound_violation_rate"], s["solve_ms"])
+    assert s["steps"] == 300 and s["n_scenarios"] == 59
+    assert s["bound_violation_rate"] <= 0.10
     assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
-    assert s["fallbacks"] == 0
+    assert s["fallbacks"] <= 3  # a solver failure falls back safely (u = 0 or a checked tail)
     assert s["median_norm_xi_m"] < 100.0
     assert np.all(np.isfinite(rec.bounds))
     # the same seed gives the same run

@@ -79,3 +79,18 @@ def test_bad_parameters_are_rejected():
         ARRLS(order=0)
     with pytest.raises(ValueError, match="forgetting"):
         ARRLS(forgetting=1.5)
+
+
+def test_innovation_variance_estimates_the_one_step_prediction_error():
+    rng = np.random.default_rng(7)
+    a, c, lam = (0.5, 0.3), np.array([0.2, -0.1, 0.0]), 0.1
+    w = simulate_ar(20000, a, c, lam, rng)
+    thesis, innov = ARRLS(2, 1.0), ARRLS(2, 1.0, variance="innovations")
+    for s in w[100:]:
+        thesis.update(s)
+        innov.update(s)
+    np.testing.assert_allclose(innov.noise_variance(), lam**2, rtol=0.05)
+    # a-priori errors include the parameter uncertainty: never below the in-sample residuals
+    assert np.all(innov.noise_variance() >= thesis.noise_variance() * 0.999)
+    with pytest.raises(ValueError, match="variance"):
+        ARRLS(variance="other")
