@@ -157,3 +157,15 @@ def test_two_norm_cutting_planes_match_a_conic_solver():
     assert ours == pytest.approx(prob.value, rel=1e-5)
     np.testing.assert_allclose(res.h[:, 0], h.value, rtol=1e-3)
     np.testing.assert_allclose(res.u.ravel(), u.value, atol=0.01 * np.abs(u.value).max())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "steps"), [("thesis-sim1", 60), ("thesis-sim3", 150)])
+def test_sim1_and_sim3_keep_every_limit(name, steps):
+    sc = load_scenario(resolve_scenario_path(name))
+    s = summary(sc, run_single(sc, steps=steps))["aircraft"][0]
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
+    if name == "thesis-sim1":
+        assert s["n_scenarios"] == 876  # (5.15), d = 4M = 48
+    else:  # the MPC ignores the wind (Sim 3): its bounds are violated nearly always
+        assert s["bound_violation_rate"] >= 0.9
