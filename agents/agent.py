@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from agents import linearization as fl
 from agents.constraints import horizon_rows
-from agents.models import GAMMA, PSI, V, linear_state
+from agents.models import GAMMA, MASS, PSI, V, linear_state
 from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights, TwoNormMPC
 from agents.params import AircraftParams
 from agents.trajectory.planner import Trajectory
@@ -81,6 +81,7 @@ class Agent:
         ar_order: int = 3,
         forgetting: float = 0.992,
         noise_variance: str = "innovations",
+        mass_error: float = 1.0,
         weights: MPCWeights = SIM2_WEIGHTS,
         field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
     ) -> None:
@@ -99,6 +100,9 @@ class Agent:
             else ComponentwiseMPC(params, horizon, ts, weights)
         )
         self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
+        if not mass_error > 0:
+            raise ValueError(f"mass error delta_m must be positive, got {mass_error}")
+        self.mass_error = float(mass_error)  # delta_m = m / m_hat (Ch. 6)
         self.field_model = field_model
         self.field = FieldReconstruction(field_model)
         self._ws_last = np.zeros(3)
@@ -159,7 +163,14 @@ class Agent:
         return wf[None] + self.field.scenarios(pos, t + self.ts * np.arange(m), n, self.rng)
 
     def step(self, t: float, state: Array) -> AgentStep:
-        """The control for [t, t + Ts) from the measured state (7,)."""
+        """The control for [t, t + Ts) from the measured state (7,).
+
+        With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
+        linearization (6.1) and the limits use it, and the mismatch acts as an extra
+        disturbance that the AR-RLS model of the reconstructed winds absorbs, as in (6.7)."""
+        if self.mass_error != 1.0:
+            state = state.copy()
+            state[MASS] = state[MASS] / self.mass_error
         x = linear_state(state)
         events: list[str] = []
         if self._prev is not None:

@@ -43,6 +43,7 @@ class RunRecord:
     solve_ms: np.ndarray  # (K,)
     fallbacks: list[tuple[int, str]]
     n_scenarios: int
+    mass_error: float = 1.0
 
 
 def position_error(plan, t: np.ndarray, pos: np.ndarray) -> np.ndarray:  # noqa: ANN001
@@ -65,6 +66,10 @@ def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = 
     fc = wind.forecast
     forecast = (lambda p, t: fc.sample(p, t)) if fc is not None else None
     n = scenario_count(ac)
+    delta_m = 1.0
+    if ac.mass_error_std > 0:  # Ch. 6: m = delta_m m_hat, delta_m ~ N(1, std^2)
+        g = stream(scenario.seed, "aircraft", ac.id, "mass")
+        delta_m = float(np.clip(1.0 + ac.mass_error_std * g.standard_normal(), 0.5, 1.5))
     agent = Agent(
         ac.params,
         plan,
@@ -78,6 +83,7 @@ def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = 
         ar_order=ac.controller.ar_order,
         forgetting=ac.controller.forgetting,
         noise_variance=ac.controller.noise_variance,
+        mass_error=delta_m,
     )
     t0 = ac.tws[0].t_s
     states = [world.state[0].copy()]
@@ -111,6 +117,7 @@ def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = 
         np.array(solve),
         fb,
         n,
+        delta_m,
     )
 
 

@@ -184,6 +184,7 @@ class AircraftConfig:
     dref: str
     turn_radius_m: float | None
     vertical_radius_m: float | None
+    mass_error_std: float = 0.0  # std of delta_m, Ch. 6: the controller knows m / delta_m
 
 
 @dataclass(frozen=True)
@@ -301,6 +302,7 @@ class _AircraftIn(_Strict):
     dref: Literal["timed", "shortest"] = "timed"
     turn_radius_km: float | None = None
     vertical_radius_km: float | None = None
+    mass_error_std: float = 0.0
     # AircraftParams overrides (see _OVERRIDES)
     mass_kg: float | None = None
     wing_area_m2: float | None = None
@@ -676,6 +678,11 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
         value = getattr(a, key)
         if value is not None:
             _need(value > 0, f"{at}.{key}", f"must be > 0, got {value:g} km")
+    _need(
+        0 <= a.mass_error_std < 0.3,
+        f"{at}.mass_error_std",
+        f"must be in [0, 0.3) (a relative std of the mass estimate), got {a.mass_error_std:g}",
+    )
     return AircraftConfig(
         id=a.id,
         model=a.model,
@@ -688,6 +695,7 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
         dref=a.dref,
         turn_radius_m=None if a.turn_radius_km is None else a.turn_radius_km * 1e3,
         vertical_radius_m=None if a.vertical_radius_km is None else a.vertical_radius_km * 1e3,
+        mass_error_std=a.mass_error_std,
     )
 
 

@@ -169,3 +169,20 @@ def test_sim1_and_sim3_keep_every_limit(name, steps):
         assert s["n_scenarios"] == 876  # (5.15), d = 4M = 48
     else:  # the MPC ignores the wind (Sim 3): its bounds are violated nearly always
         assert s["bound_violation_rate"] >= 0.9
+
+
+@pytest.mark.slow
+def test_mass_uncertainty_run_keeps_the_limits():
+    """Ch. 6: the controller knows m / delta_m only (delta_m ~ N(1, 0.1^2) from the seed); the
+    mismatch is absorbed by the AR-RLS disturbance model (6.7)."""
+    sc = load_scenario(resolve_scenario_path("thesis-mass"))
+    rec = run_single(sc, steps=150)
+    assert rec.mass_error != 1.0 and abs(rec.mass_error - 1) < 0.5
+    assert run_single(sc, steps=1).mass_error == rec.mass_error  # drawn from the seed
+    s = summary(sc, rec)["aircraft"][0]
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
+    assert s["median_norm_xi_m"] < 100 and s["bound_violation_rate"] <= 0.15
+    exact = dataclasses.replace(
+        sc, aircraft=(dataclasses.replace(sc.aircraft[0], mass_error_std=0.0),)
+    )
+    assert run_single(exact, steps=1).mass_error == 1.0

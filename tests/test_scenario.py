@@ -32,6 +32,7 @@ SHIPPED = [
     "table41b",
     "table41c",
     "table41c-shortest",
+    "thesis-mass",
 ]
 
 # Table 4.1 of the thesis: (x km, y km, z km, t s)
