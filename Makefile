@@ -14,7 +14,10 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# The main job: thesis Sim 2 flown by its scenario MPC (a short table from summary.json), and
+# the truth wind it flew in.
 demo: $(STAMP)
+	$(VENV)/bin/fleet run scenarios/thesis-sim2.toml --out runs/thesis-sim2
 	$(VENV)/bin/fleet wind scenarios/thesis-sim2.toml --plot wind.png
 
 # All tests, slow ones included (this is what CI runs).
@@ -33,4 +36,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) build *.egg-info wind.png
+	rm -rf $(VENV) build *.egg-info wind.png runs

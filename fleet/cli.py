@@ -213,11 +213,25 @@ def run_cmd(scenario: str, out: str, steps: int | None, seed: int | None) -> Non
     path.write_text(json.dumps(doc, indent=2))
     a = doc["aircraft"][0]
     click.echo(
-        f"{sc.name} seed {sc.seed}: {a['steps']} steps in {time.perf_counter() - t0:.1f} s, "
-        f"median |xi| {a['median_norm_xi_m']:.1f} m, max {a['max_norm_xi_m']:.1f} m, "
-        f"bound violations {100 * a['bound_violation_rate']:.1f} %, N = {a['n_scenarios']}, "
-        f"solve {a['solve_ms']['median']:.2f} ms median, {a['fallbacks']} fallbacks"
+        f"{sc.name} (seed {sc.seed}): {a['steps']} steps flown in {time.perf_counter() - t0:.1f} s"
     )
+    sa = a["sum_abs_xi_m"]
+    lim = max(a["limit_ratio_max"].values())
+    rows = [
+        ("median |xi|", f"{a['median_norm_xi_m']:.1f} m"),
+        ("max |xi|", f"{a['max_norm_xi_m']:.1f} m"),
+        ("sum |xi| (L, l, v)", f"{sa[0] / 1e3:.2f}, {sa[1] / 1e3:.2f}, {sa[2] / 1e3:.2f} km"),
+        ("first-step bound violated", f"{100 * a['bound_violation_rate']:.1f} % of steps"),
+        (
+            "worst limit ratio",
+            f"{lim:.9f} " + ("(every limit held)" if lim <= 1 + 1e-9 else "(a limit was exceeded)"),
+        ),
+        ("scenarios N", str(a["n_scenarios"])),
+        ("solve time", f"{a['solve_ms']['median']:.2f} ms median, {a['solve_ms']['p95']:.1f} p95"),
+        ("fallbacks", str(a["fallbacks"])),
+    ]
+    for name, value in rows:
+        click.echo(f"  {name:<28} {value}")
     click.echo(f"wrote {path}")
 
 
