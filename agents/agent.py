@@ -24,6 +24,10 @@ from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")
+# "multi-chance" is the 2-norm multi-chance program (5.20), "componentwise-multi-chance" (5.27)
+PROGRAMS = ("componentwise", "two-norm", "multi-chance", "componentwise-multi-chance", "no-wind")
+TWO_NORM = ("two-norm", "multi-chance")
+MULTI_CHANCE = ("multi-chance", "componentwise-multi-chance")
 
 Array = NDArray[np.float64]
 ForecastFn = Callable[[Array, float], Array]  # (positions (K, 3), t) -> wind (K, 3) [m/s]
@@ -82,13 +86,12 @@ class Agent:
         forgetting: float = 0.992,
         noise_variance: str = "innovations",
         mass_error: float = 1.0,
+        n_rest: int = 0,
         weights: MPCWeights = SIM2_WEIGHTS,
         field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
     ) -> None:
-        if program not in ("componentwise", "no-wind", "two-norm"):
-            raise ValueError(
-                f"program {program!r} is not available yet (componentwise, two-norm, no-wind)"
-            )
+        if program not in PROGRAMS:
+            raise ValueError(f"unknown program {program!r} (known: {', '.join(PROGRAMS)})")
         if wind_model not in WIND_MODELS:
             raise ValueError(f"unknown wind model {wind_model!r} (known: {', '.join(WIND_MODELS)})")
         self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
@@ -96,9 +99,10 @@ class Agent:
         self.program, self.wind_model = program, wind_model
         self.mpc = (
             TwoNormMPC(params, horizon, ts)
-            if program == "two-norm"
+            if program in TWO_NORM
             else ComponentwiseMPC(params, horizon, ts, weights)
         )
+        self.n_rest = int(n_rest) if program in MULTI_CHANCE else 0
         self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
         if not mass_error > 0:
             raise ValueError(f"mass error delta_m must be positive, got {mass_error}")
@@ -142,7 +146,7 @@ class Agent:
         return p
 
     def _winds(self, wf: Array, state: Array, t: float) -> Array:
-        m, n = self.m, self.n_scenarios
+        m, n = self.m, self.n_scenarios + self.n_rest
         if self.program == "no-wind":
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
@@ -185,9 +189,11 @@ class Agent:
         winds = self._winds(wf, state, t)
         ts_ref = t + self.ts * np.arange(1, self.m + 1)
         ref = self.plan.reference(ts_ref)
-        res = self.mpc.solve(
-            state, ref["position"], np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0]), winds
-        )
+        rest = None
+        if self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
+            winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
+        psi_r = np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0])
+        res = self.mpc.solve(state, ref["position"], psi_r, winds, rest)
         fallback = None
         u = res.u[0] if res.status == "solved" else None
         if u is None:

@@ -110,12 +110,18 @@ class ComponentwiseMPC:
         return np.kron(np.diag(2 * self.mu_u), r)
 
     def position_rows(
-        self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array
+        self,
+        state: Array,
+        ref_pos: Array,
+        ref_psi: Array,
+        wind: Array,
+        wind_rest: Array | None = None,
     ) -> tuple[Array, Array]:
         """Rows of (5.29) on z = (u, h): G (6M, 6M), bound (6M,).
 
         ``ref_pos`` (M, 3) and ``ref_psi`` (M,) at k+1..k+M; ``wind`` (N, M, 3) scenario winds
-        at k..k+M-1 (forecast average included)."""
+        at k..k+M-1 (forecast average included). With ``wind_rest`` (N', M, 3) the program is
+        the multi-chance (5.27): ``wind`` bounds the first step only, ``wind_rest`` the others."""
         m, ts = self.m, self.ts
         x = linear_state(state)
         i = np.arange(1, m + 1)
@@ -124,6 +130,9 @@ class ComponentwiseMPC:
         cum = ts * np.cumsum(wind, axis=1)  # (N, M, 3): Ts sum_{l<i} w_l at i = 1..M
         wr = np.einsum("mab,nmb->nma", R, cum)
         wmax, wmin = wr.max(axis=0), wr.min(axis=0)  # (M, 3)
+        if wind_rest is not None:
+            wr2 = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind_rest, axis=1))
+            wmax[1:], wmin[1:] = wr2.max(axis=0)[1:], wr2.min(axis=0)[1:]
         e0 = np.einsum("mab,mb->ma", R, p0 - ref_pos)  # (M, 3)
         rphi = np.einsum("mab,mbk->mak", R, self.phi.reshape(m, 3, 3 * m)).reshape(3 * m, 3 * m)
         eye = np.eye(3 * m)
@@ -131,11 +140,18 @@ class ComponentwiseMPC:
         b = np.concatenate([(-wmax - e0).ravel(), (wmin + e0).ravel()])
         return g, b
 
-    def solve(self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array) -> MPCResult:
+    def solve(
+        self,
+        state: Array,
+        ref_pos: Array,
+        ref_psi: Array,
+        wind: Array,
+        wind_rest: Array | None = None,
+    ) -> MPCResult:
         t0 = time.perf_counter()
         m, n = self.m, 6 * self.m
         lim = horizon_rows(state, self.p, m, self.ts, path_angle=self.path_angle)
-        g_pos, b_pos = self.position_rows(state, ref_pos, ref_psi, wind)
+        g_pos, b_pos = self.position_rows(state, ref_pos, ref_psi, wind, wind_rest)
         g_lim = np.hstack([lim.G, np.zeros((lim.G.shape[0], 3 * m))])
         G = np.vstack([g_lim, g_pos])
         hu = np.concatenate([lim.h, b_pos])
@@ -247,7 +263,16 @@ class TwoNormMPC(ComponentwiseMPC):
         p = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6] + (self.phi @ u).reshape(m, 3)
         return (p - ref_pos)[None] + ts * np.cumsum(wind, axis=1)
 
-    def solve(self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array) -> MPCResult:
+    def solve(
+        self,
+        state: Array,
+        ref_pos: Array,
+        ref_psi: Array,
+        wind: Array,
+        wind_rest: Array | None = None,
+    ) -> MPCResult:
+        """(5.14); with ``wind_rest`` the multi-chance (5.20): ``wind`` for the first step,
+        ``wind_rest`` for the others."""
         t0 = time.perf_counter()
         m, nu = self.m, 3 * self.m
         n = nu + m
@@ -266,16 +291,23 @@ class TwoNormMPC(ComponentwiseMPC):
         for _ in range(MAX_CUT_ROUNDS):
             d = self.scenario_errors(state, u, ref_pos, wind)  # (N, M, 3)
             f = np.einsum("nma,nma->nm", d, d)
-            h = z[nu:] if z is not None else np.zeros(m)
             j = np.argmax(f, axis=0)  # most violated scenario per step
             worst = f[j, np.arange(m)]
+            dsel = d[j, np.arange(m)]  # (M, 3): its error vector
+            if wind_rest is not None:  # (5.20): steps 2..M against the other scenarios
+                d2 = self.scenario_errors(state, u, ref_pos, wind_rest)
+                f2 = np.einsum("nma,nma->nm", d2, d2)
+                j2 = np.argmax(f2, axis=0)
+                worst[1:] = f2[j2, np.arange(m)][1:]
+                dsel[1:] = d2[j2, np.arange(m)][1:]
+            h = z[nu:] if z is not None else np.zeros(m)
             viol = worst > h * (1 + CUT_RTOL) + 1e-9
             ball = ball_cuts(state, u, self.ts, self.p.v_max_ms) if z is not None else None
             if z is not None and not np.any(viol) and ball.G.shape[0] == 0:
                 break
             new_g, new_h = [], []
             for i in np.flatnonzero(viol):
-                di = d[j[i], i]
+                di = dsel[i]
                 g_u = 2 * di @ phi[i]
                 row = np.zeros(n)
                 row[:nu] = g_u

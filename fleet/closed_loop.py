@@ -18,12 +18,29 @@ from fleet.seeding import stream
 from fleet.wind.build import build_truth_wind
 from fleet.world import world_from_scenario
 
-ZETA = {"componentwise": 6, "no-wind": 6, "two-norm": 4, "multi-chance": 6}
-D_PER_STEP = {"componentwise": 6, "no-wind": 6, "two-norm": 4, "multi-chance": 6}
+# variables per step: u (3) plus the bound(s) h (3 component-wise, 1 for the 2-norm)
+ZETA = {
+    "componentwise": 6,
+    "no-wind": 6,
+    "two-norm": 4,
+    "multi-chance": 4,
+    "componentwise-multi-chance": 6,
+}
+D_PER_STEP = ZETA
+
+
+def scenario_count_rest(ac: AircraftConfig) -> int:
+    """N' of the multi-chance programs (5.20)/(5.27): the scenarios for steps 2..M, by (5.15)
+    with d the variables of those steps (zeta (M - 1)) and epsilon' = epsilon; 0 otherwise."""
+    c = ac.controller
+    if c.program not in ("multi-chance", "componentwise-multi-chance"):
+        return 0
+    return n_finite_horizon(c.epsilon, c.beta, ZETA[c.program] * (c.horizon - 1))
 
 
 def scenario_count(ac: AircraftConfig) -> int:
-    """N of the controller: an integer, (5.15) ('finite-horizon') or (5.21) ('receding')."""
+    """N of the controller: an integer, (5.15) ('finite-horizon') or (5.21) ('receding'); for
+    the multi-chance programs the N of the first step."""
     c = ac.controller
     if isinstance(c.scenarios, int):
         return c.scenarios
@@ -84,6 +101,7 @@ def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = 
         forgetting=ac.controller.forgetting,
         noise_variance=ac.controller.noise_variance,
         mass_error=delta_m,
+        n_rest=scenario_count_rest(ac),
     )
     t0 = ac.tws[0].t_s
     states = [world.state[0].copy()]
@@ -184,7 +202,7 @@ def summary(scenario: Scenario, rec: RunRecord, plan=None) -> dict:  # noqa: ANN
     ac = scenario.aircraft[0]
     xi = rec.xi[1:]
     norm = np.linalg.norm(xi, axis=1)
-    if rec.bounds.shape[1] == 1:  # 2-norm program: h bounds the squared norm (5.14)
+    if rec.bounds.shape[1] == 1:  # 2-norm programs: h bounds the squared norm (5.14)
         viol = norm**2 > rec.bounds[:, 0] + 1e-9
     else:  # component-wise (5.25): |xi| <= (h_L, h_l, h_v)
         viol = np.any(np.abs(xi) > rec.bounds + 1e-9, axis=1)

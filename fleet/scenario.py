@@ -57,7 +57,7 @@ ALT_MAX_M = 15_000.0
 MIN_SUBSTEPS = 10  # RK4 sub-step at most Ts/10
 
 MODELS = ("simple", "complex")
-PROGRAMS = ("two-norm", "componentwise", "multi-chance", "no-wind")
+PROGRAMS = ("two-norm", "componentwise", "multi-chance", "componentwise-multi-chance", "no-wind")
 SCENARIO_RULES = ("finite-horizon", "receding")  # (5.15); (5.18)/(5.21)
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2.2
 DREFS = ("timed", "shortest")
@@ -281,7 +281,9 @@ class _TWIn(_Strict):
 class _ControllerIn(_Strict):
     Ts_s: float = 2.0
     horizon: int = 20
-    program: Literal["two-norm", "componentwise", "multi-chance", "no-wind"] = "componentwise"
+    program: Literal[
+        "two-norm", "componentwise", "multi-chance", "componentwise-multi-chance", "no-wind"
+    ] = "componentwise"
     epsilon: float = 0.1
     beta: float = 1e-6
     scenarios: Any = "receding"  # str | int, checked in _build (a union would split the error)

@@ -186,3 +186,39 @@ def test_mass_uncertainty_run_keeps_the_limits():
         sc, aircraft=(dataclasses.replace(sc.aircraft[0], mass_error_std=0.0),)
     )
     assert run_single(exact, steps=1).mass_error == 1.0
+
+
+def test_multi_chance_5_27_bounds_step_one_by_n_and_the_rest_by_n_prime():
+    p, mpc, st, ref, psi_r, wind = setup_problem(seed=2, n=59)
+    rest = np.random.default_rng(5).normal(0, 4.0, (300, M, 3)) + np.array([10.0, -3.0, 0.0])
+    res = mpc.solve(st, ref, psi_r, wind, rest)
+    assert res.status == "solved"
+    x = np.array([st[3] * np.cos(0.3), st[3] * np.sin(0.3), 0.0])
+    i = np.arange(1, M + 1)
+    p0 = st[None, 0:3] + (i * TS)[:, None] * x[None] + (mpc.phi @ res.u.ravel()).reshape(M, 3)
+
+    def worst(w):
+        xi = np.einsum("mab,nmb->nma", rz(psi_r), p0[None] + TS * np.cumsum(w, axis=1) - ref)
+        return np.abs(xi).max(axis=0)
+
+    np.testing.assert_allclose(res.h[0], worst(wind)[0], atol=1e-3)  # step 1: the N scenarios
+    np.testing.assert_allclose(res.h[1:], worst(rest)[1:], atol=1e-3)  # others: the N' ones
+    assert np.all(worst(rest)[1:] > worst(wind)[1:])  # the wider set really was used
+
+
+def test_multi_chance_scenario_counts():
+    from agents.scenario_count import n_finite_horizon
+    from fleet.closed_loop import scenario_count, scenario_count_rest
+
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    ac = sc.aircraft[0]
+    mc = dataclasses.replace(
+        ac, controller=dataclasses.replace(ac.controller, program="componentwise-multi-chance")
+    )
+    assert scenario_count(mc) == 59  # (5.21), zeta = 6
+    assert scenario_count_rest(mc) == n_finite_horizon(0.1, 1e-6, 6 * 19)
+    assert scenario_count_rest(ac) == 0
+    two = dataclasses.replace(
+        ac, controller=dataclasses.replace(ac.controller, program="multi-chance")
+    )
+    assert scenario_count(two) == 39  # (5.21), zeta = 4
