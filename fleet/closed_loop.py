@@ -16,6 +16,7 @@ from fleet.planning import plan_aircraft
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.seeding import stream
 from fleet.wind.build import build_truth_wind
+from fleet.wind.truth import TruthWind
 from fleet.world import world_from_scenario
 
 # variables per step: u (3) plus the bound(s) h (3 component-wise, 1 for the 2-norm)
@@ -70,14 +71,22 @@ def position_error(plan, t: np.ndarray, pos: np.ndarray) -> np.ndarray:  # noqa:
     return np.einsum("nab,nb->na", rz(psi_r), pos - ref["position"])
 
 
-def run_single(scenario: Scenario, steps: int | None = None, seed: int | None = None) -> RunRecord:
-    """Fly the scenario's first aircraft under its MPC for ``steps`` steps (default: duration)."""
+def run_single(
+    scenario: Scenario,
+    steps: int | None = None,
+    seed: int | None = None,
+    truth_wind: TruthWind | None = None,
+) -> RunRecord:
+    """Fly the scenario's first aircraft under its MPC for ``steps`` steps (default: duration).
+
+    ``truth_wind`` replaces the scenario's truth wind (e.g. with a gust the models do not
+    know); the agent's forecast stays the scenario's."""
     if seed is not None:
         scenario = dataclasses.replace(scenario, seed=int(seed))
     ac = scenario.aircraft[0]
     ts = ac.controller.ts_s
     k_steps = int(steps if steps is not None else round(scenario.duration_s / ts))
-    wind = build_truth_wind(scenario)
+    wind = truth_wind if truth_wind is not None else build_truth_wind(scenario)
     world = world_from_scenario(scenario, wind)
     plan = plan_aircraft(ac)
     fc = wind.forecast

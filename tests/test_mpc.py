@@ -222,3 +222,21 @@ def test_multi_chance_scenario_counts():
         ac, controller=dataclasses.replace(ac.controller, program="multi-chance")
     )
     assert scenario_count(two) == 39  # (5.21), zeta = 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_sim2_figures_hold_for_other_seeds(seed):
+    """Sim 2 on other wind realizations (and agent streams), 300 steps each. Measured spread
+    (seeds 1-6): median |xi| 6-56 m, violation 2.0-8.3 %, no fallback."""
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    s = summary(dataclasses.replace(sc, seed=seed), run_single(sc, steps=300, seed=seed))
+    a = s["aircraft"][0]
+    print(
+        f"seed {seed}: median {a['median_norm_xi_m']:.1f} m, violation "
+        f"{100 * a['bound_violation_rate']:.1f} %"
+    )
+    assert s["seed"] == seed
+    assert a["median_norm_xi_m"] < 100.0
+    assert a["bound_violation_rate"] <= 0.10
+    assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9
