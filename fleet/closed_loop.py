@@ -9,9 +9,9 @@ import numpy as np
 
 from agents.agent import Agent
 from agents.limits import Limits
-from agents.models import GAMMA, PSI, V
 from agents.mpc import rz
 from agents.scenario_count import n_finite_horizon, n_receding
+from agents.trajectory import Trajectory
 from fleet.planning import plan_aircraft
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.seeding import stream
@@ -64,7 +64,7 @@ class RunRecord:
     mass_error: float = 1.0
 
 
-def position_error(plan, t: np.ndarray, pos: np.ndarray) -> np.ndarray:  # noqa: ANN001
+def position_error(plan: Trajectory, t: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """xi = Rz(psi_R)(p - p_R) (Sec. 5.1), (n, 3)."""
     ref = plan.reference(t)
     psi_r = np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0])
@@ -172,7 +172,7 @@ def limit_ratios(ac: AircraftConfig, rec: RunRecord) -> dict[str, float]:
     return out
 
 
-def tw_compliance(plan, rec: RunRecord) -> list[dict]:  # noqa: ANN001
+def tw_compliance(plan: Trajectory, rec: RunRecord) -> list[dict]:
     """Per TW: where the true trajectory crosses the TW plane (through the centre, normal to the
     reference velocity there): time error, lateral (horizontal, in-plane) and vertical miss.
     Only crossings between the midpoints to the neighbouring TW times count; TWs the run
@@ -207,7 +207,7 @@ def tw_compliance(plan, rec: RunRecord) -> list[dict]:  # noqa: ANN001
     return out
 
 
-def summary(scenario: Scenario, rec: RunRecord, plan=None) -> dict:  # noqa: ANN001
+def summary(scenario: Scenario, rec: RunRecord, plan: Trajectory | None = None) -> dict:
     ac = scenario.aircraft[0]
     xi = rec.xi[1:]
     norm = np.linalg.norm(xi, axis=1)
@@ -240,4 +240,4 @@ def summary(scenario: Scenario, rec: RunRecord, plan=None) -> dict:  # noqa: ANN
     }
 
 
-__all__ = ["GAMMA", "PSI", "V", "run_single", "summary", "scenario_count"]
+__all__ = ["RunRecord", "run_single", "scenario_count", "scenario_count_rest", "summary"]
