@@ -109,6 +109,12 @@ class ComponentwiseMPC:
         r = rrot.T @ rnor.T @ np.diag(self.w.rc) @ rnor @ rrot
         return np.kron(np.diag(2 * self.mu_u), r)
 
+    def free_motion(self, state: Array) -> Array:
+        """p_k + i Ts v_k, i = 1..M (M, 3): the positions with u = 0 and no wind."""
+        x = linear_state(state)
+        i = np.arange(1, self.m + 1)
+        return x[None, 0:3] + (i * self.ts)[:, None] * x[None, 3:6]
+
     def position_rows(
         self,
         state: Array,
@@ -123,9 +129,7 @@ class ComponentwiseMPC:
         at k..k+M-1 (forecast average included). With ``wind_rest`` (N', M, 3) the program is
         the multi-chance (5.27): ``wind`` bounds the first step only, ``wind_rest`` the others."""
         m, ts = self.m, self.ts
-        x = linear_state(state)
-        i = np.arange(1, m + 1)
-        p0 = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6]  # (M, 3): free motion
+        p0 = self.free_motion(state)  # (M, 3)
         R = rz(ref_psi)  # (M, 3, 3)
         cum = ts * np.cumsum(wind, axis=1)  # (N, M, 3): Ts sum_{l<i} w_l at i = 1..M
         wr = np.einsum("mab,nmb->nma", R, cum)
@@ -257,11 +261,8 @@ class TwoNormMPC(ComponentwiseMPC):
 
     def scenario_errors(self, state: Array, u: Array, ref_pos: Array, wind: Array) -> Array:
         """d_ij = p_i^0(u) - p_R,i + Ts sum w^(j): (N, M, 3)."""
-        m, ts = self.m, self.ts
-        x = linear_state(state)
-        i = np.arange(1, m + 1)
-        p = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6] + (self.phi @ u).reshape(m, 3)
-        return (p - ref_pos)[None] + ts * np.cumsum(wind, axis=1)
+        p = self.free_motion(state) + (self.phi @ u).reshape(self.m, 3)
+        return (p - ref_pos)[None] + self.ts * np.cumsum(wind, axis=1)
 
     def solve(
         self,
