@@ -266,7 +266,7 @@ def _assemble(
     dref: float,
 ) -> LegPath | None:
     """The primitives of one solution; None if it is not admissible or does not close."""
-    c = _evaluate(ends, lim, lr1, np.array([dpsi1]), np.array([lr7]), np.array([dpsi7]))
+    c = _candidates(ends, lim, lr1, np.array([dpsi1]), np.array([lr7]), np.array([dpsi7]))
     if not c["admissible"][0]:
         return None
     gam2 = float(c["gamma2"][0])
@@ -330,12 +330,6 @@ def _assemble(
     )
 
 
-def _evaluate(
-    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
-) -> dict[str, Array]:
-    return _candidates(ends, lim, lr1, dpsi1, lr7, dpsi7)
-
-
 def _length_roots(
     ends: LegEnds,
     lim: PathLimits,
@@ -349,7 +343,7 @@ def _length_roots(
     """dpsi1 in each [a, b] with D = Dref (4.39), by Chandrupatla's method; NaN if none."""
 
     def err(d1, l7, d7):  # noqa: ANN001, ANN202
-        c = _evaluate(ends, lim, lr1, d1, l7, d7)
+        c = _candidates(ends, lim, lr1, d1, l7, d7)
         return np.where(c["admissible"], c["length"] - dref, np.nan)
 
     res = elementwise.find_root(err, (a, b), args=(lr7, dpsi7), tolerances=D_TOL)
@@ -382,7 +376,7 @@ def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float) -> _Search:
         lr7 = np.array([c[0] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
         d7 = np.array([c[1] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
         d1 = np.broadcast_to(dpsi1, lr7.shape)
-        c = _evaluate(ends, lim, lr1, d1, lr7, d7)
+        c = _candidates(ends, lim, lr1, d1, lr7, d7)
         out.z_solvable |= bool(np.any(np.isfinite(c["gamma2"])))
         adm = c["admissible"]
         if not np.any(adm):
@@ -398,7 +392,7 @@ def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float) -> _Search:
             frac = np.linspace(0.0, 1.0, EDGE_SUB + 1)
             fd1 = dpsi1[ec][:, None] + step * frac[None, :]
             fl7, fd7 = lr7[er, 0][:, None] + 0 * fd1, d7[er, 0][:, None] + 0 * fd1
-            fc = _evaluate(ends, lim, lr1, fd1, fl7, fd7)
+            fc = _candidates(ends, lim, lr1, fd1, fl7, fd7)
             fadm, ferr = fc["admissible"], fc["length"] - dref
             fchange = (
                 fadm[:, :-1] & fadm[:, 1:] & (np.sign(ferr[:, :-1]) * np.sign(ferr[:, 1:]) <= 0)
@@ -429,7 +423,7 @@ def _closest(ends: LegEnds, lim: PathLimits, lr1: float, found: _Search, dref: f
     assert found.best is not None
     _, a0, lr7, d7 = found.best
     fine = np.linspace(max(a0 - DPSI1_STEP_MIN, 0.0), a0 + DPSI1_STEP_MIN, 801)
-    c = _evaluate(ends, lim, lr1, fine, np.full_like(fine, lr7), np.full_like(fine, d7))
+    c = _candidates(ends, lim, lr1, fine, np.full_like(fine, lr7), np.full_like(fine, d7))
     e = np.where(c["admissible"], np.abs(c["length"] - dref), np.inf)
     for a in fine[np.argsort(e)[:8]] if np.isfinite(e.min()) else []:
         leg = _assemble(ends, lim, lr1, float(a), lr7, d7, dref)
