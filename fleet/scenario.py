@@ -622,6 +622,12 @@ def _controller(c: _ControllerIn, at: str) -> ControllerConfig:
 
 def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
     _need(a.id.strip() != "", f"{at}.id", "aircraft id must be non-empty")
+    _need(
+        re.fullmatch(r"[A-Za-z0-9_.\-]+", a.id) is not None,
+        f"{at}.id",
+        f"aircraft id {_show(a.id)} may hold only letters, digits, '_', '.' and '-' "
+        "(it names bus keys and log channels)",
+    )
     params = _params(a, at)
     kmh = 1.0 / KMH
     _need(a.speed_kmh > 0, f"{at}.speed_kmh", f"must be > 0, got {a.speed_kmh:g} km/h")
