@@ -1,0 +1,128 @@
+"""The MCAP recorder: a bus subscriber that writes every message of a run to one MCAP file.
+
+Each bus key becomes an MCAP channel (topic = the key, message encoding protobuf, the schema
+embedded as a FileDescriptorSet). The message's log time is the simulation time of the last
+``clock`` message (the world publishes one at the start of each step). Chunks are zstd
+compressed and closed at least every ``chunk_interval_s`` of simulation time, then flushed to
+the OS, so a run killed midway leaves a file readable up to its last complete chunk.
+
+Run metadata goes into MCAP metadata records ("run": scenario, seed, run id, versions, git
+revision) and the scenario file into an attachment ("scenario.toml").
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from comms.bus import Bus, Subscription
+from logs.schema import CHANNELS, Clock
+
+PROFILE = "twfleet"
+SCENARIO_ATTACHMENT = "scenario.toml"
+RUN_METADATA = "run"
+
+
+def sim_ns(t_s: float) -> int:
+    """Simulation time [s] -> MCAP log time [ns] (the run's t = 0 is log time 0)."""
+    return max(0, int(round(t_s * 1e9)))
+
+
+class McapRecorder:
+    """Records ``twfleet/<run>/**`` from ``bus`` into ``path``. Use as a context manager, or call
+    ``close()``: it finishes the file (summary, indexes). ``recorded`` counts messages written;
+    ``unknown`` counts messages on channels without a schema (they are not written)."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        run_id: str,
+        path: str | Path,
+        metadata: dict[str, str],
+        scenario_text: str,
+        chunk_interval_s: float = 10.0,
+        chunk_size: int = 4 * 1024 * 1024,
+    ) -> None:
+        self.path = Path(path)
+        self.run_id = run_id
+        self._prefix = f"twfleet/{run_id}/"
+        self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w.start(profile=PROFILE, library="twfleet")
+        self._w.add_metadata(RUN_METADATA, {"run_id": run_id, **metadata})
+        self._w.add_attachment(
+            log_time=0,
+            create_time=0,
+            name=SCENARIO_ATTACHMENT,
+            media_type="application/toml",
+            data=scenario_text.encode(),
+        )
+        self._schemas: dict[type, int] = {}
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._t_ns = 0
+        self._chunk_ns = sim_ns(chunk_interval_s)
+        self._last_flush_ns = 0
+        self._seq = 0
+        self.recorded = 0
+        self.unknown = 0
+        self.closed = False
+        self._sub: Subscription = bus.subscribe(f"twfleet/{run_id}/**", self._on_message)
+
+    def _channel(self, key: str) -> int | None:
+        cid = self._channels.get(key)
+        if cid is not None:
+            return cid
+        cls = CHANNELS.get(key.rsplit("/", 1)[-1])
+        if cls is None:
+            return None
+        sid = self._schemas.get(cls)
+        if sid is None:
+            fds = build_file_descriptor_set(cls)
+            sid = self._w.register_schema(
+                cls.DESCRIPTOR.full_name, "protobuf", fds.SerializeToString()
+            )
+            self._schemas[cls] = sid
+        cid = self._w.register_channel(key, "protobuf", sid)
+        self._channels[key] = cid
+        return cid
+
+    def _on_message(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            if self.closed:
+                return
+            if key == f"{self._prefix}clock":
+                t = sim_ns(Clock.FromString(payload).t_s)
+                if t - self._last_flush_ns >= self._chunk_ns:
+                    self._w.flush()  # close the chunk: readable after a crash
+                    self._last_flush_ns = t
+                self._t_ns = t
+            cid = self._channel(key)
+            if cid is None:
+                self.unknown += 1
+                return
+            self._w.add_message(cid, self._t_ns, payload, self._t_ns, self._seq)
+            self._seq += 1
+            self.recorded += 1
+
+    def close(self) -> None:
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            self._sub.undeclare()
+            self._w.finish()
+            self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["McapRecorder", "PROFILE", "RUN_METADATA", "SCENARIO_ATTACHMENT", "sim_ns"]
