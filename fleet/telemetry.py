@@ -1,0 +1,183 @@
+"""The run's telemetry, published on the bus as protobuf messages (schemas: logs/proto/twfleet).
+
+Keys (docs/telemetry.md):
+
+    twfleet/<run>/clock                          Clock, at the start of every step
+    twfleet/<run>/events                         Event (fallbacks, infeasibility, agents lost)
+    twfleet/<run>/aircraft/<id>/plan             Plan, once at the start
+    twfleet/<run>/aircraft/<id>/state            AircraftState, steps 0..K
+    twfleet/<run>/aircraft/<id>/tracking         Tracking, steps 0..K
+    twfleet/<run>/aircraft/<id>/control          Control, steps 0..K-1
+    twfleet/<run>/aircraft/<id>/wind_samples     WindSamples, steps 0..K-1
+    twfleet/<run>/aircraft/<id>/tw_crossing      TWCrossing, when the aircraft crosses a TW plane
+    twfleet/<run>/aircraft/<id>/location         foxglove.LocationFix (geodetic, WGS84)
+    twfleet/<run>/aircraft/<id>/pose             foxglove.PoseInFrame (frame "enu")
+
+Everything is SI and ENU (heading from the x axis counter-clockwise) except the Foxglove
+messages, which follow Foxglove's conventions (degrees for lat/lon, heading from north
+clockwise in LocationFix.heading).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pymap3d
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from comms.bus import Bus
+from logs import schema as S
+from logs.recorder import sim_ns
+
+Array = NDArray[np.float64]
+RUN_ID = re.compile(r"[A-Za-z0-9_.\-]+\Z")
+
+
+def _state(msg: object, s: Array) -> None:
+    msg.x_m, msg.y_m, msg.z_m = float(s[0]), float(s[1]), float(s[2])
+    msg.tas_ms, msg.heading_rad, msg.path_angle_rad = float(s[3]), float(s[4]), float(s[5])
+    msg.mass_kg = float(s[6])
+
+
+class Telemetry:
+    """Publishes one run's messages. ``origin`` (lat_deg, lon_deg, alt_m) places the ENU frame
+    for the geodetic LocationFix; ``wind_samples`` is how many of the MPC's wind scenarios each
+    step records."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        run_id: str,
+        ids: list[str],
+        origin: tuple[float, float, float],
+        wind_samples: int = 4,
+    ) -> None:
+        if not RUN_ID.match(run_id):
+            raise ValueError(f"run id {run_id!r} must be letters, digits, '_', '.' or '-'")
+        self.bus, self.run_id, self.ids = bus, run_id, list(ids)
+        self.origin = origin
+        self.wind_samples = int(wind_samples)
+        self._pre = f"twfleet/{run_id}"
+        self._keys = {
+            i: {
+                c: f"{self._pre}/aircraft/{i}/{c}"
+                for c in (
+                    "plan",
+                    "state",
+                    "tracking",
+                    "control",
+                    "wind_samples",
+                    "tw_crossing",
+                    "location",
+                    "pose",
+                )
+            }
+            for i in self.ids
+        }
+
+    def _pub(self, key: str, msg: object) -> None:
+        self.bus.publish(key, msg.SerializeToString())
+
+    def clock(self, t: float, k: int) -> None:
+        self._pub(f"{self._pre}/clock", S.Clock(t_s=t, step=k))
+
+    def event(self, t: float, k: int, aircraft_id: str, kind: str, reason: str) -> None:
+        self._pub(
+            f"{self._pre}/events",
+            S.Event(t_s=t, step=k, aircraft_id=aircraft_id, kind=kind, reason=reason),
+        )
+
+    def plan(self, aircraft_id: str, msg: object) -> None:
+        self._pub(self._keys[aircraft_id]["plan"], msg)
+
+    def states(
+        self, t: float, k: int, true: Array, measured: Array, wind: Array, roll: Array
+    ) -> None:
+        """State, LocationFix and PoseInFrame of every aircraft at step k (roll = applied phi)."""
+        lat, lon, alt = pymap3d.enu2geodetic(
+            true[:, 0], true[:, 1], true[:, 2], *self.origin, deg=True
+        )
+        rot = Rotation.from_euler("ZYX", np.column_stack([true[:, 4], -true[:, 5], roll]))
+        quat = rot.as_quat()
+        east_north = true[:, 3] * np.cos(true[:, 5])
+        sec, nsec = divmod(sim_ns(t), 1_000_000_000)
+        for i, aid in enumerate(self.ids):
+            keys = self._keys[aid]
+            m = S.AircraftState(t_s=t, step=k, aircraft_id=aid)
+            _state(m.true_state, true[i])
+            _state(m.measured, measured[i])
+            m.wind_ms.extend(wind[i].tolist())
+            self._pub(keys["state"], m)
+            fix = S.LocationFix(
+                frame_id=aid,
+                latitude=float(lat[i]),
+                longitude=float(lon[i]),
+                altitude=float(alt[i]),
+                position_covariance_type=0,
+                heading=float(np.degrees((np.pi / 2 - true[i, 4]) % (2 * np.pi))),
+            )
+            fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
+            fix.velocity.x = float(east_north[i] * np.cos(true[i, 4]))
+            fix.velocity.y = float(east_north[i] * np.sin(true[i, 4]))
+            fix.velocity.z = float(true[i, 3] * np.sin(true[i, 5]))
+            self._pub(keys["location"], fix)
+            pose = S.PoseInFrame(frame_id="enu")
+            pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
+            p, q = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = float(true[i, 0]), float(true[i, 1]), float(true[i, 2])
+            q.x, q.y, q.z, q.w = (float(v) for v in quat[i])
+            self._pub(keys["pose"], pose)
+
+    def tracking(
+        self,
+        t: float,
+        k: int,
+        aircraft_id: str,
+        ref_pos: Array,
+        ref_vel: Array,
+        xi: Array,
+        bounds: Array | None,
+        predicted: Array | None,
+    ) -> None:
+        m = S.Tracking(t_s=t, step=k, aircraft_id=aircraft_id)
+        m.ref_position_m.extend(ref_pos.tolist())
+        m.ref_velocity_ms.extend(ref_vel.tolist())
+        m.xi_m.extend(xi.tolist())
+        if bounds is not None:
+            m.bounds.extend(bounds.ravel().tolist())
+            m.bound_columns = int(bounds.shape[1])
+        if predicted is not None:
+            m.predicted_m.extend(predicted.ravel().tolist())
+        self._pub(self._keys[aircraft_id]["tracking"], m)
+
+    def control(self, t: float, k: int, aircraft_id: str, model: str, **f: object) -> None:
+        inputs = np.asarray(f.pop("inputs"), dtype=float)
+        m = S.Control(t_s=t, step=k, aircraft_id=aircraft_id)
+        m.thrust_n, m.bank_rad = float(inputs[0]), float(inputs[1])
+        if model == "simple":
+            m.path_angle_cmd_rad, m.path_angle_rate_rads = float(inputs[2]), float(inputs[3])
+        else:
+            m.alpha_rad = float(inputs[2])
+        m.u.extend(np.asarray(f.pop("u"), dtype=float).tolist())
+        for name, value in f.items():
+            setattr(m, name, value)
+        self._pub(self._keys[aircraft_id]["control"], m)
+
+    def wind(self, t: float, k: int, aircraft_id: str, winds: Array) -> None:
+        sel = winds[: self.wind_samples]
+        m = S.WindSamples(
+            t_s=t, step=k, aircraft_id=aircraft_id, n_samples=len(sel), horizon=winds.shape[1]
+        )
+        m.wind_ms.extend(sel.ravel().tolist())
+        self._pub(self._keys[aircraft_id]["wind_samples"], m)
+
+    def tw_crossing(self, aircraft_id: str, k: int, crossing: dict) -> None:
+        self._pub(
+            self._keys[aircraft_id]["tw_crossing"],
+            S.TWCrossing(step=k, aircraft_id=aircraft_id, **crossing),
+        )
+
+
+__all__ = ["RUN_ID", "Telemetry"]
