@@ -176,63 +176,168 @@ def plan_cmd(
         click.echo(f"wrote {plot_plans(plans, plot)}")
 
 
+def _progress(total: int, quiet: bool, what: str):  # noqa: ANN202
+    """A progress bar on stderr: shown after 2 s, never when stderr is not a terminal or with
+    --quiet."""
+    from tqdm import tqdm
+
+    disable = quiet or not sys.stderr.isatty()
+    return tqdm(total=total, desc=what, unit="step", file=sys.stderr, disable=disable, delay=2.0)
+
+
+def _run_id(name: str, seed: int) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.\-]", "_", f"{name}-{seed}")
+
+
+def _print_summary(doc: dict, wall_s: float) -> None:
+    for a in doc["aircraft"]:
+        click.echo(
+            f"{doc['scenario']} (seed {doc['seed']}) {a['id']}: {a['steps']} steps"
+            + (f", flown in {wall_s:.1f} s" if len(doc["aircraft"]) == 1 else "")
+        )
+        sa = a["sum_abs_xi_m"]
+        lim = max(a["limit_ratio_max"].values())
+        held = "(every limit held)" if lim <= 1 + 1e-9 else "(a limit was exceeded)"
+        rows = [
+            ("median |xi|", f"{a['median_norm_xi_m']:.1f} m"),
+            ("max |xi|", f"{a['max_norm_xi_m']:.1f} m"),
+            ("sum |xi| (L, l, v)", f"{sa[0] / 1e3:.2f}, {sa[1] / 1e3:.2f}, {sa[2] / 1e3:.2f} km"),
+            ("first-step bound violated", f"{100 * a['bound_violation_rate']:.1f} % of steps"),
+            ("worst limit ratio", f"{lim:.9f} {held}"),
+            ("scenarios N", str(a["n_scenarios"])),
+            (
+                "solve time",
+                f"{a['solve_ms']['median']:.2f} ms median, {a['solve_ms']['p95']:.1f} p95",
+            ),
+            ("fallbacks", str(a["fallbacks"])),
+        ]
+        for name, value in rows:
+            click.echo(f"  {name:<28} {value}")
+    if len(doc["aircraft"]) > 1:
+        click.echo(f"{len(doc['aircraft'])} aircraft flown in {wall_s:.1f} s")
+
+
 @main.command("run")
 @click.argument("scenario")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output dir.")
 @click.option("--steps", type=click.IntRange(min=1), help="Control steps (default: duration/Ts).")
 @click.option("--seed", type=click.IntRange(min=0), help="Override the scenario seed.")
+@click.option("--run-id", "run_id", help="Run id in the bus keys (default: <scenario>-<seed>).")
+@click.option(
+    "--wind-samples",
+    type=click.IntRange(min=0),
+    default=4,
+    show_default=True,
+    help="MPC wind scenarios recorded per aircraft and step.",
+)
+@click.option(
+    "--chunk-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=5.0,
+    show_default=True,
+    help="Close an MCAP chunk at least every this many seconds of sim time.",
+)
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @_bad_input
-def run_cmd(scenario: str, out: str, steps: int | None, seed: int | None) -> None:
-    """Fly the scenario's aircraft under its scenario MPC; write OUT/summary.json."""
+def run_cmd(
+    scenario: str,
+    out: str,
+    steps: int | None,
+    seed: int | None,
+    run_id: str | None,
+    wind_samples: int,
+    chunk_s: float,
+    quiet: bool,
+) -> None:
+    """Fly the scenario's aircraft under their scenario MPCs; record OUT/run.mcap and write
+    OUT/summary.json."""
+    import dataclasses
     from pathlib import Path
 
     from agents.trajectory import PlanError
-    from fleet.closed_loop import run_single, summary
+    from comms.bus import InProcessBus
+    from fleet.closed_loop import RunError, run, summary
+    from fleet.telemetry import RUN_ID, Telemetry
+    from logs.provenance import run_metadata
+    from logs.recorder import McapRecorder
 
     sc = _load(scenario)
-    if len(sc.aircraft) != 1:
+    if seed is not None:
+        sc = dataclasses.replace(sc, seed=seed)
+    run_id = run_id or _run_id(sc.name, sc.seed)
+    if not RUN_ID.match(run_id):
+        raise click.BadParameter(
+            f"{run_id!r}: only letters, digits, '_', '.' and '-'", param_hint="--run-id"
+        )
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    ids = [ac.id for ac in sc.aircraft]
+    o = sc.origin
+    bus = InProcessBus()
+    meta = run_metadata(sc.name, sc.source, sc.seed, ids)
+    total = int(
+        steps if steps is not None else round(sc.duration_s / sc.aircraft[0].controller.ts_s)
+    )
+    t0 = time.perf_counter()
+    recorder = McapRecorder(
+        bus, run_id, outdir / "run.mcap", meta, sc.text, chunk_interval_s=chunk_s
+    )
+    try:
+        tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples)
+        with _progress(total, quiet, sc.name) as bar:
+            recs = run(sc, steps=steps, telemetry=tel, progress=lambda k, n: bar.update(1))
+    except (PlanError, RunError) as exc:
+        click.echo(f"error: {sc.source}: {exc}", err=True)
+        sys.exit(2)
+    finally:
+        recorder.close()
+    published = bus.published
+    if recorder.recorded != published or recorder.unknown or bus.errors:
         click.echo(
-            f"error: {sc.source}: aircraft: the closed loop flies one aircraft for now, "
-            f"got {len(sc.aircraft)}",
+            f"error: {recorder.path}: {published} messages published, {recorder.recorded} "
+            f"recorded ({recorder.unknown} without schema, {bus.errors} subscriber errors)",
             err=True,
         )
-        sys.exit(2)
-    t0 = time.perf_counter()
-    try:
-        rec = run_single(sc, steps=steps, seed=seed)
-    except PlanError as exc:
-        click.echo(f"error: {sc.source}: aircraft {sc.aircraft[0].id}: {exc}", err=True)
-        sys.exit(2)
-    if seed is not None:
-        import dataclasses
-
-        sc = dataclasses.replace(sc, seed=seed)
-    doc = summary(sc, rec)
-    Path(out).mkdir(parents=True, exist_ok=True)
-    path = Path(out) / "summary.json"
+        sys.exit(1)
+    doc = summary(sc, recs)
+    path = outdir / "summary.json"
     path.write_text(json.dumps(doc, indent=2))
-    a = doc["aircraft"][0]
-    click.echo(
-        f"{sc.name} (seed {sc.seed}): {a['steps']} steps flown in {time.perf_counter() - t0:.1f} s"
-    )
-    sa = a["sum_abs_xi_m"]
-    lim = max(a["limit_ratio_max"].values())
-    rows = [
-        ("median |xi|", f"{a['median_norm_xi_m']:.1f} m"),
-        ("max |xi|", f"{a['max_norm_xi_m']:.1f} m"),
-        ("sum |xi| (L, l, v)", f"{sa[0] / 1e3:.2f}, {sa[1] / 1e3:.2f}, {sa[2] / 1e3:.2f} km"),
-        ("first-step bound violated", f"{100 * a['bound_violation_rate']:.1f} % of steps"),
-        (
-            "worst limit ratio",
-            f"{lim:.9f} " + ("(every limit held)" if lim <= 1 + 1e-9 else "(a limit was exceeded)"),
-        ),
-        ("scenarios N", str(a["n_scenarios"])),
-        ("solve time", f"{a['solve_ms']['median']:.2f} ms median, {a['solve_ms']['p95']:.1f} p95"),
-        ("fallbacks", str(a["fallbacks"])),
-    ]
-    for name, value in rows:
-        click.echo(f"  {name:<28} {value}")
-    click.echo(f"wrote {path}")
+    _print_summary(doc, time.perf_counter() - t0)
+    click.echo(f"wrote {path} and {recorder.path} ({recorder.recorded} messages)")
+
+
+def _read_log(path: str):  # noqa: ANN202
+    """The run log, or exit 2 with one line naming the file and the reason; a log cut short
+    prints a warning naming how far its data reaches."""
+    from logs.reader import LogError, read_run
+
+    try:
+        log = read_run(path)
+    except LogError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    warning = log.contents.warning()
+    if warning:
+        click.echo(warning, err=True)
+    return log
+
+
+@main.command("summary")
+@click.argument("mcap_file", type=click.Path(dir_okay=False))
+def summary_cmd(mcap_file: str) -> None:
+    """Print the run's summary.json, recomputed from its MCAP alone."""
+    from fleet.log_summary import summary_from_log
+    from logs.reader import LogError
+
+    log = _read_log(mcap_file)
+    try:
+        doc = summary_from_log(log)
+    except LogError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    click.echo(json.dumps(doc, indent=2))
 
 
 @main.group()
