@@ -340,6 +340,58 @@ def summary_cmd(mcap_file: str) -> None:
     click.echo(json.dumps(doc, indent=2))
 
 
+@main.command("replay")
+@click.argument("mcap_file", type=click.Path(dir_okay=False))
+@click.option("--rrd", "rrd", type=click.Path(dir_okay=False), help="Write a Rerun .rrd here.")
+@click.option("--spawn", is_flag=True, help="Spawn the native Rerun viewer and stream to it.")
+@click.option(
+    "--serve-web", "serve_web", is_flag=True, help="Serve a web viewer on 127.0.0.1 (Ctrl-C ends)."
+)
+@click.option("--web-port", type=click.IntRange(1, 65535), help="Port of the web viewer.")
+def replay_cmd(
+    mcap_file: str, rrd: str | None, spawn: bool, serve_web: bool, web_port: int | None
+) -> None:
+    """Replay a run in Rerun, on the sim_time timeline (docs/telemetry.md lists the entities)."""
+    from logs.replay import replay
+
+    if not (rrd or spawn or serve_web):
+        raise click.UsageError("choose at least one of --rrd, --spawn, --serve-web")
+    log = _read_log(mcap_file)
+    t0 = time.perf_counter()
+    url = replay(log, rrd=rrd, spawn=spawn, serve_web=serve_web, web_port=web_port)
+    n = sum(len(a.t) for a in log.aircraft.values())
+    click.echo(
+        f"{mcap_file}: {len(log.aircraft)} aircraft, {n} states replayed in "
+        f"{time.perf_counter() - t0:.1f} s" + (f"; wrote {rrd}" if rrd else "")
+    )
+    if url:
+        click.echo(f"serving {url} (web viewer on 127.0.0.1); Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+
+
+@main.command("plot")
+@click.argument("mcap_file", type=click.Path(dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="PNG dir.")
+@click.option("--aircraft", "aircraft", multiple=True, help="Only these aircraft (repeatable).")
+def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
+    """PNG figures of a run like the thesis' (trajectory, states, inputs, error, wind)."""
+    from logs.run_plots import plot_run
+
+    log = _read_log(mcap_file)
+    missing = [a for a in aircraft if a not in log.aircraft]
+    if missing:
+        raise click.BadParameter(
+            f"no aircraft {', '.join(missing)} in the log (have: {', '.join(log.aircraft)})",
+            param_hint="--aircraft",
+        )
+    paths = plot_run(log, out, list(aircraft) or None)
+    click.echo(f"wrote {len(paths)} figures to {out}")
+
+
 @main.group()
 def scenario() -> None:
     """Scenario files."""
