@@ -15,7 +15,8 @@ Keys (docs/telemetry.md):
 
 Everything is SI and ENU (heading from the x axis counter-clockwise) except the Foxglove
 messages, which follow Foxglove's conventions (degrees for lat/lon, heading from north
-clockwise in LocationFix.heading).
+clockwise in LocationFix.heading; geodetic positions by comms.geodetic: the altitude is the
+origin's plus z).
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ from __future__ import annotations
 import re
 
 import numpy as np
-import pymap3d
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from comms.bus import Bus
+from comms.geodetic import enu_to_geodetic, heading_from_north_deg
 from logs import schema as S
 from logs.recorder import sim_ns
 
@@ -96,9 +97,8 @@ class Telemetry:
         self, t: float, k: int, true: Array, measured: Array, wind: Array, roll: Array
     ) -> None:
         """State, LocationFix and PoseInFrame of every aircraft at step k (roll = applied phi)."""
-        lat, lon, alt = pymap3d.enu2geodetic(
-            true[:, 0], true[:, 1], true[:, 2], *self.origin, deg=True
-        )
+        lat, lon, alt = enu_to_geodetic(true[:, 0:3], self.origin)
+        heading = heading_from_north_deg(true[:, 4])
         rot = Rotation.from_euler("ZYX", np.column_stack([true[:, 4], -true[:, 5], roll]))
         quat = rot.as_quat()
         east_north = true[:, 3] * np.cos(true[:, 5])
@@ -116,7 +116,7 @@ class Telemetry:
                 longitude=float(lon[i]),
                 altitude=float(alt[i]),
                 position_covariance_type=0,
-                heading=float(np.degrees((np.pi / 2 - true[i, 4]) % (2 * np.pi))),
+                heading=float(heading[i]),
             )
             fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
             fix.velocity.x = float(east_north[i] * np.cos(true[i, 4]))

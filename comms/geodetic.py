@@ -1,0 +1,52 @@
+"""The local flat-earth ENU frame <-> geodetic coordinates, at the edges (MAVLink, Foxglove).
+
+The simulation is flat-earth: z is altitude above the origin's level, whatever the distance.
+So latitude and longitude are those of the ENU point (x, y, 0) of the tangent plane at the
+scenario origin (pymap3d, WGS84), and the altitude is the origin's altitude plus z. Mapping
+(x, y, z) through the tangent plane would add the earth's drop, d^2 / 2R (567 m at 85 km),
+to an aircraft flying level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def enu_to_geodetic(pos: Array, origin: tuple[float, float, float]) -> tuple[Array, Array, Array]:
+    """(n, 3) ENU positions [m] -> latitude [deg], longitude [deg], altitude [m] (WGS84)."""
+    lat0, lon0, alt0 = origin
+    pos = np.atleast_2d(pos)
+    lat, lon, _ = pymap3d.enu2geodetic(
+        pos[:, 0], pos[:, 1], np.zeros(len(pos)), lat0, lon0, alt0, deg=True
+    )
+    return np.asarray(lat), np.asarray(lon), alt0 + pos[:, 2]
+
+
+def geodetic_to_enu(
+    lat: Array, lon: Array, alt: Array, origin: tuple[float, float, float]
+) -> Array:
+    """The inverse of ``enu_to_geodetic``: (n, 3) ENU positions [m]."""
+    lat0, lon0, alt0 = origin
+    lat, lon, alt = np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt)
+    # the tangent-plane point (e, n, 0) lies at ellipsoid height h(e, n) > alt0: a fixed point,
+    # h depends on (e, n) only through d^2 / 2R, so three rounds reach well below a millimetre
+    h = np.full(lat.shape, float(alt0))
+    for _ in range(3):
+        e, n, _ = pymap3d.geodetic2enu(lat, lon, h, lat0, lon0, alt0, deg=True)
+        h = np.asarray(
+            pymap3d.enu2geodetic(e, n, np.zeros(lat.shape), lat0, lon0, alt0, deg=True)[2]
+        )
+    e, n, _ = pymap3d.geodetic2enu(lat, lon, h, lat0, lon0, alt0, deg=True)
+    return np.column_stack([e, n, alt - alt0])
+
+
+def heading_from_north_deg(psi: Array) -> Array:
+    """Thesis heading (from x = east, counter-clockwise) -> degrees from north, clockwise."""
+    return np.degrees((np.pi / 2 - np.asarray(psi)) % (2 * np.pi))
+
+
+__all__ = ["enu_to_geodetic", "geodetic_to_enu", "heading_from_north_deg"]

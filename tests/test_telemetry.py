@@ -1,0 +1,364 @@
+"""Telemetry: the MCAP recorder and reader, the summary from the log, cut-short and bad files,
+the Rerun replay and Rerun's own MCAP importer, the plots."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from comms.bus import InProcessBus
+from fleet.closed_loop import run, summary
+from fleet.log_summary import summary_from_log
+from fleet.scenario import load_scenario, resolve_scenario_path
+from fleet.telemetry import Telemetry
+from logs.provenance import run_metadata
+from logs.reader import LogError, read_mcap, read_run
+from logs.recorder import McapRecorder
+
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+def fleet(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "fleet", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+@dataclasses.dataclass
+class Recorded:
+    scenario: object
+    records: list
+    path: Path
+    captured: list[tuple[str, bytes]]
+    bus: InProcessBus
+    recorder: McapRecorder
+
+
+def record(tmp: Path, name: str, steps: int, run_id: str = "t1", **kw: object) -> Recorded:
+    sc = load_scenario(resolve_scenario_path(name))
+    bus = InProcessBus()
+    captured: list[tuple[str, bytes]] = []
+    bus.subscribe(f"twfleet/{run_id}/**", lambda k, p: captured.append((k, p)))
+    ids = [a.id for a in sc.aircraft]
+    meta = run_metadata(sc.name, sc.source, sc.seed, ids)
+    path = tmp / f"{name}.mcap"
+    rec = McapRecorder(bus, run_id, path, meta, sc.text, chunk_interval_s=4.0)
+    o = sc.origin
+    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples=3)
+    recs = run(sc, steps=steps, telemetry=tel, **kw)
+    rec.close()
+    return Recorded(sc, recs, path, captured, bus, rec)
+
+
+@pytest.fixture(scope="module")
+def sim2(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
+    return record(tmp_path_factory.mktemp("sim2"), "thesis-sim2", 30)
+
+
+@pytest.fixture(scope="module")
+def sim1(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
+    return record(tmp_path_factory.mktemp("sim1"), "thesis-sim1", 8)
+
+
+def _eq(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+
+
+@pytest.mark.parametrize("which", ["sim2", "sim1"])
+def test_our_reader_returns_every_field_bit_identical(which: str, request) -> None:
+    r: Recorded = request.getfixturevalue(which)
+    (rec,) = r.records
+    log = read_run(r.path)
+    assert log.contents.complete and not log.truncated
+    a = log.aircraft[r.scenario.aircraft[0].id]
+    assert _eq(a.t, rec.t) and _eq(a.state, rec.states) and _eq(a.inputs, rec.inputs)
+    assert _eq(a.u, rec.u) and _eq(a.xi, rec.xi) and _eq(a.solve_ms, rec.solve_ms)
+    assert _eq(a.bounds[:, 0, :], rec.bounds)
+    assert _eq(a.measured, rec.states)  # no measurement noise in the thesis scenarios
+    assert a.tw_crossings == rec.tw
+    assert a.bounds.shape[1] == r.scenario.aircraft[0].controller.horizon
+    assert a.predicted.shape == (len(rec.inputs), a.bounds.shape[1], 3)
+    assert a.wind_samples.shape[1:] == (3, a.bounds.shape[1], 3)
+    # the truth wind at the aircraft is the world's field there: 10-120 km/h at these levels
+    assert np.all(
+        (np.linalg.norm(a.wind_truth, axis=1) > 2) & (np.linalg.norm(a.wind_truth, axis=1) < 40)
+    )
+    # the predicted horizon starts one step ahead of the state, at ~V Ts
+    step = np.linalg.norm(a.predicted[:, 0] - a.state[:-1, 0:3], axis=1)
+    v_ts = a.state[:-1, 3] * r.scenario.aircraft[0].controller.ts_s
+    assert np.all(np.abs(step / v_ts - 1) < 0.15)
+
+
+def test_plain_mcap_reader_with_protobuf_decoder_reads_the_same(sim2: Recorded) -> None:
+    """No project code: mcap's reader and mcap-protobuf's decoder, schemas from the file."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(sim2.path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        got = [
+            (ch.topic, msg.data, dec)
+            for _, ch, msg, dec in reader.iter_decoded_messages(log_time_order=False)
+        ]
+        stats = reader.get_summary().statistics
+    assert [(t, d) for t, d, _ in got] == sim2.captured  # same bytes, same order
+    for _, data, dec in got:
+        assert dec.SerializeToString() == data  # decoded field by field from the embedded schema
+    (rec,) = sim2.records
+    states = [dec for t, _, dec in got if t.endswith("/state")]
+    x = np.array([s.true_state.x_m for s in states])
+    tas = np.array([s.true_state.tas_ms for s in states])
+    assert np.array_equal(x, rec.states[:, 0]) and np.array_equal(tas, rec.states[:, 3])
+    ctrl = [dec for t, _, dec in got if t.endswith("/control")]
+    assert np.array_equal([c.thrust_n for c in ctrl], rec.inputs[:, 0])
+    assert np.array_equal([list(c.u) for c in ctrl], rec.u)
+    fixes = [dec for t, _, dec in got if t.endswith("/location")]
+    assert fixes[0].DESCRIPTOR.full_name == "foxglove.LocationFix"
+    # the scenario origin is Milan; the aircraft starts 60 km west and south of it, at 6 km
+    assert 44.9 < fixes[0].latitude < 45.0 and 8.4 < fixes[0].longitude < 8.5
+    assert fixes[0].altitude == 6000.0  # flat earth: origin altitude (0) + z
+    assert stats.message_count == len(sim2.captured)
+
+
+def test_nothing_lost_and_metadata_recorded(sim2: Recorded) -> None:
+    assert sim2.recorder.recorded == sim2.bus.published == len(sim2.captured)
+    assert sim2.recorder.unknown == 0 and sim2.bus.errors == 0
+    cont = read_mcap(sim2.path)
+    assert cont.count == sim2.bus.published
+    meta = cont.metadata["run"]
+    assert meta["run_id"] == "t1" and meta["seed"] == "7" and meta["scenario"] == "thesis-sim2"
+    assert meta["git_revision"] and meta["version.piqp"] and meta["version.mcap"]
+    assert cont.attachments["scenario.toml"].decode() == sim2.scenario.text
+    # every channel, with its schema (events only when something happens: nothing here)
+    per = {
+        "plan": "twfleet.Plan",
+        "state": "twfleet.AircraftState",
+        "tracking": "twfleet.Tracking",
+        "control": "twfleet.Control",
+        "wind_samples": "twfleet.WindSamples",
+        "tw_crossing": "twfleet.TWCrossing",
+        "location": "foxglove.LocationFix",
+        "pose": "foxglove.PoseInFrame",
+    }
+    want = {f"twfleet/t1/aircraft/AC1/{c}": s for c, s in per.items()}
+    assert cont.topics == {**want, "twfleet/t1/clock": "twfleet.Clock"}
+
+
+def test_summary_from_the_log_equals_the_live_summary(sim2: Recorded, sim1: Recorded) -> None:
+    for r in (sim2, sim1):
+        assert summary_from_log(read_run(r.path)) == summary(r.scenario, r.records)
+
+
+def test_recording_does_not_change_the_run(sim2: Recorded) -> None:
+    (plain,) = run(sim2.scenario, steps=30)
+    (rec,) = sim2.records
+    assert np.array_equal(plain.states, rec.states) and np.array_equal(plain.u, rec.u)
+
+
+def test_fallbacks_reach_the_events_channel(tmp_path: Path, monkeypatch) -> None:
+    from agents import mpc as mpc_mod
+
+    real = mpc_mod.ComponentwiseMPC.solve
+    calls = {"n": 0}
+
+    def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        calls["n"] += 1
+        res = real(self, *a, **k)
+        if calls["n"] in (5, 6):  # steps 4 and 5
+            return dataclasses.replace(res, status="piqp: Status.PIQP_PRIMAL_INFEASIBLE")
+        return res
+
+    monkeypatch.setattr(mpc_mod.ComponentwiseMPC, "solve", failing)
+    r = record(tmp_path, "thesis-sim2", 10, run_id="fb")
+    log = read_run(r.path)
+    assert [(e["step"], e["kind"], e["aircraft_id"]) for e in log.events] == [
+        (4, "infeasible", "AC1"),
+        (5, "infeasible", "AC1"),
+    ]
+    assert "PRIMAL_INFEASIBLE" in log.events[0]["reason"]
+    assert log.aircraft["AC1"].fallback[4].startswith("mpc piqp")
+    assert summary_from_log(log)["aircraft"][0]["fallbacks"] == 2
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line: fleet run / summary / replay / plot, a killed run, bad files
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cli")
+    r = fleet("run", "thesis-sim2", "--out", str(out), "--steps", "12", "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # no progress bar when stderr is not a terminal
+    assert (out / "run.mcap").stat().st_size > 10_000
+    return out
+
+
+def test_fleet_summary_prints_the_same_json(cli_run: Path) -> None:
+    r = fleet("summary", str(cli_run / "run.mcap"))
+    assert r.returncode == 0 and r.stderr == ""
+    assert json.loads(r.stdout) == json.loads((cli_run / "summary.json").read_text())
+
+
+def test_fleet_replay_rrd_holds_the_mcap_positions(cli_run: Path, tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "x.rrd"
+    r = fleet("replay", str(cli_run / "run.mcap"), "--rrd", str(rrd))
+    assert r.returncode == 0, r.stderr
+    a = read_run(cli_run / "run.mcap").aircraft["AC1"]
+    store = RrdReader(rrd).stream().collect()
+    table = store.reader(index="step", contents="/world/aircraft/AC1").to_arrow_table()
+    steps = table.column("step").to_pylist()
+    pos = table.column("/world/aircraft/AC1:Points3D:positions").to_pylist()
+    for k in (0, 5, 12):
+        got = np.array(pos[steps.index(k)][0])
+        assert np.array_equal(got, a.state[k, 0:3].astype(np.float32))  # Rerun stores float32
+    series = store.reader(index="step", contents="/plots/AC1/tas").to_arrow_table()
+    assert series.num_rows == 13
+
+
+def test_rerun_builtin_importer_shows_locationfix_as_geopoints(
+    cli_run: Path, tmp_path: Path
+) -> None:
+    from rerun.chunk import RrdReader
+
+    env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "c"), XDG_DATA_HOME=str(tmp_path / "d"))
+    out = tmp_path / "imported.rrd"
+    r = subprocess.run(
+        [str(RERUN), "mcap", "convert", str(cli_run / "run.mcap"), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr
+    entity = "/twfleet/thesis-sim2-3/aircraft/AC1/location"
+    store = RrdReader(out).stream().collect()
+    table = store.reader(index="message_log_time", contents=entity).to_arrow_table()
+    pts = table.column(f"{entity}:GeoPoints:positions").to_pylist()
+    log = read_run(cli_run / "run.mcap", with_location=True)
+    loc = log.aircraft["AC1"].location
+    assert len(pts) == len(loc) == 13
+    got = np.array([p[0] for p in pts])  # (lat, lon) in degrees
+    assert np.allclose(got, loc[:, 0:2], rtol=0, atol=1e-9)
+
+
+def test_fleet_plot_writes_the_thesis_figures(cli_run: Path, tmp_path: Path) -> None:
+    r = fleet("plot", str(cli_run / "run.mcap"), "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    for name in ("trajectory", "states", "inputs", "error", "wind"):
+        png = tmp_path / f"AC1-{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def _mcap_bytes(cli_run: Path) -> bytes:
+    return (cli_run / "run.mcap").read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("content", "reason"),
+    [
+        (b"this is not an MCAP file\n", "not an MCAP file"),
+        (b"", "not an MCAP file"),
+        ("header", "no complete data chunk"),
+    ],
+    ids=["text", "empty", "header-only"],
+)
+def test_bad_files_exit_2_with_a_clear_error(cli_run: Path, tmp_path: Path, content, reason):
+    path = tmp_path / "bad.mcap"
+    data = _mcap_bytes(cli_run)
+    path.write_bytes(data[:400] if content == "header" else content)
+    for args in (
+        ("summary", str(path)),
+        ("replay", str(path), "--rrd", str(tmp_path / "x.rrd")),
+        ("plot", str(path), "--out", str(tmp_path / "png")),
+    ):
+        r = fleet(*args)
+        assert r.returncode == 2, (args, r.stderr)
+        assert str(path) in r.stderr and reason in r.stderr
+        assert "Traceback" not in r.stderr
+
+
+def test_corruption_inside_the_data_is_read_up_to_it(cli_run: Path, tmp_path: Path) -> None:
+    cont = read_mcap(cli_run / "run.mcap")
+    from mcap.reader import make_reader
+
+    with open(cli_run / "run.mcap", "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    assert len(chunks) >= 3  # a chunk at least every 5 s of sim time (Ts = 2 s, 12 steps)
+    last = chunks[-1]
+    data = bytearray(_mcap_bytes(cli_run))
+    at = last.chunk_start_offset + last.chunk_length // 2
+    data[at : at + 64] = bytes(64)  # zero a run of bytes inside the last chunk
+    path = tmp_path / "corrupt.mcap"
+    path.write_bytes(bytes(data))
+    part = read_mcap(path)
+    assert not part.complete and 0 < part.count < cont.count
+    r = fleet("summary", str(path))
+    assert r.returncode == 0 and "incomplete" in r.stderr and "reaches t =" in r.stderr
+
+
+def test_a_run_killed_midway_leaves_a_readable_log(tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet",
+            "run",
+            "thesis-sim2",
+            "--out",
+            str(out),
+            "--steps",
+            "900",
+            "--chunk-s",
+            "4",
+            "-q",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    path = out / "run.mcap"
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline:  # until a few chunks are on disk
+            if path.exists() and path.stat().st_size > 150_000:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the run wrote no chunk in 240 s")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    with pytest.raises(LogError):
+        read_mcap(tmp_path / "nonexistent.mcap")
+    log = read_run(path)
+    assert log.truncated and log.contents.reached_s > 8
+    a = log.aircraft["AC1"]
+    k = len(a.inputs)
+    assert k >= 4 and len(a.t) == k + 1
+    for args in (
+        ("summary", str(path)),
+        ("replay", str(path), "--rrd", str(tmp_path / "k.rrd")),
+        ("plot", str(path), "--out", str(tmp_path / "png")),
+    ):
+        r = fleet(*args)
+        assert r.returncode == 0, (args, r.stderr)
+        assert "incomplete" in r.stderr and f"reaches t = {log.contents.reached_s:g} s" in r.stderr
+    doc = json.loads(fleet("summary", str(path)).stdout)
+    assert doc["aircraft"][0]["steps"] == k
+
+
+def test_rerun_cli_is_installed() -> None:
+    assert RERUN.exists() or shutil.which("rerun")
