@@ -14,10 +14,12 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-# The main job: thesis Sim 2 flown by its scenario MPC (a short table from summary.json), and
-# the truth wind it flew in.
+# The main job: thesis Sim 2 flown by its scenario MPC (a short table from summary.json), its
+# MCAP log plotted and turned into a Rerun recording, and the truth wind it flew in.
 demo: $(STAMP)
 	$(VENV)/bin/fleet run scenarios/thesis-sim2.toml --out runs/thesis-sim2
+	$(VENV)/bin/fleet plot runs/thesis-sim2/run.mcap --out runs/thesis-sim2/png
+	$(VENV)/bin/fleet replay runs/thesis-sim2/run.mcap --rrd runs/thesis-sim2/run.rrd
 	$(VENV)/bin/fleet wind scenarios/thesis-sim2.toml --plot wind.png
 
 # All tests, slow ones included (this is what CI runs).

@@ -1,0 +1,109 @@
+"""A synthetic fleet log: K aircraft flying straight, level legs with small random errors,
+written through the same Telemetry publisher and McapRecorder as a real run. For benchmarks
+(replay and analysis of a log bigger than the MPC can fly in a test) and tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from comms.bus import InProcessBus
+from fleet.telemetry import Telemetry
+from logs import schema as S
+from logs.recorder import McapRecorder
+
+SCENARIO_TEXT = "# synthetic fleet log (logs/synthetic.py): no scenario file\n"
+
+
+def write_synthetic_log(
+    path: str | Path,
+    n_aircraft: int,
+    steps: int,
+    ts: float = 2.0,
+    horizon: int = 20,
+    wind_samples: int = 4,
+    seed: int = 0,
+    box_m: float = 300e3,
+    run_id: str = "synthetic",
+) -> Path:
+    """Write the log and return its path. Aircraft start on a circle of radius box_m / 2 and
+    fly towards the opposite side (so pairs meet), at 220-250 m/s and 5-11 km."""
+    rng = np.random.default_rng(seed)
+    bus = InProcessBus()
+    ids = [f"AC{i + 1}" for i in range(n_aircraft)]
+    rec = McapRecorder(
+        bus, run_id, path, {"seed": str(seed), "aircraft": ",".join(ids)}, SCENARIO_TEXT
+    )
+    tel = Telemetry(bus, run_id, ids, (45.46, 9.19, 0.0), wind_samples)
+    ang = rng.uniform(0, 2 * np.pi, n_aircraft)
+    p0 = np.column_stack(
+        [0.5 * box_m * np.cos(ang), 0.5 * box_m * np.sin(ang), rng.uniform(5e3, 11e3, n_aircraft)]
+    )
+    psi = ang + np.pi + rng.normal(0, 0.2, n_aircraft)
+    v = rng.uniform(220, 250, n_aircraft)
+    vel = np.column_stack([v * np.cos(psi), v * np.sin(psi), np.zeros(n_aircraft)])
+    t_end = steps * ts
+    for i, aid in enumerate(ids):
+        t_ref = np.arange(0.0, t_end + 0.5, 1.0)
+        plan = S.Plan(
+            t_s=0.0,
+            aircraft_id=aid,
+            model="complex",
+            program="componentwise",
+            ts_s=ts,
+            horizon=horizon,
+            n_scenarios=59,
+        )
+        for j, tt in enumerate((0.0, t_end)):
+            plan.tws.add(
+                index=j + 1,
+                t_s=tt,
+                position_m=(p0[i] + tt * vel[i]).tolist(),
+                normal=(vel[i] / v[i]).tolist(),
+                half_width_m=1000.0,
+                half_height_m=150.0,
+                time_tol_s=10.0,
+            )
+        plan.ref_t_s.extend(t_ref.tolist())
+        plan.ref_position_m.extend((p0[i] + t_ref[:, None] * vel[i]).ravel().tolist())
+        plan.ref_velocity_ms.extend(np.tile(vel[i], len(t_ref)).tolist())
+        tel.plan(aid, plan)
+    err = np.zeros((n_aircraft, 3))
+    pred_i = ts * np.arange(1, horizon + 1)
+    for k in range(steps + 1):
+        t = k * ts
+        ref = p0 + t * vel
+        err = 0.9 * err + rng.normal(0, 5.0, err.shape)
+        pos = ref + err
+        state = np.column_stack([pos, v, psi, np.zeros(n_aircraft), np.full(n_aircraft, 15e4)])
+        wind = rng.normal(0, 10.0, (n_aircraft, 3))
+        tel.clock(t, k)
+        tel.states(t, k, state, state, wind, np.zeros(n_aircraft))
+        for i, aid in enumerate(ids):
+            last = k == steps
+            bounds = None if last else np.abs(err[i]) + 20.0 + np.zeros((horizon, 3))
+            pred = None if last else pos[i] + pred_i[:, None] * vel[i]
+            tel.tracking(t, k, aid, ref[i], vel[i], err[i], bounds, pred)
+            if last:
+                continue
+            tel.control(
+                t,
+                k,
+                aid,
+                "complex",
+                inputs=np.array([1e5, 0.0, 0.03, 0.0]),
+                u=np.zeros(3),
+                n_scenarios=59,
+                solve_ms=5.0,
+                status="solved",
+                fallback="",
+                cuts=0,
+                iterations=9,
+            )
+            tel.wind(t, k, aid, rng.normal(0, 10.0, (wind_samples, horizon, 3)))
+    rec.close()
+    return Path(path)
+
+
+__all__ = ["write_synthetic_log"]
