@@ -348,8 +348,20 @@ def summary_cmd(mcap_file: str) -> None:
     "--serve-web", "serve_web", is_flag=True, help="Serve a web viewer on 127.0.0.1 (Ctrl-C ends)."
 )
 @click.option("--web-port", type=click.IntRange(1, 65535), help="Port of the web viewer.")
+@click.option(
+    "--grpc-port",
+    type=click.IntRange(1, 65535),
+    default=9876,
+    show_default=True,
+    help="Port of the gRPC server the web viewer reads.",
+)
 def replay_cmd(
-    mcap_file: str, rrd: str | None, spawn: bool, serve_web: bool, web_port: int | None
+    mcap_file: str,
+    rrd: str | None,
+    spawn: bool,
+    serve_web: bool,
+    web_port: int | None,
+    grpc_port: int,
 ) -> None:
     """Replay a run in Rerun, on the sim_time timeline (docs/telemetry.md lists the entities)."""
     from logs.replay import replay
@@ -358,7 +370,9 @@ def replay_cmd(
         raise click.UsageError("choose at least one of --rrd, --spawn, --serve-web")
     log = _read_log(mcap_file)
     t0 = time.perf_counter()
-    url = replay(log, rrd=rrd, spawn=spawn, serve_web=serve_web, web_port=web_port)
+    url = replay(
+        log, rrd=rrd, spawn=spawn, serve_web=serve_web, web_port=web_port, grpc_port=grpc_port
+    )
     n = sum(len(a.t) for a in log.aircraft.values())
     click.echo(
         f"{mcap_file}: {len(log.aircraft)} aircraft, {n} states replayed in "

@@ -146,6 +146,7 @@ def replay(
     spawn: bool = False,
     serve_web: bool = False,
     web_port: int | None = None,
+    grpc_port: int = 9876,
 ) -> str | None:
     """Build the recording and send it to the chosen sinks: an .rrd file, a spawned native
     viewer, and/or a gRPC server on 127.0.0.1 with a web viewer (returns its URL; the caller
@@ -159,9 +160,9 @@ def replay(
         sinks.append(rr.GrpcSink())
     url = None
     if serve_web:
-        server = rr.GrpcServerSink(bind_ip="127.0.0.1")
+        server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port)
         sinks.append(server)
-        url = server.uri()
+        url = server.uri
     if not sinks:
         raise ValueError("replay needs a sink: an .rrd path, spawn or serve_web")
     rr.set_sinks(*sinks, recording=rec)

@@ -362,3 +362,122 @@ def test_a_run_killed_midway_leaves_a_readable_log(tmp_path: Path) -> None:
 
 def test_rerun_cli_is_installed() -> None:
     assert RERUN.exists() or shutil.which("rerun")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_fleet_replay_serves_a_web_viewer_until_interrupted(cli_run: Path) -> None:
+    import urllib.request
+
+    web, grpc = _free_port(), _free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet",
+            "replay",
+            str(cli_run / "run.mcap"),
+            "--serve-web",
+            "--web-port",
+            str(web),
+            "--grpc-port",
+            str(grpc),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        lines = [proc.stdout.readline(), proc.stdout.readline()]
+        assert f"127.0.0.1:{grpc}" in lines[1], lines
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=20) as resp:
+            assert resp.status == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=30)
+    assert rc == 0, proc.stderr.read()
+
+
+def test_progress_bar_only_on_a_terminal_and_not_with_quiet(monkeypatch) -> None:
+    import io
+
+    from fleet import cli
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr(sys, "stderr", Tty())
+    assert not cli._progress(10, quiet=False, what="x").disable
+    assert cli._progress(10, quiet=True, what="x").disable
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert cli._progress(10, quiet=False, what="x").disable
+
+
+TWO = """
+[scenario]
+name = "two-aircraft"
+seed = 5
+duration_s = 300
+origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
+[wind]
+preset = "thesis"
+[world]
+hold = "linearized"
+%s
+"""
+AIRCRAFT = """
+[[aircraft]]
+id = "%s"
+model = "complex"
+params = "thesis-sim2"
+speed_kmh = 850
+initial = { x_km = %g, y_km = -60, z_km = 6, vx_kmh = 600, vy_kmh = 600, vz_kmh = 0 }
+tws = [
+    { x_km = %g, y_km = -60, z_km = 6, t_s = 0 },
+    { x_km = %g, y_km = -30, z_km = 5, t_s = 160 },
+    { x_km = %g, y_km = -30, z_km = 4, t_s = 350 },
+]
+[aircraft.controller]
+Ts_s = 2
+horizon = 20
+program = "componentwise"
+"""
+
+
+def test_two_aircraft_fly_in_lockstep_and_are_recorded_apart(tmp_path: Path) -> None:
+    from fleet.scenario import parse_scenario
+
+    body = "".join(AIRCRAFT % (i, x, x, x + 20, x + 60) for i, x in (("AC1", -60), ("B-2", -20)))
+    sc = parse_scenario(TWO % body, "two.toml")
+    bus = InProcessBus()
+    rec = McapRecorder(bus, "two", tmp_path / "two.mcap", {"seed": "5"}, sc.text)
+    recs = run(sc, steps=6, telemetry=Telemetry(bus, "two", ["AC1", "B-2"], (45.46, 9.19, 0)))
+    rec.close()
+    log = read_run(tmp_path / "two.mcap")
+    assert list(log.aircraft) == ["AC1", "B-2"] and rec.recorded == bus.published
+    for r in recs:
+        assert np.array_equal(log.aircraft[r.aircraft_id].state, r.states)
+    # 40 km apart, both on their own reference (start on TW 1)
+    d = recs[1].states[:, 0] - recs[0].states[:, 0]
+    assert np.allclose(d[0], 40e3) and np.all(np.abs(d - 40e3) < 2e3)
+    doc = summary_from_log(log)
+    assert doc == summary(sc, recs) and [a["id"] for a in doc["aircraft"]] == ["AC1", "B-2"]
+
+
+def test_aircraft_with_different_ts_cannot_share_a_lockstep_run() -> None:
+    from fleet.closed_loop import RunError
+    from fleet.scenario import parse_scenario
+
+    body = AIRCRAFT % ("AC1", -60, -60, -40, 0) + (AIRCRAFT % ("AC2", -20, -20, 0, 40)).replace(
+        "Ts_s = 2", "Ts_s = 5"
+    )
+    sc = parse_scenario(TWO % body, "two.toml")
+    with pytest.raises(RunError, match=r"two.toml: aircraft\[1\].controller.Ts_s"):
+        run(sc, steps=2)
