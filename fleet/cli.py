@@ -293,7 +293,7 @@ def run_cmd(
         sys.exit(2)
     finally:
         recorder.close()
-    published = bus.published
+    published = bus.published - recorder.ignored  # the MAVLink frames are not telemetry
     if recorder.recorded != published or recorder.unknown or bus.errors:
         click.echo(
             f"error: {recorder.path}: {published} messages published, {recorder.recorded} "

@@ -28,7 +28,13 @@ def scenario_from_log(log: RunLog) -> Scenario:
     return dataclasses.replace(sc, seed=int(seed)) if seed is not None else sc
 
 
-def record_from_log(a: AircraftLog) -> RunRecord:
+def _frames(report: dict[str, int] | None) -> dict[str, int] | None:
+    if report is None:
+        return None
+    return {k: v for k, v in report.items() if k != "telemetry_published"}
+
+
+def record_from_log(a: AircraftLog, events: list[dict] | None = None) -> RunRecord:
     k = len(a.inputs)
     plan = a.plan
     return RunRecord(
@@ -44,15 +50,24 @@ def record_from_log(a: AircraftLog) -> RunRecord:
         mass_error=float(plan.mass_error) if plan is not None else 1.0,
         aircraft_id=a.id,
         tw=a.tw_crossings,
+        lost_at_s=next(
+            (
+                e["t_s"]
+                for e in events or []
+                if e["kind"] == "agent_lost" and e["aircraft_id"] == a.id
+            ),
+            None,
+        ),
+        frames=_frames(a.report),
     )
 
 
 def summary_from_log(log: RunLog) -> dict:
     sc = scenario_from_log(log)
-    recs = [record_from_log(a) for a in log.aircraft.values() if len(a.inputs) > 0]
+    recs = [record_from_log(a, log.events) for a in log.aircraft.values() if len(a.inputs) > 0]
     if not recs:
         raise LogError(f"{log.contents.path}: no complete control step recorded")
-    return summary(sc, recs)
+    return summary(sc, recs, _frames(log.world_report))
 
 
 __all__ = ["record_from_log", "scenario_from_log", "summary_from_log"]

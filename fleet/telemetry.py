@@ -6,8 +6,12 @@ Keys (docs/telemetry.md):
     twfleet/<run>/events                         Event (fallbacks, infeasibility, agents lost)
     twfleet/<run>/aircraft/<id>/plan             Plan, once at the start
     twfleet/<run>/aircraft/<id>/state            AircraftState, steps 0..K
-    twfleet/<run>/aircraft/<id>/tracking         Tracking, steps 0..K
-    twfleet/<run>/aircraft/<id>/control          Control, steps 0..K-1
+    twfleet/<run>/aircraft/<id>/tracking         Tracking, steps 0..K (world)
+    twfleet/<run>/aircraft/<id>/horizon          Horizon, steps 0..K-1 (agent)
+    twfleet/<run>/aircraft/<id>/control          Control, steps 0..K-1 (agent)
+    twfleet/<run>/aircraft/<id>/traffic          Traffic, steps 0..K-1 (agent)
+    twfleet/<run>/aircraft/<id>/report           AgentReport, at the end (agent)
+    twfleet/<run>/report                         AgentReport of the world, at the end
     twfleet/<run>/aircraft/<id>/wind_samples     WindSamples, steps 0..K-1
     twfleet/<run>/aircraft/<id>/tw_crossing      TWCrossing, when the aircraft crosses a TW plane
     twfleet/<run>/aircraft/<id>/location         foxglove.LocationFix (geodetic, WGS84)
@@ -68,7 +72,10 @@ class Telemetry:
                     "plan",
                     "state",
                     "tracking",
+                    "horizon",
                     "control",
+                    "traffic",
+                    "report",
                     "wind_samples",
                     "tw_crossing",
                     "location",
@@ -131,26 +138,27 @@ class Telemetry:
             self._pub(keys["pose"], pose)
 
     def tracking(
-        self,
-        t: float,
-        k: int,
-        aircraft_id: str,
-        ref_pos: Array,
-        ref_vel: Array,
-        xi: Array,
-        bounds: Array | None,
-        predicted: Array | None,
+        self, t: float, k: int, aircraft_id: str, ref_pos: Array, ref_vel: Array, xi: Array
     ) -> None:
         m = S.Tracking(t_s=t, step=k, aircraft_id=aircraft_id)
         m.ref_position_m.extend(ref_pos.tolist())
         m.ref_velocity_ms.extend(ref_vel.tolist())
         m.xi_m.extend(xi.tolist())
-        if bounds is not None:
-            m.bounds.extend(bounds.ravel().tolist())
-            m.bound_columns = int(bounds.shape[1])
+        self._pub(self._keys[aircraft_id]["tracking"], m)
+
+    def horizon(
+        self, t: float, k: int, aircraft_id: str, bounds: Array, predicted: Array | None
+    ) -> None:
+        m = S.Horizon(t_s=t, step=k, aircraft_id=aircraft_id, bound_columns=int(bounds.shape[1]))
+        m.bounds.extend(bounds.ravel().tolist())
         if predicted is not None:
             m.predicted_m.extend(predicted.ravel().tolist())
-        self._pub(self._keys[aircraft_id]["tracking"], m)
+        self._pub(self._keys[aircraft_id]["horizon"], m)
+
+    def publish_message(self, aircraft_id: str | None, channel: str, msg: object) -> None:
+        """Any message on an aircraft's channel (or a run-wide one with aircraft_id None)."""
+        key = f"{self._pre}/{channel}" if aircraft_id is None else self._keys[aircraft_id][channel]
+        self._pub(key, msg)
 
     def control(self, t: float, k: int, aircraft_id: str, model: str, **f: object) -> None:
         inputs = np.asarray(f.pop("inputs"), dtype=float)

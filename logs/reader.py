@@ -150,6 +150,9 @@ class AircraftLog:
     wind_samples: Array  # (K, S, M, 3)
     tw_crossings: list[dict] = field(default_factory=list)
     location: Array | None = None  # (K+1, 3) lat [deg], lon [deg], alt [m]
+    traffic_known: Array | None = None  # (K,) aircraft in the agent's traffic picture
+    traffic: list = field(default_factory=list)  # the Traffic messages, steps 0..K-1
+    report: dict[str, int] | None = None  # the agent's last word (frames accepted, dropped)
 
 
 @dataclass
@@ -160,6 +163,7 @@ class RunLog:
     scenario_text: str
     aircraft: dict[str, AircraftLog]
     events: list[dict]
+    world_report: dict[str, int] | None = None
 
     @property
     def truncated(self) -> bool:
@@ -182,6 +186,35 @@ def _wind_samples(winds: list) -> Array:
     return out
 
 
+def _predicted(hor: list, m: int) -> Array:
+    """(K, M, 3); NaN at steps without a prediction (an agent lost)."""
+    out = np.full((len(hor), m, 3), np.nan)
+    for i, h in enumerate(hor):
+        if len(h.predicted_m) == 3 * m:
+            out[i] = np.reshape(h.predicted_m, (m, 3))
+    return out
+
+
+REPORT_FIELDS = (
+    "accepted",
+    "garbage",
+    "truncated",
+    "bad_crc",
+    "unsigned",
+    "bad_signature",
+    "unknown",
+    "wrong_source",
+)
+
+
+def _report(r: object) -> dict[str, int]:
+    """An AgentReport as {accepted, <drop reason>: count}, plus telemetry_published."""
+    out = {"accepted": int(r.frames_accepted)}
+    out.update({f: int(getattr(r, f"dropped_{f}")) for f in REPORT_FIELDS[1:]})
+    out["telemetry_published"] = int(r.telemetry_published)
+    return out
+
+
 def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) -> AircraftLog:
     def msgs(ch: str) -> list:
         return _decode(S.CHANNELS[ch], cont.messages.get(f"{prefix}/aircraft/{aid}/{ch}", []))
@@ -191,10 +224,13 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
     track = msgs("tracking")
     ctrl = msgs("control")
     winds = msgs("wind_samples")
+    hor = msgs("horizon")
+    traffic = msgs("traffic")
+    report = msgs("report")
     # a log cut short: keep the steps every channel reached (controls end one step earlier)
     k1 = min(len(states), len(track))
-    k = min(len(ctrl), len(winds), max(k1 - 1, 0))
-    states, track, ctrl, winds = states[: k + 1], track[: k + 1], ctrl[:k], winds[:k]
+    k = min(len(ctrl), len(winds), len(hor), max(k1 - 1, 0))
+    states, track, ctrl, winds, hor = states[: k + 1], track[: k + 1], ctrl[:k], winds[:k], hor[:k]
     model = plan[0].model if plan else "complex"
     inputs = np.zeros((k, 4))
     for i, c in enumerate(ctrl):
@@ -203,8 +239,8 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
             inputs[i, 2], inputs[i, 3] = c.path_angle_cmd_rad, c.path_angle_rate_rads
         else:
             inputs[i, 2] = c.alpha_rad
-    cols = track[0].bound_columns if k else 3
-    m = len(track[0].bounds) // max(cols, 1) if k else 0
+    cols = hor[0].bound_columns if k else 3
+    m = len(hor[0].bounds) // max(cols, 1) if k else 0
     loc = None
     if with_location:
         fixes = msgs("location")[: k + 1]
@@ -229,8 +265,8 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
         fallback=[c.fallback for c in ctrl],
         cuts=np.array([c.cuts for c in ctrl], dtype=np.int64),
         iterations=np.array([c.iterations for c in ctrl], dtype=np.int64),
-        bounds=np.array([tuple(t.bounds) for t in track[:k]]).reshape(k, m, cols),
-        predicted=np.array([tuple(t.predicted_m) for t in track[:k]]).reshape(k, m, 3),
+        bounds=np.array([tuple(h.bounds) for h in hor]).reshape(k, m, cols),
+        predicted=_predicted(hor, m),
         wind_samples=_wind_samples(winds),
         tw_crossings=[
             {
@@ -244,6 +280,9 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
             if c.step < k
         ],
         location=loc,
+        traffic_known=np.array([tr.known for tr in traffic[:k]], dtype=np.int64),
+        traffic=traffic[:k],
+        report=_report(report[0]) if report else None,
     )
 
 
@@ -275,6 +314,7 @@ def read_run(path: str | Path, with_location: bool = False) -> RunLog:
         for e in _decode(S.Event, cont.messages.get(f"{prefix}/events", []))
     ]
     text = cont.attachments.get(SCENARIO_ATTACHMENT, b"").decode()
+    world = _decode(S.AgentReport, cont.messages.get(f"{prefix}/report", []))
     return RunLog(
         cont,
         run_id,
@@ -282,6 +322,7 @@ def read_run(path: str | Path, with_location: bool = False) -> RunLog:
         text,
         {aid: _aircraft(cont, prefix, aid, with_location) for aid in ids},
         events,
+        _report(world[0]) if world else None,
     )
 
 

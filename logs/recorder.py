@@ -1,8 +1,9 @@
 """The MCAP recorder: a bus subscriber that writes every message of a run to one MCAP file.
 
 Each bus key becomes an MCAP channel (topic = the key, message encoding protobuf, the schema
-embedded as a FileDescriptorSet). The message's log time is the simulation time of the last
-``clock`` message (the world publishes one at the start of each step). Chunks are zstd
+embedded as a FileDescriptorSet). The message's log time is its own simulation time (field
+``t_s``), or that of the last ``clock`` message (the world publishes one at the start of each
+step) for the Foxglove messages and the end-of-run reports. Chunks are zstd
 compressed and closed at least every ``chunk_interval_s`` of simulation time, then flushed to
 the OS, so a run killed midway leaves a file readable up to its last complete chunk.
 
@@ -12,6 +13,7 @@ revision) and the scenario file into an attachment ("scenario.toml").
 
 from __future__ import annotations
 
+import struct
 import threading
 from pathlib import Path
 from typing import BinaryIO
@@ -23,6 +25,7 @@ from comms.bus import Bus, Subscription
 from logs.schema import CHANNELS, Clock
 
 PROFILE = "twfleet"
+_DOUBLE = struct.Struct("<d")
 SCENARIO_ATTACHMENT = "scenario.toml"
 RUN_METADATA = "run"
 
@@ -32,10 +35,23 @@ def sim_ns(t_s: float) -> int:
     return max(0, int(round(t_s * 1e9)))
 
 
+def message_time_ns(payload: bytes, default_ns: int) -> int:
+    """The log time of a twfleet message: its own ``double t_s = 1`` (the first field on the
+    wire, tag 0x09), so that messages from other processes arriving late keep their step's
+    time; ``default_ns`` (the last clock) for messages without it (Foxglove ones, reports). A
+    twfleet message at t = 0 omits the field (proto3) and gets the default: 0 at the start."""
+    if len(payload) >= 9 and payload[0] == 0x09:
+        (t,) = _DOUBLE.unpack_from(payload, 1)
+        if t == t and t >= 0:  # not NaN
+            return sim_ns(t)
+    return default_ns
+
+
 class McapRecorder:
     """Records ``twfleet/<run>/**`` from ``bus`` into ``path``. Use as a context manager, or call
     ``close()``: it finishes the file (summary, indexes). ``recorded`` counts messages written;
-    ``unknown`` counts messages on channels without a schema (they are not written)."""
+    ``unknown`` counts messages on channels without a schema, ``ignored`` the MAVLink transport
+    frames under ``twfleet/<run>/mav/`` (neither is written)."""
 
     def __init__(
         self,
@@ -70,6 +86,8 @@ class McapRecorder:
         self._seq = 0
         self.recorded = 0
         self.unknown = 0
+        self.ignored = 0
+        self._mav = f"{self._prefix}mav/"
         self.closed = False
         self._sub: Subscription = bus.subscribe(f"twfleet/{run_id}/**", self._on_message)
 
@@ -92,6 +110,10 @@ class McapRecorder:
         return cid
 
     def _on_message(self, key: str, payload: bytes) -> None:
+        if key.startswith(self._mav):
+            with self._lock:
+                self.ignored += 1  # MAVLink transport frames: not telemetry, not recorded
+            return
         with self._lock:
             if self.closed:
                 return
@@ -105,7 +127,8 @@ class McapRecorder:
             if cid is None:
                 self.unknown += 1
                 return
-            self._w.add_message(cid, self._t_ns, payload, self._t_ns, self._seq)
+            t = message_time_ns(payload, self._t_ns)
+            self._w.add_message(cid, t, payload, t, self._seq)
             self._seq += 1
             self.recorded += 1
 

@@ -64,6 +64,10 @@ Tracking = _C["Tracking"]
 WindSamples = _C["WindSamples"]
 Event = _C["Event"]
 TWCrossing = _C["TWCrossing"]
+Horizon = _C["Horizon"]
+Traffic = _C["Traffic"]
+TrafficEntry = _C["TrafficEntry"]
+AgentReport = _C["AgentReport"]
 TargetWindow = _C["TargetWindow"]
 Plan = _C["Plan"]
 
@@ -73,6 +77,9 @@ CHANNELS: dict[str, type] = {
     "state": AircraftState,
     "control": Control,
     "tracking": Tracking,
+    "horizon": Horizon,
+    "traffic": Traffic,
+    "report": AgentReport,
     "wind_samples": WindSamples,
     "events": Event,
     "tw_crossing": TWCrossing,
@@ -83,6 +90,10 @@ CHANNELS: dict[str, type] = {
 
 __all__ = [
     "CHANNELS",
+    "AgentReport",
+    "Horizon",
+    "Traffic",
+    "TrafficEntry",
     "AircraftState",
     "Clock",
     "Control",

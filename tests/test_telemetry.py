@@ -48,7 +48,10 @@ def record(tmp: Path, name: str, steps: int, run_id: str = "t1", **kw: object) -
     sc = load_scenario(resolve_scenario_path(name))
     bus = InProcessBus()
     captured: list[tuple[str, bytes]] = []
-    bus.subscribe(f"twfleet/{run_id}/**", lambda k, p: captured.append((k, p)))
+    bus.subscribe(
+        f"twfleet/{run_id}/**",
+        lambda k, p: None if f"{run_id}/mav/" in k else captured.append((k, p)),
+    )
     ids = [a.id for a in sc.aircraft]
     meta = run_metadata(sc.name, sc.source, sc.seed, ids)
     path = tmp / f"{name}.mcap"
@@ -131,10 +134,14 @@ def test_plain_mcap_reader_with_protobuf_decoder_reads_the_same(sim2: Recorded) 
 
 
 def test_nothing_lost_and_metadata_recorded(sim2: Recorded) -> None:
-    assert sim2.recorder.recorded == sim2.bus.published == len(sim2.captured)
+    telemetry = sim2.bus.published - sim2.recorder.ignored  # MAVLink frames are not recorded
+    assert sim2.recorder.recorded == telemetry == len(sim2.captured)
+    # MAVLink payloads: state (world -> agent) and command (agent -> world) at 0..K-1, adsb and
+    # telemetry (for ground stations) at 0..K
+    assert sim2.recorder.ignored == 30 * 2 + 31 * 2
     assert sim2.recorder.unknown == 0 and sim2.bus.errors == 0
     cont = read_mcap(sim2.path)
-    assert cont.count == sim2.bus.published
+    assert cont.count == telemetry
     meta = cont.metadata["run"]
     assert meta["run_id"] == "t1" and meta["seed"] == "7" and meta["scenario"] == "thesis-sim2"
     assert meta["git_revision"] and meta["version.piqp"] and meta["version.mcap"]
@@ -144,14 +151,21 @@ def test_nothing_lost_and_metadata_recorded(sim2: Recorded) -> None:
         "plan": "twfleet.Plan",
         "state": "twfleet.AircraftState",
         "tracking": "twfleet.Tracking",
+        "horizon": "twfleet.Horizon",
         "control": "twfleet.Control",
+        "traffic": "twfleet.Traffic",
+        "report": "twfleet.AgentReport",
         "wind_samples": "twfleet.WindSamples",
         "tw_crossing": "twfleet.TWCrossing",
         "location": "foxglove.LocationFix",
         "pose": "foxglove.PoseInFrame",
     }
     want = {f"twfleet/t1/aircraft/AC1/{c}": s for c, s in per.items()}
-    assert cont.topics == {**want, "twfleet/t1/clock": "twfleet.Clock"}
+    assert cont.topics == {
+        **want,
+        "twfleet/t1/clock": "twfleet.Clock",
+        "twfleet/t1/report": "twfleet.AgentReport",
+    }
 
 
 def test_summary_from_the_log_equals_the_live_summary(sim2: Recorded, sim1: Recorded) -> None:
@@ -461,7 +475,13 @@ def test_two_aircraft_fly_in_lockstep_and_are_recorded_apart(tmp_path: Path) -> 
     recs = run(sc, steps=6, telemetry=Telemetry(bus, "two", ["AC1", "B-2"], (45.46, 9.19, 0)))
     rec.close()
     log = read_run(tmp_path / "two.mcap")
-    assert list(log.aircraft) == ["AC1", "B-2"] and rec.recorded == bus.published
+    assert list(log.aircraft) == ["AC1", "B-2"] and rec.recorded == bus.published - rec.ignored
+    # each agent's traffic picture holds the other aircraft, 40 km east or west of it
+    for aid, other, east in (("AC1", "B2", 40e3), ("B-2", "AC1", -40e3)):
+        tr = log.aircraft[aid].traffic
+        assert len(tr) == 6 and all(t.known == 1 for t in tr)
+        e = tr[3].nearest[0]
+        assert e.aircraft_id == other and abs(e.east_m - east) < 2e3 and abs(e.up_m) < 50
     for r in recs:
         assert np.array_equal(log.aircraft[r.aircraft_id].state, r.states)
     # 40 km apart, both on their own reference (start on TW 1)

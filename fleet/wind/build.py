@@ -49,3 +49,12 @@ def build_truth_wind(scenario: Scenario, grid: WindGrid | None = None) -> TruthW
         params = dataclasses.replace(THESIS, scale=cfg.stochastic_scale)
         field = StochasticField(grid, params, cfg.step_s, stream(scenario.seed, "wind", "field"))
     return TruthWind(grid, forecast, field)
+
+
+def agent_forecast(scenario: Scenario) -> Forecast | None:
+    """The forecast an agent knows (public information, like the RAP): the truth wind's
+    forecast rebuilt from the scenario alone, without its stochastic part (same grid, same
+    seed stream, so the same values)."""
+    if scenario.wind.preset == "calm":
+        return None
+    return build_forecast(scenario, WindGrid.covering(*scenario_extent(scenario)))

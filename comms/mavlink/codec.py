@@ -1,0 +1,315 @@
+"""The MAVLink 2 codec: the world's aircraft as standard messages (HEARTBEAT, ADSB_VEHICLE,
+GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD) and the twfleet dialect (TWFLEET_STATE, _COMMAND,
+_MPC_STATUS, _TW), with MAVLink 2 signing; a decoder that drops and counts every frame that is
+garbage, truncated, fails its CRC, is unsigned or wrongly signed when signing is on, or is of
+an unknown message.
+
+Units and frames change here and nowhere else: the simulator's ENU frame (heading psi from east,
+counter-clockwise) becomes MAVLink's NED conventions (headings from north, clockwise; vx north,
+vy east, vz down), degE7, mm, cm/s, cdeg. Geodetic positions: comms.geodetic.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from comms.mavlink.dialect import mavlink as M
+
+# MAVLink 2 signing timestamps: units of 10 us since 2015-01-01 00:00:00 UTC
+_EPOCH_2015 = 1420070400.0
+SIGNED = M.MAVLINK_IFLAG_SIGNED
+
+ADSB_FLAGS = (
+    M.ADSB_FLAGS_VALID_COORDS
+    | M.ADSB_FLAGS_VALID_ALTITUDE
+    | M.ADSB_FLAGS_VALID_HEADING
+    | M.ADSB_FLAGS_VALID_VELOCITY
+    | M.ADSB_FLAGS_VALID_CALLSIGN
+    | M.ADSB_FLAGS_SIMULATED
+)
+
+
+def icao_address(aircraft_id: str) -> int:
+    """A stable 24-bit ICAO address from the id (CRC-32 folded to 24 bits, never 0 or all
+    ones, which mean 'none')."""
+    a = zlib.crc32(aircraft_id.encode()) & 0xFFFFFF
+    return a if a not in (0, 0xFFFFFF) else 0x100001
+
+
+def callsign(aircraft_id: str) -> str:
+    """The id as a callsign: upper case, letters and digits, at most 8 characters."""
+    return "".join(c for c in aircraft_id.upper() if c.isalnum())[:8] or "TWFLEET"
+
+
+def system_ids(index: int) -> tuple[int, int]:
+    """(system id, component id) of the aircraft at ``index`` (unique up to 62,500 aircraft;
+    the signing streams are keyed by them)."""
+    return 1 + index % 250, 1 + index // 250
+
+
+def signing_timestamp(now: float | None = None) -> int:
+    return int(((time.time() if now is None else now) - _EPOCH_2015) * 1e5)
+
+
+def _clip(v: float, lo: int, hi: int) -> int:
+    return int(min(max(round(v), lo), hi))
+
+
+class MavEncoder:
+    """Packs frames for one source (an aircraft's system id). With ``key`` (32 bytes) every
+    frame is signed, on ``link_id``."""
+
+    def __init__(
+        self, sysid: int, compid: int = 1, key: bytes | None = None, link_id: int = 0
+    ) -> None:
+        self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        if key is not None:
+            if len(key) != 32:
+                raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(key)}")
+            self.mav.signing.secret_key = bytes(key)
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = link_id
+            self.mav.signing.timestamp = signing_timestamp()
+
+    def pack(self, msg: object) -> bytes:
+        return bytes(msg.pack(self.mav))
+
+    def heartbeat(self) -> bytes:
+        return self.pack(
+            self.mav.heartbeat_encode(
+                M.MAV_TYPE_FIXED_WING,
+                M.MAV_AUTOPILOT_GENERIC,
+                M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_GUIDED_ENABLED,
+                0,
+                M.MAV_STATE_ACTIVE,
+            )
+        )
+
+    def state(self, step: int, t: float, s: np.ndarray) -> bytes:
+        """TWFLEET_STATE: the exact state (7,) for the lockstep."""
+        return self.pack(self.mav.twfleet_state_encode(step, t, *(float(v) for v in s[:7])))
+
+    def command(self, step: int, inputs: np.ndarray, u: np.ndarray, status: int) -> bytes:
+        return self.pack(
+            self.mav.twfleet_command_encode(
+                step, *(float(v) for v in inputs[:4]), *(float(v) for v in u[:3]), status
+            )
+        )
+
+    def mpc_status(
+        self,
+        step: int,
+        solve_ms: float,
+        bound1_m: float,
+        n: int,
+        cuts: int,
+        iters: int,
+        status: int,
+    ) -> bytes:
+        return self.pack(
+            self.mav.twfleet_mpc_status_encode(
+                step, solve_ms, bound1_m, min(n, 65535), min(cuts, 65535), min(iters, 65535), status
+            )
+        )
+
+    def tw(self, index: int, count: int, t: float, pos: np.ndarray, hw: float, hh: float) -> bytes:
+        return self.pack(
+            self.mav.twfleet_tw_encode(t, *(float(v) for v in pos), hw, hh, index, count)
+        )
+
+
+@dataclass
+class TrafficReport:
+    """What a ground station (or another agent) learns from one ADSB_VEHICLE."""
+
+    icao: int
+    callsign: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float
+    hor_velocity_ms: float
+    ver_velocity_ms: float
+    tslc_s: int
+    flags: int
+
+
+def aircraft_frames(
+    enc: MavEncoder,
+    aircraft_id: str,
+    t: float,
+    state: np.ndarray,
+    wind: np.ndarray,
+    thrust_ratio: float,
+    bank: float,
+    alpha: float,
+    origin: tuple[float, float, float],
+) -> list[bytes]:
+    """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft.
+
+    ADSB_VEHICLE: heading = psi from north; velocities over ground (air velocity plus the
+    wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z. ATTITUDE: roll = phi,
+    pitch = gamma + alpha (alpha = 0 for the simple model), yaw = psi from north."""
+    x, y, z, v, psi, gam = (float(c) for c in state[:6])
+    lat, lon, alt = enu_to_geodetic(state[None, 0:3], origin)
+    lat_e7, lon_e7 = int(round(lat[0] * 1e7)), int(round(lon[0] * 1e7))
+    air = v * np.array([np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), np.sin(gam)])
+    gnd = air + np.asarray(wind, dtype=float)
+    hdg = float(heading_from_north_deg(psi))
+    gs = float(np.hypot(gnd[0], gnd[1]))
+    ms = int(t * 1000) & 0xFFFFFFFF
+    mav = enc.mav
+    yaw = np.radians(hdg)
+    yaw = yaw - 2 * np.pi if yaw > np.pi else yaw
+    return [
+        enc.heartbeat(),
+        enc.pack(
+            mav.adsb_vehicle_encode(
+                icao_address(aircraft_id),
+                lat_e7,
+                lon_e7,
+                M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                int(round(alt[0] * 1000)),
+                _clip(hdg * 100, 0, 35999),
+                _clip(gs * 100, 0, 65535),
+                _clip(gnd[2] * 100, -32768, 32767),
+                callsign(aircraft_id).encode(),
+                M.ADSB_EMITTER_TYPE_HEAVY,
+                1,
+                ADSB_FLAGS,
+                0,
+            )
+        ),
+        enc.pack(
+            mav.global_position_int_encode(
+                ms,
+                lat_e7,
+                lon_e7,
+                int(round(alt[0] * 1000)),
+                int(round(z * 1000)),
+                _clip(gnd[1] * 100, -32768, 32767),
+                _clip(gnd[0] * 100, -32768, 32767),
+                _clip(-gnd[2] * 100, -32768, 32767),
+                _clip(hdg * 100, 0, 35999),
+            )
+        ),
+        enc.pack(mav.attitude_encode(ms, bank, gam + alpha, yaw, 0.0, 0.0, 0.0)),
+        enc.pack(
+            mav.vfr_hud_encode(
+                v, gs, _clip(hdg, 0, 359), _clip(100 * thrust_ratio, 0, 100), alt[0], gnd[2]
+            )
+        ),
+    ]
+
+
+DROP_REASONS = (
+    "garbage",
+    "truncated",
+    "bad_crc",
+    "unsigned",
+    "bad_signature",
+    "unknown",
+    "wrong_source",
+)
+
+
+@dataclass
+class DropCounts:
+    frames: int = 0  # accepted
+    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
+
+    @property
+    def total_dropped(self) -> int:
+        return sum(self.dropped.values())
+
+    def as_dict(self) -> dict[str, int]:
+        return {"accepted": self.frames, **self.dropped}
+
+
+class MavDecoder:
+    """Parses the frames of one bus payload. With ``key``, only frames signed with it (and
+    newer than the last seen on their stream) are accepted. Every payload is parsed on its
+    own, so a truncated frame cannot eat the next payload's."""
+
+    def __init__(self, key: bytes | None = None) -> None:
+        self.mav = M.MAVLink(None)
+        self.mav.robust_parsing = True
+        if key is not None:
+            self.mav.signing.secret_key = bytes(key)
+            self.mav.signing.timestamp = 0
+        self.signed = key is not None
+        self.counts = DropCounts()
+
+    def drop(self, reason: str) -> None:
+        self.counts.dropped[reason] += 1
+
+    def decode(self, payload: bytes) -> list:
+        m = self.mav
+        m.buf, m.buf_index = bytearray(), 0
+        m.expected_length = M.HEADER_LEN_V1 + 2
+        m.have_prefix_error = False
+        out = []
+        try:
+            msgs = m.parse_buffer(payload) or []
+        except Exception:  # robust parsing should not raise; if it does, it is garbage
+            self.drop("garbage")
+            return out
+        for msg in msgs:
+            mid = msg.get_msgId()
+            if mid == M.MAVLINK_MSG_ID_BAD_DATA:
+                reason = str(getattr(msg, "reason", ""))
+                data = bytes(getattr(msg, "data", b""))
+                if "signature" in reason.lower():
+                    signed = len(data) > 2 and data[0] == 0xFD and data[2] & SIGNED
+                    self.drop("bad_signature" if signed else "unsigned")
+                elif "crc" in reason.lower():
+                    self.drop("bad_crc")
+                else:
+                    self.drop("garbage")
+            elif msg.get_type().startswith("UNKNOWN"):
+                self.drop("unknown")
+            else:
+                self.counts.frames += 1
+                out.append(msg)
+        if m.buf_len() > 0:  # a frame cut short at the end of the payload
+            self.drop("truncated")
+        return out
+
+
+def traffic_report(msg: object) -> TrafficReport:
+    return TrafficReport(
+        icao=msg.ICAO_address,
+        callsign=msg.callsign.decode(errors="replace")
+        if isinstance(msg.callsign, bytes)
+        else str(msg.callsign),
+        lat_deg=msg.lat / 1e7,
+        lon_deg=msg.lon / 1e7,
+        alt_m=msg.altitude / 1000.0,
+        heading_deg=msg.heading / 100.0,
+        hor_velocity_ms=msg.hor_velocity / 100.0,
+        ver_velocity_ms=msg.ver_velocity / 100.0,
+        tslc_s=msg.tslc,
+        flags=msg.flags,
+    )
+
+
+__all__ = [
+    "ADSB_FLAGS",
+    "DROP_REASONS",
+    "DropCounts",
+    "M",
+    "MavDecoder",
+    "MavEncoder",
+    "TrafficReport",
+    "aircraft_frames",
+    "callsign",
+    "icao_address",
+    "signing_timestamp",
+    "system_ids",
+    "traffic_report",
+]

@@ -1,0 +1,66 @@
+<?xml version="1.0"?>
+<!-- twfleet's MAVLink 2 dialect: the simulator's own messages, beside the standard ones of
+     common.xml. Generated into Python by pymavlink's mavgen at first import (comms/mavlink/
+     dialect.py); never edit generated code. SI units and the simulator's local ENU frame
+     (x east, y north, z up; heading psi from the x axis, counter-clockwise), doubles where the
+     lockstep needs the exact values. IDs 42100-42199 are twfleet's. -->
+<mavlink>
+  <include>common.xml</include>
+  <version>3</version>
+  <dialect>42</dialect>
+  <enums>
+    <enum name="TWFLEET_STATUS">
+      <description>Outcome of an agent's control step.</description>
+      <entry value="0" name="TWFLEET_STATUS_SOLVED"><description>The MPC solved; its first input is applied.</description></entry>
+      <entry value="1" name="TWFLEET_STATUS_FALLBACK_TAIL"><description>The solve failed; the last solution's next input is applied.</description></entry>
+      <entry value="2" name="TWFLEET_STATUS_FALLBACK_ZERO"><description>The solve failed; u = 0 is applied (Sec. 3.4).</description></entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="42100" name="TWFLEET_STATE">
+      <description>The exact measured state of one aircraft at control step k, world to agent.</description>
+      <field type="uint32_t" name="step">Control step k.</field>
+      <field type="double" name="t" units="s">Simulation time of step k.</field>
+      <field type="double" name="x" units="m">ENU east.</field>
+      <field type="double" name="y" units="m">ENU north.</field>
+      <field type="double" name="z" units="m">ENU up (altitude above the origin).</field>
+      <field type="double" name="tas" units="m/s">True air speed V.</field>
+      <field type="double" name="psi" units="rad">Heading from the x axis (east), counter-clockwise.</field>
+      <field type="double" name="gamma" units="rad">Path angle.</field>
+      <field type="double" name="mass" units="kg">Mass.</field>
+    </message>
+    <message id="42101" name="TWFLEET_COMMAND">
+      <description>An agent's command for [t_k, t_k + Ts), agent to world: the original inputs and the feedback-linearized input u.</description>
+      <field type="uint32_t" name="step">Control step k the command is for.</field>
+      <field type="double" name="thrust" units="N">Thrust T.</field>
+      <field type="double" name="bank" units="rad">Bank angle phi.</field>
+      <field type="double" name="gamma_or_alpha" units="rad">Simple model: path angle gamma; complex model: angle of attack alpha.</field>
+      <field type="double" name="gamma_rate" units="rad/s">Simple model: commanded path-angle rate; complex model: 0.</field>
+      <field type="double" name="u1" units="m/s/s">u, east.</field>
+      <field type="double" name="u2" units="m/s/s">u, north.</field>
+      <field type="double" name="u3" units="m/s/s">u, up.</field>
+      <field type="uint8_t" name="status" enum="TWFLEET_STATUS">Outcome of the step.</field>
+    </message>
+    <message id="42102" name="TWFLEET_MPC_STATUS">
+      <description>The agent's MPC at step k (the full horizon goes to the telemetry log).</description>
+      <field type="uint32_t" name="step">Control step k.</field>
+      <field type="float" name="solve_ms" units="ms">Wall time of the control step.</field>
+      <field type="float" name="bound1_m" units="m">First-step bound: h_L (component-wise) or sqrt(h) (2-norm).</field>
+      <field type="uint16_t" name="n_scenarios">Wind scenarios N.</field>
+      <field type="uint16_t" name="cuts">Cutting planes added.</field>
+      <field type="uint16_t" name="iterations">Solver iterations.</field>
+      <field type="uint8_t" name="status" enum="TWFLEET_STATUS">Outcome of the step.</field>
+    </message>
+    <message id="42103" name="TWFLEET_TW">
+      <description>One Target Window of an aircraft's plan.</description>
+      <field type="double" name="t" units="s">Time the TW centre is crossed.</field>
+      <field type="double" name="x" units="m">Centre, ENU east.</field>
+      <field type="double" name="y" units="m">Centre, ENU north.</field>
+      <field type="double" name="z" units="m">Centre, ENU up.</field>
+      <field type="float" name="half_width" units="m">Half width.</field>
+      <field type="float" name="half_height" units="m">Half height.</field>
+      <field type="uint8_t" name="index">TW index, 1-based.</field>
+      <field type="uint8_t" name="count">TWs in the plan.</field>
+    </message>
+  </messages>
+</mavlink>

@@ -1,0 +1,132 @@
+"""The bus over Zenoh (eclipse-zenoh): the same ``publish`` / ``subscribe`` as comms.bus.
+
+Peer mode, multicast scouting off, explicit endpoints: by default a session listens on nothing
+and connects to nothing, so a run names its endpoints (the world listens on
+``tcp/127.0.0.1:<port>``, the agents connect to it). Across machines, run Zenoh's own router
+(``zenohd``) and give every session ``router="tcp/<host>:7447"``: they connect to it as
+clients and it routes between them. Every put is reliable with blocking congestion control:
+the lockstep must not lose a message.
+
+Subscriber callbacks run on Zenoh's threads; one that raises is counted in ``errors`` (Zenoh
+would print and swallow it).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+from collections.abc import Sequence
+
+import zenoh
+
+from comms.bus import Callback
+from comms.keyexpr import _chunks, validate_key
+
+
+def free_tcp_port() -> int:
+    """A TCP port free on 127.0.0.1 now (for a session to listen on)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def zenoh_config(
+    listen: Sequence[str] = (), connect: Sequence[str] = (), router: str | None = None
+) -> zenoh.Config:
+    """Peer mode (client of ``router`` if one is given), multicast off, these endpoints only."""
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps("client" if router else "peer"))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    c.insert_json5("connect/endpoints", json.dumps([*connect, *([router] if router else [])]))
+    return c
+
+
+class _ZenohSubscription:
+    def __init__(self, bus: ZenohBus, sub: zenoh.Subscriber) -> None:
+        self._bus, self._sub = bus, sub
+
+    def undeclare(self) -> None:
+        with self._bus._lock:
+            if self._sub in self._bus._subs:
+                self._bus._subs.remove(self._sub)
+                self._sub.undeclare()
+
+
+class ZenohBus:
+    """A Zenoh session as a Bus. ``published``, ``delivered`` and ``errors`` count as on
+    comms.bus.InProcessBus."""
+
+    def __init__(
+        self,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        router: str | None = None,
+    ) -> None:
+        self.listen, self.connect, self.router = list(listen), list(connect), router
+        self.session = zenoh.open(zenoh_config(listen, connect, router))
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._subs: list[zenoh.Subscriber] = []
+        self._lock = threading.Lock()
+        self._closed = False
+        self.published = 0
+        self.delivered = 0
+        self.errors = 0
+        self.last_error: BaseException | None = None
+
+    def publish(self, key: str, payload: bytes) -> None:
+        if self._closed:
+            raise RuntimeError("publish on a closed bus")
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+        with self._lock:
+            pub = self._pubs.get(key)
+            if pub is None:
+                validate_key(key)
+                pub = self.session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                )
+                self._pubs[key] = pub
+            self.published += 1
+        pub.put(bytes(payload))
+
+    def subscribe(self, pattern: str, callback: Callback) -> _ZenohSubscription:
+        _chunks(pattern)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+                self.delivered += 1
+            except Exception as exc:  # never let a subscriber's error escape into Zenoh
+                self.errors += 1
+                self.last_error = exc
+
+        sub = self.session.declare_subscriber(pattern, on_sample)
+        with self._lock:
+            self._subs.append(sub)
+        return _ZenohSubscription(self, sub)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for p in self._pubs.values():
+                p.undeclare()
+            for s in self._subs:
+                s.undeclare()
+            self._pubs.clear()
+            self._subs.clear()
+        self.session.close()
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["ZenohBus", "free_tcp_port", "zenoh_config"]

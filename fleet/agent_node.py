@@ -1,0 +1,253 @@
+"""One aircraft's Agent on the bus: it receives its exact state (TWFLEET_STATE) and the traffic
+(ADSB_VEHICLE) as MAVLink, controls, and answers with TWFLEET_COMMAND and TWFLEET_MPC_STATUS;
+it publishes its own telemetry (horizon, control, wind samples, traffic picture, fallback
+events) as protobuf. The same node runs in the world's process (in-process mode, where the
+bus calls it synchronously) or in its own process (comms.zenoh_bus, fleet.agent_process).
+
+MAVLink keys (comms side, not recorded in the MCAP):
+
+    twfleet/<run>/mav/<id>/state      world -> agent: TWFLEET_STATE of step k
+    twfleet/<run>/mav/adsb            world -> agents: ADSB_VEHICLE of every aircraft, step k
+    twfleet/<run>/mav/<id>/telemetry  world -> ground: HEARTBEAT, GLOBAL_POSITION_INT, ...
+    twfleet/<run>/mav/<id>/command    agent -> world: TWFLEET_COMMAND + TWFLEET_MPC_STATUS
+    twfleet/<run>/mav/<id>/plan       agent -> world: its TWs (TWFLEET_TW), "ready"
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.agent import Agent
+from comms.bus import Bus
+from comms.geodetic import geodetic_to_enu
+from comms.mavlink.codec import MavDecoder, MavEncoder, system_ids, traffic_report
+from comms.mavlink.dialect import mavlink as M
+from fleet.telemetry import Telemetry
+
+STATUS_SOLVED = M.TWFLEET_STATUS_SOLVED
+STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
+STATUS_ZERO = M.TWFLEET_STATUS_FALLBACK_ZERO
+AGENT_LINK = 1  # signing link id of agent frames (the world's are on link 0)
+
+
+def mav_key(run_id: str, aircraft_id: str | None, what: str) -> str:
+    return (
+        f"twfleet/{run_id}/mav/{what}"
+        if aircraft_id is None
+        else (f"twfleet/{run_id}/mav/{aircraft_id}/{what}")
+    )
+
+
+def event_kind(reason: str) -> str:
+    """The events-channel kind of a fallback reason."""
+    r = reason.lower()
+    if "infeasible" in r:
+        return "infeasible"
+    if r.startswith("mpc"):
+        return "solver_failure"
+    return "fallback"
+
+
+@dataclass
+class NodeHistory:
+    """What the node did, step by step (in-process runs build their RunRecord from it)."""
+
+    bounds: list[np.ndarray] = field(default_factory=list)
+    solve_ms: list[float] = field(default_factory=list)
+    fallbacks: list[tuple[int, str]] = field(default_factory=list)
+
+
+class AgentNode:
+    def __init__(
+        self,
+        agent: Agent,
+        aircraft_id: str,
+        index: int,
+        bus: Bus,
+        run_id: str,
+        origin: tuple[float, float, float],
+        model: str,
+        telemetry: Telemetry | None = None,
+        key: bytes | None = None,
+        traffic_log: int = 10,
+    ) -> None:
+        self.agent, self.id, self.index = agent, aircraft_id, index
+        self.bus, self.run_id, self.origin, self.model = bus, run_id, origin, model
+        self.telemetry, self.traffic_log = telemetry, int(traffic_log)
+        sysid, compid = system_ids(index)
+        self.sysid = sysid
+        self.enc = MavEncoder(sysid, compid, key, link_id=AGENT_LINK)
+        self.dec = MavDecoder(key)
+        self.traffic: dict[int, object] = {}  # ICAO address -> TrafficReport (others only)
+        self.history = NodeHistory()
+        self.published = 0  # protobuf telemetry messages
+        self.steps_done = 0
+        self._lock = threading.Lock()
+        self._own_icao: int | None = None
+        self._command_key = mav_key(run_id, aircraft_id, "command")
+        self._subs = [
+            bus.subscribe(mav_key(run_id, aircraft_id, "state"), self._on_state),
+            bus.subscribe(mav_key(run_id, None, "adsb"), self._on_adsb),
+        ]
+
+    # -- MAVLink in --------------------------------------------------------------------------
+
+    def _on_adsb(self, key: str, payload: bytes) -> None:
+        from comms.mavlink.codec import icao_address
+
+        own = self._own_icao if self._own_icao is not None else icao_address(self.id)
+        self._own_icao = own
+        with self._lock:
+            for msg in self.dec.decode(payload):
+                if msg.get_msgId() == M.MAVLINK_MSG_ID_ADSB_VEHICLE and msg.ICAO_address != own:
+                    self.traffic[msg.ICAO_address] = traffic_report(msg)
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        msgs = []
+        with self._lock:
+            for m in self.dec.decode(payload):
+                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_STATE:
+                    continue
+                if m.get_srcSystem() != self.sysid:
+                    self.dec.counts.frames -= 1
+                    self.dec.drop("wrong_source")
+                    continue
+                msgs.append(m)
+        for m in msgs:
+            state = np.array([m.x, m.y, m.z, m.tas, m.psi, m.gamma, m.mass])
+            self.control(int(m.step), float(m.t), state)
+
+    # -- the control step --------------------------------------------------------------------
+
+    def _pub(self, kind: str, *args: object, **kw: object) -> None:
+        if self.telemetry is not None:
+            getattr(self.telemetry, kind)(*args, **kw)
+            self.published += 1
+
+    def _log_traffic(self, t: float, k: int, state: np.ndarray) -> None:
+        if self.telemetry is None:
+            return
+        from logs import schema as S
+
+        reps = list(self.traffic.values())
+        msg = S.Traffic(t_s=t, step=k, aircraft_id=self.id, known=len(reps))
+        if reps and self.traffic_log > 0:
+            rel = (
+                geodetic_to_enu(
+                    np.array([r.lat_deg for r in reps]),
+                    np.array([r.lon_deg for r in reps]),
+                    np.array([r.alt_m for r in reps]),
+                    self.origin,
+                )
+                - state[None, 0:3]
+            )
+            order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.traffic_log]
+            for j in order:
+                r = reps[j]
+                msg.nearest.add(
+                    aircraft_id=r.callsign,
+                    icao_address=r.icao,
+                    lat_deg=r.lat_deg,
+                    lon_deg=r.lon_deg,
+                    alt_m=r.alt_m,
+                    heading_deg=r.heading_deg,
+                    hor_velocity_ms=r.hor_velocity_ms,
+                    ver_velocity_ms=r.ver_velocity_ms,
+                    east_m=float(rel[j, 0]),
+                    north_m=float(rel[j, 1]),
+                    up_m=float(rel[j, 2]),
+                )
+        self.telemetry.publish_message(self.id, "traffic", msg)
+        self.published += 1
+
+    def control(self, k: int, t: float, state: np.ndarray) -> None:
+        """Control step k from the measured state: telemetry, then the command (last, so that
+        the world, once it has every command, has every agent's telemetry of the step too)."""
+        ag = self.agent
+        ag.traffic = list(self.traffic.values())  # the traffic picture, for planner and MPC
+        st = ag.step(t, state)
+        h = self.history
+        h.bounds.append(st.mpc.h[0])
+        h.solve_ms.append(st.mpc.solve_ms)
+        status = STATUS_SOLVED
+        if st.fallback:
+            h.fallbacks.append((k, st.fallback))
+            status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL
+        if self.telemetry is not None:
+            pred = (
+                ag.mpc.free_motion(state)
+                + (ag.mpc.phi @ st.mpc.u.ravel()).reshape(ag.m, 3)
+                + ag.ts * np.cumsum(st.wind_scenarios.mean(axis=0), axis=0)
+            )
+            self._pub("horizon", t, k, self.id, st.mpc.h, pred)
+            self._pub(
+                "control",
+                t,
+                k,
+                self.id,
+                self.model,
+                inputs=st.inputs,
+                u=st.u,
+                n_scenarios=st.n_scenarios,
+                solve_ms=st.mpc.solve_ms,
+                status=st.mpc.status,
+                fallback=st.fallback or "",
+                cuts=st.mpc.cuts,
+                iterations=st.mpc.iterations,
+            )
+            self._pub("wind", t, k, self.id, st.wind_scenarios)
+            self._log_traffic(t, k, state)
+            if st.fallback:
+                self._pub("event", t, k, self.id, event_kind(st.fallback), st.fallback)
+        b1 = (
+            float(st.mpc.h[0, 0])
+            if st.mpc.h.shape[1] == 3
+            else float(np.sqrt(max(st.mpc.h[0, 0], 0)))
+        )
+        frames = self.enc.mpc_status(
+            k,
+            st.mpc.solve_ms,
+            b1 if np.isfinite(b1) else float("nan"),
+            st.n_scenarios,
+            st.mpc.cuts,
+            st.mpc.iterations,
+            status,
+        ) + self.enc.command(k, st.inputs, st.u, status)
+        self.steps_done = k + 1
+        self.bus.publish(self._command_key, frames)
+
+    # -- start and end -----------------------------------------------------------------------
+
+    def announce(self) -> None:
+        """Publish the plan (TWFLEET_TW frames): the world takes it as 'ready'."""
+        tws = self.agent.plan.tws
+        frames = b"".join(
+            self.enc.tw(i + 1, len(tws), float(tw.t_s), np.asarray(tw.position), 0.0, 0.0)
+            for i, tw in enumerate(tws)
+        )
+        self.bus.publish(mav_key(self.run_id, self.id, "plan"), frames)
+
+    def report(self) -> None:
+        """The AgentReport (telemetry published, frames accepted and dropped)."""
+        if self.telemetry is None:
+            return
+        from logs import schema as S
+
+        c = self.dec.counts
+        msg = S.AgentReport(
+            aircraft_id=self.id,
+            telemetry_published=self.published,
+            frames_accepted=c.frames,
+            **{f"dropped_{k}": v for k, v in c.dropped.items()},
+        )
+        self.telemetry.publish_message(self.id, "report", msg)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
+__all__ = ["AGENT_LINK", "AgentNode", "event_kind", "mav_key"]

@@ -1,0 +1,115 @@
+"""Setting up one aircraft's Agent from its scenario entry: N, the random streams, the mass
+error of Ch. 6, and the Plan message it announces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.agent import Agent, ForecastFn
+from agents.scenario_count import n_finite_horizon, n_receding
+from agents.trajectory import Trajectory
+from fleet.scenario import AircraftConfig, Scenario
+from fleet.seeding import stream
+from fleet.tracking import tw_planes
+
+# variables per step: u (3) plus the bound(s) h (3 component-wise, 1 for the 2-norm)
+ZETA = {
+    "componentwise": 6,
+    "no-wind": 6,
+    "two-norm": 4,
+    "multi-chance": 4,
+    "componentwise-multi-chance": 6,
+}
+D_PER_STEP = ZETA
+
+
+def scenario_count_rest(ac: AircraftConfig) -> int:
+    """N' of the multi-chance programs (5.20)/(5.27): the scenarios for steps 2..M, by (5.15)
+    with d the variables of those steps (zeta (M - 1)) and epsilon' = epsilon; 0 otherwise."""
+    c = ac.controller
+    if c.program not in ("multi-chance", "componentwise-multi-chance"):
+        return 0
+    return n_finite_horizon(c.epsilon, c.beta, ZETA[c.program] * (c.horizon - 1))
+
+
+def scenario_count(ac: AircraftConfig) -> int:
+    """N of the controller: an integer, (5.15) ('finite-horizon') or (5.21) ('receding'); for
+    the multi-chance programs the N of the first step."""
+    c = ac.controller
+    if isinstance(c.scenarios, int):
+        return c.scenarios
+    if c.scenarios == "finite-horizon":
+        return n_finite_horizon(c.epsilon, c.beta, D_PER_STEP[c.program] * c.horizon)
+    return n_receding(c.epsilon, ZETA[c.program])
+
+
+def plan_message(ac: AircraftConfig, plan: Trajectory, n: int, delta_m: float) -> object:
+    """The Plan message of one aircraft (logs/proto/twfleet/plan.proto)."""
+    from agents.trajectory.export import sample_times
+    from logs import schema as S
+
+    msg = S.Plan(
+        t_s=float(ac.tws[0].t_s),
+        aircraft_id=ac.id,
+        model=ac.model,
+        program=ac.controller.program,
+        ts_s=ac.controller.ts_s,
+        horizon=ac.controller.horizon,
+        n_scenarios=n,
+        mass_error=delta_m,
+    )
+    for tw, pl in zip(ac.tws, tw_planes(plan), strict=True):
+        msg.tws.add(
+            index=pl.index,
+            t_s=pl.t_s,
+            position_m=pl.position.tolist(),
+            normal=pl.normal.tolist(),
+            half_width_m=tw.half_width_m,
+            half_height_m=tw.half_height_m,
+            time_tol_s=tw.time_tol_s,
+        )
+    t = sample_times(plan)
+    ref = plan.reference(t)
+    msg.ref_t_s.extend(t.tolist())
+    msg.ref_position_m.extend(ref["position"].ravel().tolist())
+    msg.ref_velocity_ms.extend(ref["velocity"].ravel().tolist())
+    msg.segment_kinds.extend(p.kind_name for p in plan.primitives)
+    msg.segment_lengths_m.extend(float(p.length) for p in plan.primitives)
+    return msg
+
+
+def make_agent(
+    scenario: Scenario, ac: AircraftConfig, plan: Trajectory, forecast: ForecastFn | None
+) -> Agent:
+    """The Agent of one aircraft, with its own random streams drawn from the scenario seed."""
+    n = scenario_count(ac)
+    delta_m = 1.0
+    if ac.mass_error_std > 0:  # Ch. 6: m = delta_m m_hat, delta_m ~ N(1, std^2)
+        g = stream(scenario.seed, "aircraft", ac.id, "mass")
+        delta_m = float(np.clip(1.0 + ac.mass_error_std * g.standard_normal(), 0.5, 1.5))
+    return Agent(
+        ac.params,
+        plan,
+        ac.controller.ts_s,
+        ac.controller.horizon,
+        n,
+        stream(scenario.seed, "aircraft", ac.id, "mpc"),
+        forecast,
+        program=ac.controller.program,
+        wind_model=ac.controller.wind_model,
+        ar_order=ac.controller.ar_order,
+        forgetting=ac.controller.forgetting,
+        noise_variance=ac.controller.noise_variance,
+        mass_error=delta_m,
+        n_rest=scenario_count_rest(ac),
+    )
+
+
+__all__ = [
+    "D_PER_STEP",
+    "ZETA",
+    "make_agent",
+    "plan_message",
+    "scenario_count",
+    "scenario_count_rest",
+]

@@ -1,0 +1,251 @@
+"""The world's side of the lockstep: at step k it publishes every aircraft's state (MAVLink to
+the agents, protobuf telemetry to the log), waits for every live agent's command for k (at most
+``timeout_s``), then integrates the plants over [t_k, t_k + Ts).
+
+An agent that has not answered by the timeout is marked lost: an ``agent_lost`` event is
+published, and its aircraft flies on with u = 0 (straight, at constant TAS: always feasible,
+Sec. 3.4) for the rest of the run; the world publishes that aircraft's control, horizon and
+wind-sample messages itself, so the log stays complete. The bus decides where the agents are:
+an InProcessBus calls them synchronously inside ``publish``, a ZenohBus reaches their
+processes.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents import linearization as fl
+from agents.trajectory import Trajectory
+from comms.bus import Bus
+from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
+from comms.mavlink.dialect import mavlink as M
+from fleet.agent_node import mav_key
+from fleet.scenario import Scenario
+from fleet.telemetry import Telemetry
+from fleet.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
+from fleet.world import World
+
+FrameSink = Callable[[bytes], None]  # e.g. the MAVLink UDP bridge
+
+
+@dataclass
+class WorldRecord:
+    """The world's view of the run: true states, applied commands, xi, TW crossings."""
+
+    t: np.ndarray
+    states: np.ndarray  # (K+1, n, 7)
+    inputs: np.ndarray  # (K, n, 4)
+    u: np.ndarray  # (K, n, 3)
+    xi: np.ndarray  # (K+1, n, 3)
+    tw: list[list[dict]]
+    lost: dict[str, tuple[int, str]] = field(default_factory=dict)  # id -> (step, reason)
+
+
+class LockstepWorld:
+    def __init__(
+        self,
+        scenario: Scenario,
+        world: World,
+        plans: list[Trajectory],
+        bus: Bus,
+        run_id: str,
+        telemetry: Telemetry | None = None,
+        key: bytes | None = None,
+        timeout_s: float = 10.0,
+        bridge: FrameSink | None = None,
+    ) -> None:
+        self.sc, self.world, self.plans, self.bus = scenario, world, plans, bus
+        self.run_id, self.telemetry, self.timeout_s = run_id, telemetry, float(timeout_s)
+        self.bridge = bridge
+        acs = scenario.aircraft
+        self.ids = [ac.id for ac in acs]
+        self.index = {aid: i for i, aid in enumerate(self.ids)}
+        o = scenario.origin
+        self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
+        self.enc = [MavEncoder(*system_ids(i), key, link_id=0) for i in range(len(acs))]
+        self.sysids = [system_ids(i)[0] for i in range(len(acs))]
+        self.dec = MavDecoder(key)
+        self._cond = threading.Condition()
+        self._k = -1
+        self._commands: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.lost: dict[str, tuple[int, str]] = {}
+        self._sub = bus.subscribe(mav_key(run_id, "*", "command"), self._on_command)
+
+    def _on_command(self, key: str, payload: bytes) -> None:
+        aid = key.split("/")[3]
+        i = self.index.get(aid)
+        with self._cond:
+            msgs = self.dec.decode(payload)
+            for m in msgs:
+                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_COMMAND:
+                    continue
+                if i is None or m.get_srcSystem() != self.sysids[i]:
+                    self.dec.counts.frames -= 1
+                    self.dec.drop("wrong_source")
+                    continue
+                if m.step != self._k or aid in self.lost:
+                    continue  # late, early or from a lost agent: ignored
+                inputs = np.array([m.thrust, m.bank, m.gamma_or_alpha, m.gamma_rate])
+                self._commands[i] = (inputs, np.array([m.u1, m.u2, m.u3]))
+            self._cond.notify_all()
+
+    def _publish_states(
+        self, k: int, t: float, meas: np.ndarray, roll: np.ndarray, to_agents: bool
+    ) -> None:
+        st = self.world.state
+        wind = self.world.wind_at_aircraft()
+        acs = self.sc.aircraft
+        adsb = []
+        for i, ac in enumerate(acs):
+            alpha = 0.0  # the applied alpha is in the previous inputs; ATTITUDE shows gamma
+            tmax = ac.params.thrust_max_n
+            frames = aircraft_frames(
+                self.enc[i],
+                ac.id,
+                t,
+                st[i],
+                wind[i],
+                0.0 if tmax <= 0 else self._thrust[i] / tmax,
+                float(roll[i]),
+                alpha,
+                self.origin,
+            )
+            adsb.append(frames[1])
+            tele = frames[0] + b"".join(frames[2:])
+            self.bus.publish(mav_key(self.run_id, ac.id, "telemetry"), tele)
+            if self.bridge is not None:
+                self.bridge(frames[0] + frames[1])
+        self.bus.publish(mav_key(self.run_id, None, "adsb"), b"".join(adsb))
+        if self.telemetry is not None:
+            self.telemetry.states(t, k, st, meas, wind, roll)
+        for i, aid in enumerate(self.ids):
+            if aid in self.lost or not to_agents:
+                continue
+            self.bus.publish(mav_key(self.run_id, aid, "state"), self.enc[i].state(k, t, meas[i]))
+
+    def _collect(self, k: int, t: float) -> None:
+        live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
+        with self._cond:
+            self._cond.wait_for(
+                lambda: all(i in self._commands for i in live), timeout=self.timeout_s
+            )
+            missing = [i for i in live if i not in self._commands]
+            self._k = -1
+        for i in missing:
+            aid = self.ids[i]
+            reason = f"no command for step {k} within {self.timeout_s:g} s"
+            self.lost[aid] = (k, reason)
+            if self.telemetry is not None:
+                self.telemetry.event(t, k, aid, "agent_lost", reason)
+
+    def _lost_commands(self, k: int, t: float, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """u = 0 for a lost agent's aircraft, and the messages its agent no longer sends."""
+        ac = self.sc.aircraft[i]
+        u = np.zeros(3)
+        inputs = fl.inverse(self.world.state[i : i + 1], u[None], ac.params).inputs[0]
+        if self.telemetry is not None:
+            m, c = (
+                ac.controller.horizon,
+                (1 if ac.controller.program in ("two-norm", "multi-chance") else 3),
+            )
+            reason = f"agent lost at step {self.lost[ac.id][0]}"
+            self.telemetry.horizon(t, k, ac.id, np.full((m, c), np.nan), None)
+            self.telemetry.control(
+                t,
+                k,
+                ac.id,
+                ac.model,
+                inputs=inputs,
+                u=u,
+                n_scenarios=0,
+                solve_ms=0.0,
+                status="agent lost",
+                fallback=reason,
+                cuts=0,
+                iterations=0,
+            )
+            self.telemetry.wind(t, k, ac.id, np.zeros((0, m, 3)))
+        return inputs, u
+
+    def run(
+        self, steps: int, t0: float, ts: float, progress: Callable[[int, int], None] | None = None
+    ) -> WorldRecord:
+        n = len(self.ids)
+        t_all = t0 + ts * np.arange(steps + 1)
+        refs = [pl.reference(t_all) for pl in self.plans]
+        planes: list[list[TWPlane]] = [tw_planes(pl) for pl in self.plans]
+        states = np.empty((steps + 1, n, 7))
+        states[0] = self.world.state
+        xi = np.empty((steps + 1, n, 3))
+        inputs = np.zeros((steps, n, 4))
+        us = np.zeros((steps, n, 3))
+        tws: list[list[dict]] = [[] for _ in range(n)]
+        meas = self.world.measure()
+        roll = np.zeros(n)
+        self._thrust = np.zeros(n)
+        for k in range(steps + 1):
+            t = float(t_all[k])
+            for i in range(n):
+                xi[k, i] = xi_from_reference(
+                    refs[i]["position"][k : k + 1],
+                    refs[i]["velocity"][k : k + 1],
+                    states[k, i, 0:3][None],
+                )[0]
+            if self.telemetry is not None:
+                self.telemetry.clock(t, k)
+            with self._cond:
+                self._k, self._commands = (k if k < steps else -1), {}
+            self._publish_states(k, t, meas, roll, to_agents=k < steps)
+            if self.telemetry is not None:
+                for i, aid in enumerate(self.ids):
+                    r = refs[i]
+                    self.telemetry.tracking(t, k, aid, r["position"][k], r["velocity"][k], xi[k, i])
+            if k == steps:
+                break
+            self._collect(k, t)
+            for i, aid in enumerate(self.ids):
+                if aid in self.lost:
+                    inputs[k, i], us[k, i] = self._lost_commands(k, t, i)
+                else:
+                    inputs[k, i], us[k, i] = self._commands[i]
+            roll = inputs[k, :, 1].copy()
+            self._thrust = inputs[k, :, 0].copy()
+            cmd = inputs[k] if self.world.hold == "inputs" else us[k]
+            meas = self.world.advance(cmd, ts)
+            states[k + 1] = self.world.state
+            for i, aid in enumerate(self.ids):
+                for c in tw_crossings(
+                    planes[i], k, t, states[k, i, 0:3], float(t_all[k + 1]), states[k + 1, i, 0:3]
+                ):
+                    tws[i].append(c)
+                    if self.telemetry is not None:
+                        self.telemetry.tw_crossing(aid, k, c)
+            if progress is not None:
+                progress(k + 1, steps)
+        return WorldRecord(t_all, states, inputs, us, xi, tws, dict(self.lost))
+
+    def report(self) -> None:
+        """The world's AgentReport (frames its decoder accepted and dropped) on
+        twfleet/<run>/report."""
+        if self.telemetry is None:
+            return
+        from logs import schema as S
+
+        c = self.dec.counts
+        msg = S.AgentReport(
+            aircraft_id="",
+            telemetry_published=0,
+            frames_accepted=c.frames,
+            **{f"dropped_{k}": v for k, v in c.dropped.items()},
+        )
+        self.telemetry.publish_message(None, "report", msg)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+__all__ = ["LockstepWorld", "WorldRecord"]
