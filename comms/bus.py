@@ -31,6 +31,14 @@ class Bus(Protocol):
     def close(self) -> None: ...
 
 
+def check_publish(closed: bool, payload: object) -> None:
+    """What every transport refuses: a publish on a closed bus, a payload that is not bytes."""
+    if closed:
+        raise RuntimeError("publish on a closed bus")
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+
+
 @dataclass(eq=False)
 class _LocalSubscription:
     bus: InProcessBus
@@ -57,10 +65,7 @@ class InProcessBus:
         self.last_error: BaseException | None = None
 
     def publish(self, key: str, payload: bytes) -> None:
-        if self._closed:
-            raise RuntimeError("publish on a closed bus")
-        if not isinstance(payload, (bytes, bytearray, memoryview)):
-            raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+        check_publish(self._closed, payload)
         with self._lock:
             route = self._route.get(key)
             if route is None:

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from comms.bus import Callback
+from comms.bus import Callback, check_publish
 from comms.keyexpr import _chunks, validate_key
 
 
@@ -76,10 +76,7 @@ class ZenohBus:
         self.last_error: BaseException | None = None
 
     def publish(self, key: str, payload: bytes) -> None:
-        if self._closed:
-            raise RuntimeError("publish on a closed bus")
-        if not isinstance(payload, (bytes, bytearray, memoryview)):
-            raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+        check_publish(self._closed, payload)
         with self._lock:
             pub = self._pubs.get(key)
             if pub is None:

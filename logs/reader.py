@@ -17,6 +17,7 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from comms.mavlink.drops import DROP_REASONS
 from logs import schema as S
 from logs.recorder import RUN_METADATA, SCENARIO_ATTACHMENT
 
@@ -195,16 +196,7 @@ def _predicted(hor: list, m: int) -> Array:
     return out
 
 
-REPORT_FIELDS = (
-    "accepted",
-    "garbage",
-    "truncated",
-    "bad_crc",
-    "unsigned",
-    "bad_signature",
-    "unknown",
-    "wrong_source",
-)
+REPORT_FIELDS = ("accepted", *DROP_REASONS)
 
 
 def _report(r: object) -> dict[str, int]:

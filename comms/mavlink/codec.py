@@ -19,6 +19,7 @@ import numpy as np
 
 from comms.geodetic import enu_to_geodetic, heading_from_north_deg
 from comms.mavlink.dialect import mavlink as M
+from comms.mavlink.drops import DROP_REASONS
 
 # MAVLink 2 signing timestamps: units of 10 us since 2015-01-01 00:00:00 UTC
 _EPOCH_2015 = 1420070400.0
@@ -205,17 +206,6 @@ def aircraft_frames(
             )
         ),
     ]
-
-
-DROP_REASONS = (
-    "garbage",
-    "truncated",
-    "bad_crc",
-    "unsigned",
-    "bad_signature",
-    "unknown",
-    "wrong_source",
-)
 
 
 @dataclass
