@@ -6,8 +6,8 @@ bus calls it synchronously) or in its own process (comms.zenoh_bus, fleet.agent_
 
 MAVLink keys (comms side, not recorded in the MCAP):
 
-    twfleet/<run>/mav/<id>/state      world -> agent: TWFLEET_STATE of step k
-    twfleet/<run>/mav/adsb            world -> agents: ADSB_VEHICLE of every aircraft, step k
+    twfleet/<run>/mav/<id>/state      world -> agent: ADSB_VEHICLE of every aircraft (the
+                                      traffic), then its own TWFLEET_STATE, at step k
     twfleet/<run>/mav/<id>/telemetry  world -> ground: HEARTBEAT, GLOBAL_POSITION_INT, ...
     twfleet/<run>/mav/<id>/command    agent -> world: TWFLEET_COMMAND + TWFLEET_MPC_STATUS
     twfleet/<run>/mav/<id>/plan       agent -> world: its TWs (TWFLEET_TW), "ready"
@@ -23,7 +23,13 @@ import numpy as np
 from agents.agent import Agent
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
-from comms.mavlink.codec import MavDecoder, MavEncoder, system_ids, traffic_report
+from comms.mavlink.codec import (
+    MavDecoder,
+    MavEncoder,
+    icao_address,
+    system_ids,
+    traffic_report,
+)
 from comms.mavlink.dialect import mavlink as M
 from fleet.telemetry import Telemetry
 
@@ -31,6 +37,7 @@ STATUS_SOLVED = M.TWFLEET_STATUS_SOLVED
 STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
 STATUS_ZERO = M.TWFLEET_STATUS_FALLBACK_ZERO
 AGENT_LINK = 1  # signing link id of agent frames (the world's are on link 0)
+END = 0xFFFFFFFF  # TWFLEET_STATE.step that ends the run
 
 
 def mav_key(run_id: str, aircraft_id: str | None, what: str) -> str:
@@ -86,37 +93,33 @@ class AgentNode:
         self.published = 0  # protobuf telemetry messages
         self.steps_done = 0
         self._lock = threading.Lock()
-        self._own_icao: int | None = None
+        self._own_icao = icao_address(aircraft_id)
         self._command_key = mav_key(run_id, aircraft_id, "command")
-        self._subs = [
-            bus.subscribe(mav_key(run_id, aircraft_id, "state"), self._on_state),
-            bus.subscribe(mav_key(run_id, None, "adsb"), self._on_adsb),
-        ]
+        self.ended = threading.Event()
+        self._subs = [bus.subscribe(mav_key(run_id, aircraft_id, "state"), self._on_state)]
 
     # -- MAVLink in --------------------------------------------------------------------------
 
-    def _on_adsb(self, key: str, payload: bytes) -> None:
-        from comms.mavlink.codec import icao_address
-
-        own = self._own_icao if self._own_icao is not None else icao_address(self.id)
-        self._own_icao = own
-        with self._lock:
-            for msg in self.dec.decode(payload):
-                if msg.get_msgId() == M.MAVLINK_MSG_ID_ADSB_VEHICLE and msg.ICAO_address != own:
-                    self.traffic[msg.ICAO_address] = traffic_report(msg)
-
     def _on_state(self, key: str, payload: bytes) -> None:
-        msgs = []
+        """One payload per step: the traffic (ADSB_VEHICLE of every aircraft), then this
+        aircraft's TWFLEET_STATE; step END ends the run."""
+        todo = []
         with self._lock:
             for m in self.dec.decode(payload):
-                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_STATE:
-                    continue
-                if m.get_srcSystem() != self.sysid:
-                    self.dec.counts.frames -= 1
-                    self.dec.drop("wrong_source")
-                    continue
-                msgs.append(m)
-        for m in msgs:
+                mid = m.get_msgId()
+                if mid == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
+                    if m.ICAO_address != self._own_icao:
+                        self.traffic[m.ICAO_address] = traffic_report(m)
+                elif mid == M.MAVLINK_MSG_ID_TWFLEET_STATE:
+                    if m.get_srcSystem() != self.sysid:
+                        self.dec.counts.frames -= 1
+                        self.dec.drop("wrong_source")
+                    else:
+                        todo.append(m)
+        for m in todo:
+            if m.step == END:
+                self.ended.set()
+                continue
             state = np.array([m.x, m.y, m.z, m.tas, m.psi, m.gamma, m.mass])
             self.control(int(m.step), float(m.t), state)
 

@@ -78,15 +78,20 @@ def plan_message(ac: AircraftConfig, plan: Trajectory, n: int, delta_m: float) -
     return msg
 
 
+def mass_error(scenario: Scenario, ac: AircraftConfig) -> float:
+    """delta_m = m / m_hat of Ch. 6, drawn from the aircraft's own stream (1 without error)."""
+    if ac.mass_error_std <= 0:
+        return 1.0
+    g = stream(scenario.seed, "aircraft", ac.id, "mass")  # delta_m ~ N(1, std^2), clipped
+    return float(np.clip(1.0 + ac.mass_error_std * g.standard_normal(), 0.5, 1.5))
+
+
 def make_agent(
     scenario: Scenario, ac: AircraftConfig, plan: Trajectory, forecast: ForecastFn | None
 ) -> Agent:
     """The Agent of one aircraft, with its own random streams drawn from the scenario seed."""
     n = scenario_count(ac)
-    delta_m = 1.0
-    if ac.mass_error_std > 0:  # Ch. 6: m = delta_m m_hat, delta_m ~ N(1, std^2)
-        g = stream(scenario.seed, "aircraft", ac.id, "mass")
-        delta_m = float(np.clip(1.0 + ac.mass_error_std * g.standard_normal(), 0.5, 1.5))
+    delta_m = mass_error(scenario, ac)
     return Agent(
         ac.params,
         plan,
@@ -109,6 +114,7 @@ __all__ = [
     "D_PER_STEP",
     "ZETA",
     "make_agent",
+    "mass_error",
     "plan_message",
     "scenario_count",
     "scenario_count_rest",

@@ -226,11 +226,58 @@ def _print_summary(doc: dict, wall_s: float) -> None:
 @click.option("--seed", type=click.IntRange(min=0), help="Override the scenario seed.")
 @click.option("--run-id", "run_id", help="Run id in the bus keys (default: <scenario>-<seed>).")
 @click.option(
+    "--mode",
+    type=click.Choice(["inprocess", "processes"]),
+    default="inprocess",
+    show_default=True,
+    help="inprocess: one process, the in-process bus; processes: each agent in its own OS "
+    "process, over Zenoh.",
+)
+@click.option(
+    "--timeout-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=10.0,
+    show_default=True,
+    help="processes: an agent silent this long at a step is lost (its aircraft flies u = 0).",
+)
+@click.option(
+    "--startup-timeout-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=180.0,
+    show_default=True,
+    help="processes: the time every agent has to start and announce its plan.",
+)
+@click.option(
+    "--agents-per-process",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="processes: agents hosted by each agent process.",
+)
+@click.option(
+    "--signing/--no-signing",
+    default=None,
+    help="MAVLink 2 signing with a fresh key per run (default: on with --mode processes).",
+)
+@click.option("--router", help="processes: a zenohd router endpoint, e.g. tcp/10.0.0.5:7447.")
+@click.option(
+    "--mavlink-udp",
+    "mavlink_udp",
+    help="Stream every aircraft's HEARTBEAT and ADSB_VEHICLE to HOST:PORT (a ground station).",
+)
+@click.option(
     "--wind-samples",
     type=click.IntRange(min=0),
     default=4,
     show_default=True,
     help="MPC wind scenarios recorded per aircraft and step.",
+)
+@click.option(
+    "--traffic-log",
+    type=click.IntRange(min=0),
+    default=10,
+    show_default=True,
+    help="Nearest aircraft of each agent's traffic picture recorded per step.",
 )
 @click.option(
     "--chunk-s",
@@ -247,17 +294,27 @@ def run_cmd(
     steps: int | None,
     seed: int | None,
     run_id: str | None,
+    mode: str,
+    timeout_s: float,
+    startup_timeout_s: float,
+    agents_per_process: int,
+    signing: bool | None,
+    router: str | None,
+    mavlink_udp: str | None,
     wind_samples: int,
+    traffic_log: int,
     chunk_s: float,
     quiet: bool,
 ) -> None:
     """Fly the scenario's aircraft under their scenario MPCs; record OUT/run.mcap and write
     OUT/summary.json."""
     import dataclasses
+    import secrets
     from pathlib import Path
 
     from agents.trajectory import PlanError
     from comms.bus import InProcessBus
+    from comms.udp_bridge import UdpBridge, parse_hostport
     from fleet.closed_loop import RunError, run, summary
     from fleet.telemetry import RUN_ID, Telemetry
     from logs.provenance import run_metadata
@@ -271,12 +328,28 @@ def run_cmd(
         raise click.BadParameter(
             f"{run_id!r}: only letters, digits, '_', '.' and '-'", param_hint="--run-id"
         )
+    bridge = None
+    if mavlink_udp:
+        try:
+            bridge = UdpBridge(*parse_hostport(mavlink_udp))
+        except (ValueError, OSError) as exc:
+            raise click.BadParameter(str(exc), param_hint="--mavlink-udp") from None
+    if signing is None:
+        signing = mode == "processes"
+    key = secrets.token_bytes(32) if signing else None
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     ids = [ac.id for ac in sc.aircraft]
     o = sc.origin
-    bus = InProcessBus()
+    if mode == "processes":
+        from comms.zenoh_bus import ZenohBus, free_tcp_port
+
+        bus = ZenohBus(listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"], router=router)
+    else:
+        bus = InProcessBus()
     meta = run_metadata(sc.name, sc.source, sc.seed, ids)
+    meta["mode"] = mode
+    meta["signing"] = "on" if signing else "off"
     total = int(
         steps if steps is not None else round(sc.duration_s / sc.aircraft[0].controller.ts_s)
     )
@@ -284,27 +357,68 @@ def run_cmd(
     recorder = McapRecorder(
         bus, run_id, outdir / "run.mcap", meta, sc.text, chunk_interval_s=chunk_s
     )
+    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples)
+    prun = None
     try:
-        tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples)
         with _progress(total, quiet, sc.name) as bar:
-            recs = run(sc, steps=steps, telemetry=tel, progress=lambda k, n: bar.update(1))
+            tick = lambda k, n: bar.update(1)  # noqa: E731
+            if mode == "processes":
+                from fleet.processes import run_processes
+
+                prun = run_processes(
+                    sc,
+                    bus,
+                    tel,
+                    outdir / "agents",
+                    steps,
+                    key,
+                    timeout_s,
+                    startup_timeout_s,
+                    agents_per_process,
+                    router,
+                    bridge,
+                    tick,
+                    traffic_log,
+                )
+            else:
+                recs = run(
+                    sc,
+                    steps=steps,
+                    telemetry=tel,
+                    progress=tick,
+                    key=key,
+                    bridge=bridge,
+                    traffic_log=traffic_log,
+                )
     except (PlanError, RunError) as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
         sys.exit(2)
     finally:
         recorder.close()
-    published = bus.published - recorder.ignored  # the MAVLink frames are not telemetry
-    if recorder.recorded != published or recorder.unknown or bus.errors:
+        bus.close()
+        if bridge is not None:
+            bridge.close()
+    expected = tel.published if prun is None else prun.expected_telemetry(tel.published)
+    if recorder.recorded != expected or recorder.unknown or bus.errors:
         click.echo(
-            f"error: {recorder.path}: {published} messages published, {recorder.recorded} "
+            f"error: {recorder.path}: {expected} messages published, {recorder.recorded} "
             f"recorded ({recorder.unknown} without schema, {bus.errors} subscriber errors)",
             err=True,
         )
         sys.exit(1)
-    doc = summary(sc, recs)
+    if prun is None:
+        doc = summary(sc, recs)
+    else:
+        from fleet.log_summary import summary_from_log
+        from logs.reader import read_run
+
+        doc = summary_from_log(read_run(recorder.path))
     path = outdir / "summary.json"
     path.write_text(json.dumps(doc, indent=2))
     _print_summary(doc, time.perf_counter() - t0)
+    lost = [a["id"] for a in doc["aircraft"] if a.get("agent_lost_at_s") is not None]
+    if lost:
+        click.echo(f"agents lost: {', '.join(lost)} (their aircraft flew on with u = 0)")
     click.echo(f"wrote {path} and {recorder.path} ({recorder.recorded} messages)")
 
 

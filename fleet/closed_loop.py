@@ -109,7 +109,11 @@ def run(
             telemetry.plan(ac.id, plan_message(ac, pl, ag.n_scenarios + ag.n_rest, ag.mass_error))
     lw = LockstepWorld(scenario, world, plans, bus, run_id, telemetry, key, 0.0, bridge)
     try:
+        for nd in nodes:
+            nd.announce()
+        lw.wait_ready(0.0)
         wr = lw.run(k_steps, t0, ts, progress)
+        lw.stop_agents()
         for nd in nodes:
             nd.report()
         lw.report()

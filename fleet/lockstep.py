@@ -2,7 +2,9 @@
 the agents, protobuf telemetry to the log), waits for every live agent's command for k (at most
 ``timeout_s``), then integrates the plants over [t_k, t_k + Ts).
 
-An agent that has not answered by the timeout is marked lost: an ``agent_lost`` event is
+Before step 0 every agent announces its plan (TWFLEET_TW frames); one that has not by the
+startup timeout is lost from the start. An agent that has not answered by the timeout (or
+whose process has exited, when ``alive`` says so) is marked lost: an ``agent_lost`` event is
 published, and its aircraft flies on with u = 0 (straight, at constant TAS: always feasible,
 Sec. 3.4) for the rest of the run; the world publishes that aircraft's control, horizon and
 wind-sample messages itself, so the log stays complete. The bus decides where the agents are:
@@ -13,6 +15,7 @@ processes.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -23,7 +26,7 @@ from agents.trajectory import Trajectory
 from comms.bus import Bus
 from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
 from comms.mavlink.dialect import mavlink as M
-from fleet.agent_node import mav_key
+from fleet.agent_node import END, mav_key
 from fleet.scenario import Scenario
 from fleet.telemetry import Telemetry
 from fleet.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
@@ -57,6 +60,7 @@ class LockstepWorld:
         key: bytes | None = None,
         timeout_s: float = 10.0,
         bridge: FrameSink | None = None,
+        alive: Callable[[str], str | None] | None = None,
     ) -> None:
         self.sc, self.world, self.plans, self.bus = scenario, world, plans, bus
         self.run_id, self.telemetry, self.timeout_s = run_id, telemetry, float(timeout_s)
@@ -68,12 +72,19 @@ class LockstepWorld:
         self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
         self.enc = [MavEncoder(*system_ids(i), key, link_id=0) for i in range(len(acs))]
         self.sysids = [system_ids(i)[0] for i in range(len(acs))]
+        self._complex = np.array([ac.model == "complex" for ac in acs])
         self.dec = MavDecoder(key)
+        self._bridge_enc = [MavEncoder(*system_ids(i)) for i in range(len(acs))]
         self._cond = threading.Condition()
         self._k = -1
         self._commands: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.lost: dict[str, tuple[int, str]] = {}
-        self._sub = bus.subscribe(mav_key(run_id, "*", "command"), self._on_command)
+        self.ready: set[str] = set()
+        self.alive = alive
+        self._subs = [
+            bus.subscribe(mav_key(run_id, "*", "command"), self._on_command),
+            bus.subscribe(mav_key(run_id, "*", "plan"), self._on_plan),
+        ]
 
     def _on_command(self, key: str, payload: bytes) -> None:
         aid = key.split("/")[3]
@@ -98,10 +109,8 @@ class LockstepWorld:
     ) -> None:
         st = self.world.state
         wind = self.world.wind_at_aircraft()
-        acs = self.sc.aircraft
         adsb = []
-        for i, ac in enumerate(acs):
-            alpha = 0.0  # the applied alpha is in the previous inputs; ATTITUDE shows gamma
+        for i, ac in enumerate(self.sc.aircraft):
             tmax = ac.params.thrust_max_n
             frames = aircraft_frames(
                 self.enc[i],
@@ -111,33 +120,97 @@ class LockstepWorld:
                 wind[i],
                 0.0 if tmax <= 0 else self._thrust[i] / tmax,
                 float(roll[i]),
-                alpha,
+                float(self._alpha[i]),
                 self.origin,
             )
             adsb.append(frames[1])
-            tele = frames[0] + b"".join(frames[2:])
-            self.bus.publish(mav_key(self.run_id, ac.id, "telemetry"), tele)
-            if self.bridge is not None:
-                self.bridge(frames[0] + frames[1])
-        self.bus.publish(mav_key(self.run_id, None, "adsb"), b"".join(adsb))
+            self.bus.publish(
+                mav_key(self.run_id, ac.id, "telemetry"), frames[0] + b"".join(frames[2:])
+            )
+            if self.bridge is not None:  # unsigned: a ground station holds no run key
+                self.bridge(
+                    b"".join(
+                        aircraft_frames(
+                            self._bridge_enc[i],
+                            ac.id,
+                            t,
+                            st[i],
+                            wind[i],
+                            0.0,
+                            float(roll[i]),
+                            0.0,
+                            self.origin,
+                        )[:2]
+                    )
+                )
         if self.telemetry is not None:
             self.telemetry.states(t, k, st, meas, wind, roll)
+        if not to_agents:
+            return
+        traffic = b"".join(adsb)
         for i, aid in enumerate(self.ids):
-            if aid in self.lost or not to_agents:
-                continue
-            self.bus.publish(mav_key(self.run_id, aid, "state"), self.enc[i].state(k, t, meas[i]))
+            if aid not in self.lost:  # one payload: the traffic, then the agent's own state
+                self.bus.publish(
+                    mav_key(self.run_id, aid, "state"), traffic + self.enc[i].state(k, t, meas[i])
+                )
+
+    def stop_agents(self) -> None:
+        """Tell every live agent the run is over (a signed TWFLEET_STATE with step = END)."""
+        for i, aid in enumerate(self.ids):
+            if aid not in self.lost:
+                self.bus.publish(
+                    mav_key(self.run_id, aid, "state"), self.enc[i].state(END, 0.0, np.zeros(7))
+                )
+
+    def _on_plan(self, key: str, payload: bytes) -> None:
+        aid = key.split("/")[3]
+        i = self.index.get(aid)
+        with self._cond:
+            for m in self.dec.decode(payload):
+                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_TW:
+                    continue
+                if i is None or m.get_srcSystem() != self.sysids[i]:
+                    self.dec.counts.frames -= 1
+                    self.dec.drop("wrong_source")
+                    continue
+                self.ready.add(aid)
+            self._cond.notify_all()
+
+    def wait_ready(self, timeout_s: float) -> list[str]:
+        """Wait until every agent announced its plan; those that did not are lost (at step 0).
+        Returns them."""
+        with self._cond:
+            self._cond.wait_for(lambda: len(self.ready) == len(self.ids), timeout=timeout_s)
+            late = [a for a in self.ids if a not in self.ready]
+        for aid in late:
+            self.lost[aid] = (0, f"no plan announced within {timeout_s:g} s of the start")
+        return late
 
     def _collect(self, k: int, t: float) -> None:
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
+        deadline = time.monotonic() + self.timeout_s
+        dead: dict[int, str] = {}
         with self._cond:
-            self._cond.wait_for(
-                lambda: all(i in self._commands for i in live), timeout=self.timeout_s
-            )
+            while True:
+                waiting = [i for i in live if i not in self._commands and i not in dead]
+                if not waiting:
+                    break
+                if self.alive is not None:
+                    for i in waiting:
+                        why = self.alive(self.ids[i])
+                        if why:
+                            dead[i] = why
+                    if len(dead) == len(waiting):
+                        break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(timeout=min(left, 0.05) if self.alive else left)
             missing = [i for i in live if i not in self._commands]
             self._k = -1
         for i in missing:
             aid = self.ids[i]
-            reason = f"no command for step {k} within {self.timeout_s:g} s"
+            reason = dead.get(i) or f"no command for step {k} within {self.timeout_s:g} s"
             self.lost[aid] = (k, reason)
             if self.telemetry is not None:
                 self.telemetry.event(t, k, aid, "agent_lost", reason)
@@ -186,7 +259,7 @@ class LockstepWorld:
         tws: list[list[dict]] = [[] for _ in range(n)]
         meas = self.world.measure()
         roll = np.zeros(n)
-        self._thrust = np.zeros(n)
+        self._thrust, self._alpha = np.zeros(n), np.zeros(n)
         for k in range(steps + 1):
             t = float(t_all[k])
             for i in range(n):
@@ -214,6 +287,7 @@ class LockstepWorld:
                     inputs[k, i], us[k, i] = self._commands[i]
             roll = inputs[k, :, 1].copy()
             self._thrust = inputs[k, :, 0].copy()
+            self._alpha = np.where(self._complex, inputs[k, :, 2], 0.0)
             cmd = inputs[k] if self.world.hold == "inputs" else us[k]
             meas = self.world.advance(cmd, ts)
             states[k + 1] = self.world.state
@@ -245,7 +319,8 @@ class LockstepWorld:
         self.telemetry.publish_message(None, "report", msg)
 
     def close(self) -> None:
-        self._sub.undeclare()
+        for s in self._subs:
+            s.undeclare()
 
 
 __all__ = ["LockstepWorld", "WorldRecord"]

@@ -64,6 +64,7 @@ class Telemetry:
         self.bus, self.run_id, self.ids = bus, run_id, list(ids)
         self.origin = origin
         self.wind_samples = int(wind_samples)
+        self.published = 0  # messages published (the recorder must hold as many)
         self._pre = f"twfleet/{run_id}"
         self._keys = {
             i: {
@@ -87,6 +88,7 @@ class Telemetry:
 
     def _pub(self, key: str, msg: object) -> None:
         self.bus.publish(key, msg.SerializeToString())
+        self.published += 1
 
     def clock(self, t: float, k: int) -> None:
         self._pub(f"{self._pre}/clock", S.Clock(t_s=t, step=k))

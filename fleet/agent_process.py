@@ -1,0 +1,94 @@
+"""One or more agents in their own OS process, over Zenoh (`fleet run --mode processes`).
+
+    python -m fleet.agent_process --scenario FILE --run-id RUN --aircraft ID [--aircraft ID2]
+        --connect tcp/127.0.0.1:PORT [--router tcp/HOST:7447] [--seed S] [--wind-samples S]
+        [--traffic-log N]
+
+The MAVLink signing key comes in the environment (TWFLEET_SIGNING_KEY, 64 hex digits), never on
+the command line. The process plans its aircraft, announces the plan, answers every state
+with a command until the world ends the run (or its parent dies, or no state comes for
+``--idle-s``), then publishes its AgentReport and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+KEY_ENV = "TWFLEET_SIGNING_KEY"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m fleet.agent_process")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--run-id", required=True)
+    ap.add_argument("--aircraft", action="append", required=True)
+    ap.add_argument("--connect", action="append", default=[])
+    ap.add_argument("--router")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--wind-samples", type=int, default=4)
+    ap.add_argument("--traffic-log", type=int, default=10)
+    ap.add_argument("--idle-s", type=float, default=600.0)
+    a = ap.parse_args(argv)
+
+    from comms.zenoh_bus import ZenohBus
+    from fleet.agent_node import AgentNode
+    from fleet.agent_setup import make_agent
+    from fleet.planning import plan_aircraft
+    from fleet.scenario import load_scenario
+    from fleet.telemetry import Telemetry
+    from fleet.wind.build import agent_forecast
+
+    key_hex = os.environ.get(KEY_ENV, "")
+    key = bytes.fromhex(key_hex) if key_hex else None
+    sc = load_scenario(a.scenario)
+    if a.seed is not None:
+        sc = dataclasses.replace(sc, seed=a.seed)
+    index = {ac.id: i for i, ac in enumerate(sc.aircraft)}
+    unknown = [i for i in a.aircraft if i not in index]
+    if unknown:
+        print(f"error: {a.scenario}: no aircraft {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    fc = agent_forecast(sc)
+    forecast = (lambda p, t: fc.sample(p, t)) if fc is not None else None
+    o = sc.origin
+    origin = (o.lat_deg, o.lon_deg, o.alt_m)
+    bus = ZenohBus(connect=a.connect, router=a.router)
+    tel = Telemetry(bus, a.run_id, list(a.aircraft), origin, a.wind_samples)
+    nodes = []
+    for aid in a.aircraft:
+        ac = sc.aircraft[index[aid]]
+        agent = make_agent(sc, ac, plan_aircraft(ac), forecast)
+        nodes.append(
+            AgentNode(
+                agent, aid, index[aid], bus, a.run_id, origin, ac.model, tel, key, a.traffic_log
+            )
+        )
+    time.sleep(0.2)  # let the subscriptions reach the world before announcing
+    for nd in nodes:
+        nd.announce()
+    parent = os.getppid()
+    last = time.monotonic()
+    done = [0] * len(nodes)
+    while not all(nd.ended.is_set() for nd in nodes):
+        time.sleep(0.05)
+        steps = [nd.steps_done for nd in nodes]
+        if steps != done:
+            done, last = steps, time.monotonic()
+        if os.getppid() != parent or time.monotonic() - last > a.idle_s:
+            break  # the world is gone: no report to give
+    else:
+        for nd in nodes:
+            nd.report()
+        time.sleep(0.2)  # let the reports leave before the session closes
+    for nd in nodes:
+        nd.close()
+    bus.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
