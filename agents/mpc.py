@@ -228,19 +228,30 @@ class TwoNormWeights:
 
 
 SIM1_WEIGHTS = TwoNormWeights()
-CUT_RTOL = 1e-6
+CUT_RTOL = 1e-6  # stop when the cost of the certified bounds is within 1e-6 of the relaxation's
+CUT_ATOL_M = 1e-3  # ... or every scenario lies within 1 mm of its relaxed bound
 MAX_CUT_ROUNDS = 60
+BALL_RTOL = 1e-10  # the Vmax ball (3.34) to 1e-10: the closed loop must keep TAS <= Vmax (1 + 1e-9)
 
 
 class TwoNormMPC(ComponentwiseMPC):
     """The 2-norm scenario program (5.14): ||xi_i(w^(j))||^2 <= h_i for every scenario j,
     h_i (i = 1..M) squared-distance bounds, cost (5.2).
 
-    Rz does not change a 2-norm, so xi_i(w) = p_i^0(u) - p_R,i + Ts sum_{l<i} w_l. The
-    quadratic scenario constraints are solved exactly by a cutting-plane loop of piqp QPs: at
-    the current solution u*, the most violated scenario of every step i gets its tangent cut
-    ||d*||^2 + 2 d*' Phi_i (u - u*) <= h_i (valid: the constraint is convex), until every
-    scenario holds within 1e-6 relative.
+    Rz does not change a 2-norm, so xi_i(w) = p_i^0(u) - p_R,i + Ts sum_{l<i} w_l. The QP is
+    written in the distances r_i = sqrt(h_i) >= 0: cost (5.2) becomes
+    sum mu_ud^i u' R u + sum mu_hc mu_hd^(i-1) r_i^2 and the scenario constraints
+    ||xi_i(w^(j))|| <= r_i, the same program (h <-> r is a bijection on h >= 0) but with
+    supporting planes that do not degenerate: at the current u*, the most violated scenario
+    of every step gets the cut n' xi_i(u) <= r_i, n = xi_i(u*)/||xi_i(u*)|| (exact along n,
+    valid everywhere). The tangent cuts of the squared norm used before vanish as
+    xi_i(u*) -> 0 (gradient 2 xi_i), so the loop crawled and never met its stopping rule
+    when the errors were small (calm air: 60 rounds without convergence).
+
+    The loop stops when the cost with the certified bounds r_bar_i = max_j ||xi_i(w^(j))||
+    (feasible for every scenario at u*) exceeds the relaxation's (a lower bound) by at most
+    CUT_RTOL relative, or every r_bar_i <= r_i + 1 mm, and the Vmax ball (3.34) holds. It
+    returns u* and h_i = r_bar_i^2, so every scenario satisfies its bound exactly.
     """
 
     dense_qp = True  # the tangent cuts are dense rows: piqp's dense solver is faster here
@@ -264,6 +275,22 @@ class TwoNormMPC(ComponentwiseMPC):
         p = self.free_motion(state) + (self.phi @ u).reshape(self.m, 3)
         return (p - ref_pos)[None] + self.ts * np.cumsum(wind, axis=1)
 
+    def _worst(
+        self, state: Array, u: Array, ref_pos: Array, wind: Array, wind_rest: Array | None
+    ) -> tuple[Array, Array]:
+        """max_j ||d_ij(u)|| (M,) and the maximizing error vectors (M, 3); with ``wind_rest``
+        steps 2..M take their maximum over those scenarios instead, (5.20)."""
+        m = self.m
+        d = self.scenario_errors(state, u, ref_pos, wind)
+        f = np.einsum("nma,nma->nm", d, d)
+        j = np.argmax(f, axis=0)
+        dsel = d[j, np.arange(m)]
+        if wind_rest is not None:
+            d2 = self.scenario_errors(state, u, ref_pos, wind_rest)
+            j2 = np.argmax(np.einsum("nma,nma->nm", d2, d2), axis=0)
+            dsel[1:] = d2[j2, np.arange(m)][1:]
+        return np.linalg.norm(dsel, axis=1), dsel
+
     def solve(
         self,
         state: Array,
@@ -282,40 +309,41 @@ class TwoNormMPC(ComponentwiseMPC):
         rows_h = [lim.h]
         P = np.zeros((n, n))
         P[:nu, :nu] = self.cost_matrix(state[PSI])
-        P[nu:, nu:] = 1e-9 * np.eye(m)
-        c = np.concatenate([np.zeros(nu), self.c_h])
+        P[nu:, nu:] = np.diag(2 * self.c_h)  # c_i r_i^2 = c_i h_i
+        c = np.zeros(n)
         x_l = np.concatenate([np.full(nu, -np.inf), np.zeros(m)])
         phi = self.phi.reshape(m, 3, nu)
         u = np.zeros(nu)
         cuts, iters, status = 0, 0, "solved"
         z = None
         for _ in range(MAX_CUT_ROUNDS):
-            d = self.scenario_errors(state, u, ref_pos, wind)  # (N, M, 3)
-            f = np.einsum("nma,nma->nm", d, d)
-            j = np.argmax(f, axis=0)  # most violated scenario per step
-            worst = f[j, np.arange(m)]
-            dsel = d[j, np.arange(m)]  # (M, 3): its error vector
-            if wind_rest is not None:  # (5.20): steps 2..M against the other scenarios
-                d2 = self.scenario_errors(state, u, ref_pos, wind_rest)
-                f2 = np.einsum("nma,nma->nm", d2, d2)
-                j2 = np.argmax(f2, axis=0)
-                worst[1:] = f2[j2, np.arange(m)][1:]
-                dsel[1:] = d2[j2, np.arange(m)][1:]
-            h = z[nu:] if z is not None else np.zeros(m)
-            viol = worst > h * (1 + CUT_RTOL) + 1e-9
-            ball = ball_cuts(state, u, self.ts, self.p.v_max_ms) if z is not None else None
-            if z is not None and not np.any(viol) and ball.G.shape[0] == 0:
-                break
+            rbar, dsel = self._worst(state, u, ref_pos, wind, wind_rest)
+            ball = (
+                ball_cuts(state, u, self.ts, self.p.v_max_ms, rtol=BALL_RTOL)
+                if z is not None
+                else None
+            )
+            if z is not None:
+                r = z[nu:]
+                j_lb = 0.5 * z @ P @ z
+                j_ub = j_lb + self.c_h @ (rbar**2 - r**2)
+                gap_ok = j_ub - j_lb <= CUT_RTOL * j_ub
+                viol = rbar > r + CUT_ATOL_M
+                if ball.G.shape[0] == 0 and (gap_ok or not np.any(viol)):
+                    break
+                viol &= rbar > r * (1 + 1e-9)  # a cut that the solution already meets adds nothing
+            else:
+                viol = rbar > 0
             new_g, new_h = [], []
             for i in np.flatnonzero(viol):
-                di = dsel[i]
-                g_u = 2 * di @ phi[i]
+                nrm = dsel[i] / rbar[i]
+                g_u = nrm @ phi[i]
                 row = np.zeros(n)
                 row[:nu] = g_u
                 row[nu + i] = -1.0
                 scale = np.linalg.norm(row)  # unit-norm rows keep the IPM well conditioned
                 new_g.append(row / scale)
-                new_h.append((g_u @ u - worst[i]) / scale)
+                new_h.append((g_u @ u - rbar[i]) / scale)
             if new_g:
                 rows_g.append(np.array(new_g))
                 rows_h.append(np.array(new_h))
@@ -335,4 +363,4 @@ class TwoNormMPC(ComponentwiseMPC):
         ms = (time.perf_counter() - t0) * 1e3
         if z is None or status != "solved":
             return MPCResult(np.zeros((m, 3)), np.full((m, 1), np.nan), status, ms, cuts, iters)
-        return MPCResult(u.reshape(m, 3), z[nu:].reshape(m, 1), status, ms, cuts, iters)
+        return MPCResult(u.reshape(m, 3), (rbar**2).reshape(m, 1), status, ms, cuts, iters)

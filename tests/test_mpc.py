@@ -240,3 +240,23 @@ def test_sim2_figures_hold_for_other_seeds(seed):
     assert a["median_norm_xi_m"] < 100.0
     assert a["bound_violation_rate"] <= 0.10
     assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9
+
+
+def test_two_norm_converges_when_the_errors_vanish():
+    """Calm air, one scenario, the aircraft 20 m off a straight reference: the bounds go to
+    ~0 along the horizon. The distance cuts of (5.14) converge; tangent cuts of the squared
+    norm (gradient 2 xi -> 0) used to crawl for 60 rounds and give up."""
+    from agents.mpc import MAX_CUT_ROUNDS, TwoNormMPC
+
+    p = preset("thesis-sim1")
+    m, ts = 12, 5.0
+    mpc = TwoNormMPC(p, m, ts)
+    st = np.array([0.0, 20.0, 3000.0, 236.0, 0.0, 0.0, 150e3])
+    t = ts * np.arange(1, m + 1)
+    ref = np.column_stack([236.0 * t, 0 * t, 3000 + 0 * t])
+    res = mpc.solve(st, ref, np.zeros(m), np.zeros((1, m, 3)))
+    assert res.status == "solved"
+    assert res.cuts < MAX_CUT_ROUNDS * m
+    d = mpc.scenario_errors(st, res.u.ravel(), ref, np.zeros((1, m, 3)))[0]
+    np.testing.assert_allclose(res.h[:, 0], np.einsum("ma,ma->m", d, d))  # certified bounds
+    assert np.sqrt(res.h[0, 0]) < 20.0 and np.sqrt(res.h[-1, 0]) < 1.0
