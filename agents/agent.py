@@ -151,16 +151,17 @@ class Agent:
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
             return wf[None]
-        if self.wind_model == "ar-rls":
-            if not self.ar.ready:
-                return wf[None]
-            return wf[None] + self.ar.scenarios(n, m, self.rng)
-        if self.wind_model == "ar1":
+        if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and not self.ar.ready):
+            # (5.12) from the field's known parameters; for "ar-rls" also the prior of the
+            # first order + 1 steps, before RLS has the data to identify (5.7): without it
+            # those steps had the forecast as their only scenario, a bound with no margin
             p1 = state[0:3] + self.ts * linear_state(state)[3:6]
             ws = ar1_scenarios(
                 self.field_model, self._ws_last, state[0:3], p1, self.ts, n, m, self.rng
             )
             return wf[None] + ws
+        if self.wind_model == "ar-rls":
+            return wf[None] + self.ar.scenarios(n, m, self.rng)
         if not self.field.ready:  # "field"
             return wf[None]
         pos = self._future_positions(state)

@@ -94,3 +94,22 @@ def test_innovation_variance_estimates_the_one_step_prediction_error():
     assert np.all(innov.noise_variance() >= thesis.noise_variance() * 0.999)
     with pytest.raises(ValueError, match="variance"):
         ARRLS(variance="other")
+
+
+def test_agent_draws_scenarios_before_rls_is_ready():
+    """The first order + 1 steps, before RLS can identify (5.7), the AR-RLS agent takes its
+    N scenarios from the AR(1) approximation (5.12) of the known field, not the forecast
+    alone (one scenario: a bound with no margin, violated about half the time)."""
+    from agents.agent import Agent
+    from fleet.planning import plan_aircraft
+    from fleet.scenario import load_scenario, resolve_scenario_path
+
+    ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
+    agent = Agent(
+        ac.params, plan_aircraft(ac), 5.0, 12, 50, np.random.default_rng(0), None,
+        program="two-norm",
+    )  # fmt: skip
+    assert not agent.ar.ready
+    st = np.array([0.0, 0.0, 3000.0, 236.0, 0.0, 0.0, 150e3])
+    w = agent._winds(np.zeros((12, 3)), st, 0.0)
+    assert w.shape == (50, 12, 3) and np.all(w.std(axis=0) > 0)
