@@ -219,12 +219,22 @@ class ComponentwiseMPC:
 
 @dataclass(frozen=True)
 class TwoNormWeights:
-    """Weights of (5.2) (Sec. 5.5.1 values by default): Rc, mu_ud, mu_hc, mu_hd."""
+    """Weights of (5.2) (Sec. 5.5.1 values by default): Rc, mu_ud, mu_hc, mu_hd, and the length
+    unit that h is measured in for mu_hc.
+
+    The thesis works in km (Figs. 5.1-5.4: positions in km, velocities in km/s, u in km/s^2,
+    the bounds of Fig. 5.4 in km), so mu_hc = 10 weighs h in km^2, against the dimensionless
+    u' R u (Rnor divides by the acceleration limits). Read with h in m^2 it is 1e6 times
+    larger: the input term drops to ~1e-6 of the cost, u is left nearly undetermined (bang-
+    bang lateral and vertical slaloms that inflate the TAS under the held u of (3.32)) and the
+    closed loop turns chaotic (Sim 1 median |xi| 163-211 m for solver tolerances 1e-10..1e-9
+    on the Vmax ball; 126.3 +- 0.1 m with km^2)."""
 
     rc: tuple[float, float, float] = (0.02, 0.02, 0.02)
     mu_ud: float = 1.0
     mu_hc: float = 10.0
     mu_hd: float = 0.64
+    length_unit_m: float = 1000.0  # h in km^2 for mu_hc, as in the thesis
 
 
 SIM1_WEIGHTS = TwoNormWeights()
@@ -268,7 +278,8 @@ class TwoNormMPC(ComponentwiseMPC):
             params, horizon, ts, MPCWeights(rc=weights.rc, mu_ud=weights.mu_ud), path_angle
         )
         self.w2 = weights
-        self.c_h = weights.mu_hc * weights.mu_hd ** np.arange(self.m)
+        # cost of h_i in m^2: mu_hc mu_hd^(i-1) per length_unit^2
+        self.c_h = weights.mu_hc * weights.mu_hd ** np.arange(self.m) / weights.length_unit_m**2
 
     def scenario_errors(self, state: Array, u: Array, ref_pos: Array, wind: Array) -> Array:
         """d_ij = p_i^0(u) - p_R,i + Ts sum w^(j): (N, M, 3)."""

@@ -152,10 +152,11 @@ def test_two_norm_cutting_planes_match_a_conic_solver():
     prob.solve(solver=cp.CLARABEL)
     assert prob.status == "optimal"
     ours = res.u.ravel() @ q @ res.u.ravel() + mpc.c_h @ res.h[:, 0]
-    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative), the bounds to
-    # 1e-3; u is weakly determined (its weight is small next to the bounds'): 1 % of |u|
+    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative); the cost is flat
+    # near the optimum (the last bounds weigh mu_hd^11 ~ 0.007 of the first), so the bounds
+    # agree to 0.1 m in distance (sqrt h ~ 70-120 m) and u to 1 % of |u|
     assert ours == pytest.approx(prob.value, rel=1e-5)
-    np.testing.assert_allclose(res.h[:, 0], h.value, rtol=1e-3)
+    np.testing.assert_allclose(np.sqrt(res.h[:, 0]), np.sqrt(h.value), atol=0.1)
     np.testing.assert_allclose(res.u.ravel(), u.value, atol=0.01 * np.abs(u.value).max())
 
 
