@@ -116,13 +116,16 @@ class Agent:
 
     def _tail(self, state: Array) -> Array:
         """The next input of the last solution if it still satisfies the first-step limits at
-        the current state, else u = 0 (always feasible, Sec. 3.4)."""
+        the current state, the linear rows and the Vmax ball (3.34), else u = 0 (always
+        feasible, Sec. 3.4)."""
         k = self._age + 1
         if self._last is None or k >= self.m:
             return np.zeros(3)
         u = self._last.u[k]
         rows = horizon_rows(state, self.p, 1, self.ts)
-        return u if np.all(rows.G @ u <= rows.h + 1e-9) else np.zeros(3)
+        speed = np.linalg.norm(linear_state(state)[3:6] + self.ts * u)
+        ok = np.all(rows.G @ u <= rows.h + 1e-9) and speed <= self.p.v_max_ms
+        return u if ok else np.zeros(3)
 
     def _forecast_model(self, state: Array, t: float) -> Array:
         """The deterministic wind model of the horizon, (5.4): (M, 3)."""

@@ -261,3 +261,25 @@ def test_two_norm_converges_when_the_errors_vanish():
     d = mpc.scenario_errors(st, res.u.ravel(), ref, np.zeros((1, m, 3)))[0]
     np.testing.assert_allclose(res.h[:, 0], np.einsum("ma,ma->m", d, d))  # certified bounds
     assert np.sqrt(res.h[0, 0]) < 20.0 and np.sqrt(res.h[-1, 0]) < 1.0
+
+
+def test_fallback_tail_respects_the_vmax_ball():
+    """After a failed solve the agent reuses the last plan's next input only if it keeps the
+    first-step limits, the Vmax ball (3.34) included; else u = 0."""
+    from agents.agent import Agent
+    from agents.mpc import MPCResult
+    from fleet.planning import plan_aircraft
+
+    ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
+    agent = Agent(
+        ac.params, plan_aircraft(ac), 5.0, 12, 10, np.random.default_rng(0), None,
+        program="two-norm",
+    )  # fmt: skip
+    v = ac.params.v_max_ms - 0.1
+    st = np.array([0.0, 0.0, 3000.0, v, 0.0, 0.0, 150e3])
+    u = np.zeros((12, 3))
+    u[1] = [0.5, 0.0, 0.0]  # within aL and thrust, but |v + Ts u| > Vmax
+    agent._last = MPCResult(u, np.zeros((12, 1)), "solved", 0.0)
+    np.testing.assert_array_equal(agent._tail(st), np.zeros(3))
+    u[1] = [-0.5, 0.0, 0.0]
+    np.testing.assert_array_equal(agent._tail(st), u[1])
