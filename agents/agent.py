@@ -116,13 +116,16 @@ class Agent:
 
     def _tail(self, state: Array) -> Array:
         """The next input of the last solution if it still satisfies the first-step limits at
-        the current state, else u = 0 (always feasible, Sec. 3.4)."""
+        the current state, the linear rows and the Vmax ball (3.34), else u = 0 (always
+        feasible, Sec. 3.4)."""
         k = self._age + 1
         if self._last is None or k >= self.m:
             return np.zeros(3)
         u = self._last.u[k]
         rows = horizon_rows(state, self.p, 1, self.ts)
-        return u if np.all(rows.G @ u <= rows.h + 1e-9) else np.zeros(3)
+        speed = np.linalg.norm(linear_state(state)[3:6] + self.ts * u)
+        ok = np.all(rows.G @ u <= rows.h + 1e-9) and speed <= self.p.v_max_ms
+        return u if ok else np.zeros(3)
 
     def _forecast_model(self, state: Array, t: float) -> Array:
         """The deterministic wind model of the horizon, (5.4): (M, 3)."""
@@ -151,16 +154,17 @@ class Agent:
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
             return wf[None]
-        if self.wind_model == "ar-rls":
-            if not self.ar.ready:
-                return wf[None]
-            return wf[None] + self.ar.scenarios(n, m, self.rng)
-        if self.wind_model == "ar1":
+        if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and not self.ar.ready):
+            # (5.12) from the field's known parameters; for "ar-rls" also the prior of the
+            # first order + 1 steps, before RLS has the data to identify (5.7): without it
+            # those steps had the forecast as their only scenario, a bound with no margin
             p1 = state[0:3] + self.ts * linear_state(state)[3:6]
             ws = ar1_scenarios(
                 self.field_model, self._ws_last, state[0:3], p1, self.ts, n, m, self.rng
             )
             return wf[None] + ws
+        if self.wind_model == "ar-rls":
+            return wf[None] + self.ar.scenarios(n, m, self.rng)
         if not self.field.ready:  # "field"
             return wf[None]
         pos = self._future_positions(state)

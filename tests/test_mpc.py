@@ -152,10 +152,11 @@ def test_two_norm_cutting_planes_match_a_conic_solver():
     prob.solve(solver=cp.CLARABEL)
     assert prob.status == "optimal"
     ours = res.u.ravel() @ q @ res.u.ravel() + mpc.c_h @ res.h[:, 0]
-    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative), the bounds to
-    # 1e-3; u is weakly determined (its weight is small next to the bounds'): 1 % of |u|
+    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative); the cost is flat
+    # near the optimum (the last bounds weigh mu_hd^11 ~ 0.007 of the first), so the bounds
+    # agree to 0.1 m in distance (sqrt h ~ 70-120 m) and u to 1 % of |u|
     assert ours == pytest.approx(prob.value, rel=1e-5)
-    np.testing.assert_allclose(res.h[:, 0], h.value, rtol=1e-3)
+    np.testing.assert_allclose(np.sqrt(res.h[:, 0]), np.sqrt(h.value), atol=0.1)
     np.testing.assert_allclose(res.u.ravel(), u.value, atol=0.01 * np.abs(u.value).max())
 
 
@@ -240,3 +241,45 @@ def test_sim2_figures_hold_for_other_seeds(seed):
     assert a["median_norm_xi_m"] < 100.0
     assert a["bound_violation_rate"] <= 0.10
     assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9
+
+
+def test_two_norm_converges_when_the_errors_vanish():
+    """Calm air, one scenario, the aircraft 20 m off a straight reference: the bounds go to
+    ~0 along the horizon. The distance cuts of (5.14) converge; tangent cuts of the squared
+    norm (gradient 2 xi -> 0) used to crawl for 60 rounds and give up."""
+    from agents.mpc import MAX_CUT_ROUNDS, TwoNormMPC
+
+    p = preset("thesis-sim1")
+    m, ts = 12, 5.0
+    mpc = TwoNormMPC(p, m, ts)
+    st = np.array([0.0, 20.0, 3000.0, 236.0, 0.0, 0.0, 150e3])
+    t = ts * np.arange(1, m + 1)
+    ref = np.column_stack([236.0 * t, 0 * t, 3000 + 0 * t])
+    res = mpc.solve(st, ref, np.zeros(m), np.zeros((1, m, 3)))
+    assert res.status == "solved"
+    assert res.cuts < MAX_CUT_ROUNDS * m
+    d = mpc.scenario_errors(st, res.u.ravel(), ref, np.zeros((1, m, 3)))[0]
+    np.testing.assert_allclose(res.h[:, 0], np.einsum("ma,ma->m", d, d))  # certified bounds
+    assert np.sqrt(res.h[0, 0]) < 20.0 and np.sqrt(res.h[-1, 0]) < 1.0
+
+
+def test_fallback_tail_respects_the_vmax_ball():
+    """After a failed solve the agent reuses the last plan's next input only if it keeps the
+    first-step limits, the Vmax ball (3.34) included; else u = 0."""
+    from agents.agent import Agent
+    from agents.mpc import MPCResult
+    from fleet.planning import plan_aircraft
+
+    ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
+    agent = Agent(
+        ac.params, plan_aircraft(ac), 5.0, 12, 10, np.random.default_rng(0), None,
+        program="two-norm",
+    )  # fmt: skip
+    v = ac.params.v_max_ms - 0.1
+    st = np.array([0.0, 0.0, 3000.0, v, 0.0, 0.0, 150e3])
+    u = np.zeros((12, 3))
+    u[1] = [0.5, 0.0, 0.0]  # within aL and thrust, but |v + Ts u| > Vmax
+    agent._last = MPCResult(u, np.zeros((12, 1)), "solved", 0.0)
+    np.testing.assert_array_equal(agent._tail(st), np.zeros(3))
+    u[1] = [-0.5, 0.0, 0.0]
+    np.testing.assert_array_equal(agent._tail(st), u[1])
