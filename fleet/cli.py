@@ -535,6 +535,89 @@ def scenario_check(files: tuple[str, ...]) -> None:
         click.echo(f"{f}: ok ({sc.name}, {len(sc.aircraft)} aircraft, {sc.duration_s:g} s)")
 
 
+@scenario.command("new")
+@click.option("--aircraft", "k", type=click.IntRange(min=1), required=True, help="Aircraft K.")
+@click.option("--seed", type=click.IntRange(min=0), required=True, help="Seed of the draw.")
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="FILE.toml")
+@click.option(
+    "--crossings",
+    type=click.IntRange(min=0),
+    default=1,
+    show_default=True,
+    help="Designed crossing points (pairs at the same point, altitude and time).",
+)
+@click.option(
+    "--merges",
+    type=click.IntRange(min=0),
+    default=1,
+    show_default=True,
+    help="Merging pairs (in trail after the merge point).",
+)
+@click.option(
+    "--box-km",
+    type=float,
+    default=300.0,
+    show_default=True,
+    help="Side of the square airspace box, centred on the origin [km].",
+)
+@click.option("--alt-km", default="6,10", show_default=True, help="Altitude band [km]: LOW,HIGH.")
+@click.option(
+    "--duration-s",
+    type=float,
+    default=900.0,
+    show_default=True,
+    help="Every aircraft's last TW time [s].",
+)
+@click.option(
+    "--merge-gap-s",
+    type=float,
+    default=60.0,
+    show_default=True,
+    help="Time between the merging aircraft at the merge point [s].",
+)
+@click.option("--name", default="", help="Scenario name (default: traffic-K-seedS).")
+def scenario_new(
+    k: int,
+    seed: int,
+    out: str,
+    crossings: int,
+    merges: int,
+    box_km: float,
+    alt_km: str,
+    duration_s: float,
+    merge_gap_s: float,
+    name: str,
+) -> None:
+    """Write a traffic scenario: crossing and merging flows in an airspace box, 4-8 feasible
+    TWs per aircraft (fleet/traffic_gen.py)."""
+    from fleet.traffic_gen import GeneratorError, TrafficSpec, generate
+
+    lo_hi = _floats(alt_km, "--alt-km")
+    if len(lo_hi) != 2:
+        raise click.BadParameter(f"expected LOW,HIGH, got {alt_km!r}", param_hint="--alt-km")
+    spec = TrafficSpec(
+        aircraft=k,
+        seed=seed,
+        box_km=box_km,
+        alt_km=(lo_hi[0], lo_hi[1]),
+        crossings=crossings,
+        merges=merges,
+        duration_s=duration_s,
+        merge_gap_s=merge_gap_s,
+        name=name,
+    )
+    try:
+        text = generate(spec)
+    except GeneratorError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    with open(out, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    click.echo(
+        f"wrote {out}: {k} aircraft, {crossings} crossing(s), {merges} merge(s), {duration_s:g} s"
+    )
+
+
 @scenario.command("list")
 def scenario_list() -> None:
     """List the shipped scenarios."""
