@@ -261,6 +261,12 @@ def _print_summary(doc: dict, wall_s: float) -> None:
 )
 @click.option("--router", help="processes: a zenohd router endpoint, e.g. tcp/10.0.0.5:7447.")
 @click.option(
+    "--zenoh-connect",
+    "zenoh_connect",
+    multiple=True,
+    help="processes: also connect the world's session to this Zenoh endpoint (repeatable).",
+)
+@click.option(
     "--mavlink-udp",
     "mavlink_udp",
     help="Stream every aircraft's HEARTBEAT and ADSB_VEHICLE to HOST:PORT (a ground station).",
@@ -300,6 +306,7 @@ def run_cmd(
     agents_per_process: int,
     signing: bool | None,
     router: str | None,
+    zenoh_connect: tuple[str, ...],
     mavlink_udp: str | None,
     wind_samples: int,
     traffic_log: int,
@@ -344,7 +351,11 @@ def run_cmd(
     if mode == "processes":
         from comms.zenoh_bus import ZenohBus, free_tcp_port
 
-        bus = ZenohBus(listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"], router=router)
+        bus = ZenohBus(
+            listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"],
+            connect=list(zenoh_connect),
+            router=router,
+        )
     else:
         bus = InProcessBus()
     meta = run_metadata(sc.name, sc.source, sc.seed, ids)
@@ -399,7 +410,11 @@ def run_cmd(
         if bridge is not None:
             bridge.close()
     expected = tel.published if prun is None else prun.expected_telemetry(tel.published)
-    if recorder.recorded != expected or recorder.unknown or bus.errors:
+    # a lost agent gives no report: what it published before it died is recorded but cannot be
+    # counted, so the check is then that nothing the others published is missing
+    lost_any = prun is not None and bool(prun.world.lost)
+    short = recorder.recorded < expected if lost_any else recorder.recorded != expected
+    if short or recorder.unknown or bus.errors:
         click.echo(
             f"error: {recorder.path}: {expected} messages published, {recorder.recorded} "
             f"recorded ({recorder.unknown} without schema, {bus.errors} subscriber errors)",

@@ -1,0 +1,448 @@
+"""The fleet: the traffic generator, the MAVLink codec, in-process and multi-process lockstep
+runs that agree, a killed agent, bad frames, the UDP bridge, run isolation on one Zenoh
+network."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+
+from comms.bus import InProcessBus
+from comms.mavlink.codec import (
+    ADSB_FLAGS,
+    MavDecoder,
+    MavEncoder,
+    aircraft_frames,
+    callsign,
+    icao_address,
+    system_ids,
+)
+from comms.mavlink.dialect import mavlink as M
+from fleet.closed_loop import run, summary
+from fleet.scenario import load_scenario
+from fleet.telemetry import Telemetry
+from fleet.traffic_gen import GeneratorError, TrafficSpec, generate
+
+ORIGIN = (45.46, 9.19, 0.0)
+
+
+def fleet(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "fleet", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+@pytest.fixture(scope="module")
+def four(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("four") / "four.toml"
+    r = fleet("scenario", "new", "--aircraft", "4", "--seed", "1", "--out", str(path))
+    assert r.returncode == 0, r.stderr
+    return path
+
+
+def _no_timing(doc: dict) -> dict:
+    for a in doc["aircraft"]:
+        a.pop("solve_ms", None)
+    return doc
+
+
+# ---------------------------------------------------------------------------------------------
+# the generator
+
+
+def test_generated_traffic_has_designed_crossings_and_merges(four: Path) -> None:
+    doc = tomllib.loads(four.read_text())
+    sc = load_scenario(four)  # only keys the loader accepts
+    assert len(sc.aircraft) == 4 and sc.duration_s == 900.0
+    half = 150.0
+    for a in doc["aircraft"]:
+        assert 4 <= len(a["tws"]) <= 8 and a["tws"][0]["t_s"] == 0.0
+        assert a["tws"][-1]["t_s"] == pytest.approx(900.0, abs=0.1)
+        assert all(abs(t["x_km"]) <= half and abs(t["y_km"]) <= half for t in a["tws"])
+        assert all(6.0 <= t["z_km"] <= 10.0 for t in a["tws"])
+    # AC1, AC2 cross: a common TW, same position, altitude and time
+    tw1 = {(t["x_km"], t["y_km"], t["z_km"], t["t_s"]) for t in doc["aircraft"][0]["tws"]}
+    tw2 = {(t["x_km"], t["y_km"], t["z_km"], t["t_s"]) for t in doc["aircraft"][1]["tws"]}
+    assert len(tw1 & tw2) == 1
+    # AC3, AC4 merge: the same point, 60 s apart
+    p3 = {(t["x_km"], t["y_km"]): t["t_s"] for t in doc["aircraft"][2]["tws"]}
+    p4 = {(t["x_km"], t["y_km"]): t["t_s"] for t in doc["aircraft"][3]["tws"]}
+    common = set(p3) & set(p4)
+    assert common and all(abs(p4[c] - p3[c] - 60.0) < 0.2 for c in common)
+
+
+def test_generator_is_deterministic_and_refuses_what_it_cannot_build() -> None:
+    assert generate(TrafficSpec(3, 5, crossings=1, merges=0)) == generate(
+        TrafficSpec(3, 5, crossings=1, merges=0)
+    )
+    with pytest.raises(GeneratorError, match="need 4 aircraft, got 3"):
+        generate(TrafficSpec(3, 5, crossings=1, merges=1))
+    with pytest.raises(GeneratorError, match="--box-km"):
+        generate(TrafficSpec(2, 5, box_km=50, crossings=0, merges=0))
+
+
+def test_scenario_new_bad_input_exits_2(tmp_path: Path) -> None:
+    r = fleet(
+        "scenario",
+        "new",
+        "--aircraft",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(tmp_path / "x.toml"),
+        "--crossings",
+        "2",
+    )
+    assert r.returncode == 2 and "need 6 aircraft, got 2" in r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# the codec
+
+
+def test_adsb_vehicle_fields_and_conventions() -> None:
+    enc = MavEncoder(*system_ids(0))
+    s = np.array([-60e3, 40e3, 6000.0, 230.0, np.radians(30.0), 0.0, 15e4])
+    frames = aircraft_frames(enc, "AC7", 10.0, s, np.zeros(3), 0.4, 0.1, 0.0, ORIGIN)
+    msgs = MavDecoder().decode(b"".join(frames))
+    assert [m.get_type() for m in msgs] == [
+        "HEARTBEAT",
+        "ADSB_VEHICLE",
+        "GLOBAL_POSITION_INT",
+        "ATTITUDE",
+        "VFR_HUD",
+    ]
+    adsb, gpi, att, hud = msgs[1], msgs[2], msgs[3], msgs[4]
+    lat, lon, _ = pymap3d.enu2geodetic(s[0], s[1], 0.0, *ORIGIN)
+    assert adsb.lat == round(lat * 1e7) and adsb.lon == round(lon * 1e7)
+    assert adsb.altitude == 6_000_000  # mm: origin altitude + z
+    assert adsb.heading == 6000  # psi = 30 deg from east, counter-clockwise = 060 from north
+    assert adsb.hor_velocity == 23000 and adsb.flags == ADSB_FLAGS and adsb.tslc <= 1
+    assert adsb.flags & M.ADSB_FLAGS_VALID_COORDS and adsb.flags & M.ADSB_FLAGS_SIMULATED
+    assert adsb.ICAO_address == icao_address("AC7") and adsb.callsign == callsign("AC7")
+    assert gpi.vx == round(230 * np.sin(np.radians(30)) * 100)  # north
+    assert gpi.vy == round(230 * np.cos(np.radians(30)) * 100)  # east
+    assert att.roll == pytest.approx(0.1) and att.yaw == pytest.approx(np.radians(60))
+    assert hud.airspeed == pytest.approx(230.0) and hud.throttle == 40
+
+
+def test_icao_addresses_and_system_ids_are_distinct_for_a_fleet() -> None:
+    ids = [f"AC{i}" for i in range(1, 1001)]
+    assert len({icao_address(i) for i in ids}) == 1000
+    assert len({system_ids(i) for i in range(1000)}) == 1000
+
+
+# ---------------------------------------------------------------------------------------------
+# in-process vs processes
+
+
+def test_inprocess_and_processes_modes_give_the_same_summary(four: Path, tmp_path: Path):
+    a = fleet("run", str(four), "--out", str(tmp_path / "i"), "--steps", "15", "-q")
+    assert a.returncode == 0, a.stderr
+    b = fleet(
+        "run", str(four), "--out", str(tmp_path / "p"), "--steps", "15", "-q", "--mode", "processes"
+    )
+    assert b.returncode == 0, b.stderr
+    si = json.loads((tmp_path / "i" / "summary.json").read_text())
+    sp = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert len(sp["aircraft"]) == 4
+    assert _no_timing(si) == _no_timing(sp)
+    assert all(a["agent_lost_at_s"] is None for a in sp["aircraft"])
+    assert sp["frames"]["world"]["accepted"] > 0
+    # the recorded summary of the processes run is the same too
+    r = fleet("summary", str(tmp_path / "p" / "run.mcap"))
+    assert _no_timing(json.loads(r.stdout)) == _no_timing(si)
+
+
+def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_path: Path):
+    out = tmp_path / "k"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet",
+            "run",
+            str(four),
+            "--out",
+            str(out),
+            "--steps",
+            "60",
+            "--mode",
+            "processes",
+            "--run-id",
+            "killed",
+            "--timeout-s",
+            "20",
+            "-q",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        pid = None
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and pid is None:
+            r = subprocess.run(
+                ["pgrep", "-f", "fleet.agent_process.*--run-id killed.*AC2"],
+                capture_output=True,
+                text=True,
+            )
+            pid = int(r.stdout.split()[0]) if r.stdout.strip() else None
+            time.sleep(0.2)
+        assert pid is not None, "no agent process for AC2"
+        mcap = out / "run.mcap"
+        while time.monotonic() < deadline:  # wait until the run is some steps in
+            if mcap.exists() and mcap.stat().st_size > 300_000:
+                break
+            time.sleep(0.1)
+        os.kill(pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "agents lost: AC2" in stdout
+    doc = json.loads((out / "summary.json").read_text())
+    lost = {a["id"]: a["agent_lost_at_s"] for a in doc["aircraft"]}
+    assert lost["AC2"] is not None and all(lost[i] is None for i in ("AC1", "AC3", "AC4"))
+    from logs.reader import read_run
+
+    log = read_run(out / "run.mcap")
+    assert not log.truncated  # the MCAP is complete
+    ev = [e for e in log.events if e["kind"] == "agent_lost"]
+    assert len(ev) == 1 and ev[0]["aircraft_id"] == "AC2" and "exited" in ev[0]["reason"]
+    k = ev[0]["step"]
+    a2 = log.aircraft["AC2"]
+    assert 0 < k < 60 and np.all(a2.u[k:] == 0) and len(a2.t) == 61
+    # u = 0: straight at constant TAS, heading and path angle
+    for col in (3, 4, 5):
+        assert np.ptp(a2.state[k:, col]) < 1e-9 * max(1.0, abs(a2.state[k, col]))
+    # the other aircraft are unaffected: they fly exactly as in a run where nobody died
+    sc = load_scenario(four)
+    ref = run(sc, steps=60)
+    for i, aid in enumerate(("AC1", "AC2", "AC3", "AC4")):
+        if aid != "AC2":
+            assert np.array_equal(log.aircraft[aid].state, ref[i].states)
+    assert np.array_equal(a2.state[: k + 1], ref[1].states[: k + 1])
+
+
+def test_an_agent_that_stops_answering_is_lost_in_process(four: Path, monkeypatch) -> None:
+    from fleet import agent_node
+
+    real = agent_node.AgentNode.control
+
+    def hang(self, k, t, state):  # noqa: ANN001
+        if self.id == "AC3" and k >= 7:
+            raise RuntimeError("stuck")  # the bus counts it; no command comes
+        return real(self, k, t, state)
+
+    monkeypatch.setattr(agent_node.AgentNode, "control", hang)
+    sc = load_scenario(four)
+    recs = run(sc, steps=12)
+    assert recs[2].lost_at_s == 14.0 and np.all(recs[2].u[7:] == 0)
+    assert [r.lost_at_s for i, r in enumerate(recs) if i != 2] == [None] * 3
+    assert len(recs[2].fallbacks) == 5
+
+
+# ---------------------------------------------------------------------------------------------
+# bad frames
+
+
+def _garbage(rng: np.random.Generator) -> bytes:
+    b = rng.integers(0, 256, int(rng.integers(10, 60)), dtype=np.uint8)
+    return bytes(b[(b != 0xFD) & (b != 0xFE)]) or b"\x00"
+
+
+def test_bad_frames_are_dropped_counted_and_change_nothing(four: Path) -> None:
+    """10^4 payloads, one bad frame each, on the agents' and the world's MAVLink keys."""
+    sc = load_scenario(four)
+    key = bytes(range(32))
+    clean = run(sc, steps=20, key=key)
+    bus = InProcessBus()
+    tel = Telemetry(bus, "bad", [a.id for a in sc.aircraft], ORIGIN)
+    rng = np.random.default_rng(0)
+    good = MavEncoder(*system_ids(0), key, link_id=0)
+    forger = MavEncoder(*system_ids(0), bytes(32 * [7]))
+    plain = MavEncoder(*system_ids(0))
+    spoof = MavEncoder(200, 1, key)  # the run key, a system id no aircraft has
+    s = np.array([0.0, 0.0, 6000.0, 230.0, 0.0, 0.0, 15e4])
+    captured = [good.state(0, 0.0, s)]  # a genuine frame, to be replayed
+    kinds = ("garbage", "truncated", "bad_crc", "unsigned", "bad_signature", "wrong_source")
+    sent = {
+        ("world" if t == "command" else "agent"): dict.fromkeys(kinds, 0)
+        for t in ("command", "state")
+    }
+
+    def bad(kind: str, target: str) -> bytes:
+        frame = (
+            good.state(0, 0.0, s)
+            if target == "state"
+            else good.command(0, np.zeros(4), np.ones(3), 0)
+        )
+        if kind == "garbage":
+            return _garbage(rng)
+        if kind == "truncated":
+            return frame[:20]
+        if kind == "bad_crc":
+            b = bytearray(frame)
+            b[12] ^= 0x55
+            return bytes(b)
+        if kind == "unsigned":
+            return (
+                plain.state(0, 0.0, s)
+                if target == "state"
+                else plain.command(0, np.zeros(4), np.ones(3), 0)
+            )
+        if kind == "bad_signature":
+            return captured[0] if rng.random() < 0.5 else forger.state(0, 0.0, s)
+        return (
+            spoof.state(0, 0.0, s)
+            if target == "state"
+            else spoof.command(0, np.zeros(4), np.ones(3), 0)
+        )
+
+    def inject(key_: str, payload: bytes) -> None:
+        from logs import schema as S
+
+        k = S.Clock.FromString(payload).step
+        if k >= 20:
+            return
+        for j in range(500):
+            kind = kinds[j % len(kinds)]
+            target = "state" if j % 2 else "command"
+            aid = "AC1"
+            bus.publish(f"twfleet/bad/mav/{aid}/{target}", bad(kind, target))
+            sent["agent" if target == "state" else "world"][kind] += 1
+
+    bus.subscribe("twfleet/bad/clock", inject)
+    recs = run(sc, steps=20, telemetry=tel, key=key)
+    assert sum(sum(v.values()) for v in sent.values()) == 10_000
+    for a, b in zip(clean, recs, strict=True):  # nothing changed
+        assert np.array_equal(a.states, b.states) and np.array_equal(a.u, b.u)
+    doc = summary(sc, recs)
+    world = doc["frames"]["world"]
+    ac1 = doc["frames"]["agents"]["AC1"]
+    for kind in kinds:
+        assert world[kind] == sent["world"][kind], kind
+        assert ac1[kind] == sent["agent"][kind], kind
+    assert all(doc["frames"]["agents"][i]["garbage"] == 0 for i in ("AC2", "AC3", "AC4"))
+    assert bus.errors == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# the UDP bridge and run isolation
+
+
+def test_udp_bridge_streams_adsb_for_every_aircraft(four: Path) -> None:
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    from comms.udp_bridge import UdpBridge
+    from comms.zenoh_bus import free_tcp_port
+
+    port = free_tcp_port()
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    got: list = []
+    stop = threading.Event()
+
+    def reader() -> None:
+        while not stop.is_set():
+            m = conn.recv_match(blocking=True, timeout=0.2)
+            if m is not None:
+                got.append(m)
+
+    th = threading.Thread(target=reader, daemon=True)
+    th.start()
+    sc = load_scenario(four)
+    bridge = UdpBridge("127.0.0.1", port)
+    recs = run(sc, steps=5, bridge=bridge)
+    time.sleep(0.5)
+    stop.set()
+    th.join(2)
+    bridge.close()
+    adsb = [m for m in got if m.get_type() == "ADSB_VEHICLE"]
+    beats = [m for m in got if m.get_type() == "HEARTBEAT"]
+    assert len(adsb) == 4 * 6 and len(beats) == 4 * 6 and bridge.errors == 0
+    for i, ac in enumerate(sc.aircraft):
+        mine = [m for m in adsb if m.ICAO_address == icao_address(ac.id)]
+        assert len(mine) == 6
+        for k, m in enumerate(mine):
+            x, y, z, _, psi = recs[i].states[k, :5]
+            lat, lon, _ = pymap3d.enu2geodetic(x, y, 0.0, *ORIGIN)
+            assert abs(m.lat / 1e7 - lat) < 1.5e-7 and abs(m.lon / 1e7 - lon) < 1.5e-7
+            assert abs(m.altitude / 1000 - z) < 1e-3
+            hdg = (90.0 - np.degrees(psi)) % 360.0
+            assert abs((m.heading / 100.0 - hdg + 180) % 360 - 180) < 0.011
+            assert m.flags & M.ADSB_FLAGS_VALID_COORDS and m.tslc <= 1
+            assert m.callsign == callsign(ac.id)
+
+
+def test_two_runs_on_one_zenoh_network_do_not_interfere(four: Path, tmp_path: Path) -> None:
+    """Both worlds join one peer (a hub session); a spy on it sees both runs' keys."""
+    from comms.zenoh_bus import ZenohBus, free_tcp_port
+
+    port = free_tcp_port()
+    hub = ZenohBus(listen=[f"tcp/127.0.0.1:{port}"])
+    seen: set[str] = set()
+    hub.subscribe("twfleet/*/clock", lambda k, p: seen.add(k.split("/")[1]))
+    try:
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "fleet",
+                    "run",
+                    str(four),
+                    "--out",
+                    str(tmp_path / rid),
+                    "--steps",
+                    "12",
+                    "--mode",
+                    "processes",
+                    "--run-id",
+                    rid,
+                    "-q",
+                    "--zenoh-connect",
+                    f"tcp/127.0.0.1:{port}",
+                    *extra,
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for rid, extra in (("runA", []), ("runB", ["--seed", "9"]))
+        ]
+        outs = [p.communicate(timeout=600) for p in procs]
+    finally:
+        hub.close()
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+    assert seen == {"runA", "runB"}  # the same network
+    for rid, seed in (("runA", None), ("runB", 9)):
+        doc = json.loads((tmp_path / rid / "summary.json").read_text())
+        solo = summary(
+            load_scenario(four) if seed is None else _seeded(four, seed),
+            run(_seeded(four, seed), steps=12),
+        )
+        assert _no_timing(doc)["aircraft"] == _no_timing(solo)["aircraft"]
+
+
+def _seeded(path: Path, seed: int | None):  # noqa: ANN202
+    import dataclasses
+
+    sc = load_scenario(path)
+    return sc if seed is None else dataclasses.replace(sc, seed=seed)
