@@ -30,7 +30,8 @@ TWO_NORM = ("two-norm", "multi-chance")
 MULTI_CHANCE = ("multi-chance", "componentwise-multi-chance")
 
 Array = NDArray[np.float64]
-ForecastFn = Callable[[Array, float], Array]  # (positions (K, 3), t) -> wind (K, 3) [m/s]
+# (positions (K, 3), times (T,)) -> wind (T, K, 3) [m/s]
+ForecastFn = Callable[[Array, Array], Array]
 
 
 def box_average_forecast(
@@ -56,7 +57,7 @@ def box_average_forecast(
         [[cg, 0.0, -sg], [0.0, 1.0, 0.0], [sg, 0.0, cg]]
     )
     pts = state[0:3] + box @ rot.T
-    return np.array([forecast(pts, t + i * ts).mean(axis=0) for i in range(m)])
+    return forecast(pts, t + ts * np.arange(m)).mean(axis=1)
 
 
 @dataclass

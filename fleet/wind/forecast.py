@@ -60,6 +60,24 @@ class Forecast:
         idx, w = self.grid.weights(pos)
         return self.sample_weighted(idx, w, t)
 
+    def sample_times(self, pos: Array, times: Array) -> Array:
+        """Forecast wind (T, K, 3) at positions (K, 3) and each of the times (T,): the same
+        values as ``sample`` per time, with the spatial weights and each forecast field's
+        interpolation computed once."""
+        idx, w = self.grid.weights(pos)
+        cache: dict[int, Array] = {}
+
+        def field(i: int) -> Array:
+            if i not in cache:
+                cache[i] = interpolate(self.wind[i], idx, w)
+            return cache[i]
+
+        out = np.empty((len(times), len(pos), 3))
+        for j, t in enumerate(np.asarray(times, dtype=float)):
+            i0, i1, f = self._time_weights(float(t))
+            out[j] = field(i0) if f <= 0.0 else (1.0 - f) * field(i0) + f * field(i1)
+        return out
+
 
 @dataclass(frozen=True)
 class JetParams:
