@@ -192,18 +192,15 @@ class LockstepWorld:
         dead: dict[int, str] = {}
         with self._cond:
             while True:
-                waiting = [i for i in live if i not in self._commands and i not in dead]
-                if not waiting:
-                    break
+                pending = [i for i in live if i not in self._commands and i not in dead]
                 if self.alive is not None:
-                    for i in waiting:
+                    for i in pending:
                         why = self.alive(self.ids[i])
                         if why:
                             dead[i] = why
-                    if len(dead) == len(waiting):
-                        break
+                    pending = [i for i in pending if i not in dead]
                 left = deadline - time.monotonic()
-                if left <= 0:
+                if not pending or left <= 0:
                     break
                 self._cond.wait(timeout=min(left, 0.05) if self.alive else left)
             missing = [i for i in live if i not in self._commands]

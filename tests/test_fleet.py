@@ -178,11 +178,13 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
             "--out",
             str(out),
             "--steps",
-            "60",
+            "200",
             "--mode",
             "processes",
             "--run-id",
             "killed",
+            "--chunk-s",
+            "2",
             "--timeout-s",
             "20",
             "-q",
@@ -203,9 +205,15 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
             pid = int(r.stdout.split()[0]) if r.stdout.strip() else None
             time.sleep(0.2)
         assert pid is not None, "no agent process for AC2"
+        from logs.reader import LogError, read_mcap
+
         mcap = out / "run.mcap"
-        while time.monotonic() < deadline:  # wait until the run is some steps in
-            if mcap.exists() and mcap.stat().st_size > 300_000:
+        while time.monotonic() < deadline:  # until AC2 has flown 10 steps (the log, so far)
+            try:
+                got = read_mcap(mcap).messages.get("twfleet/killed/aircraft/AC2/control", [])
+            except LogError:
+                got = []
+            if len(got) >= 10:
                 break
             time.sleep(0.1)
         os.kill(pid, signal.SIGKILL)
@@ -217,7 +225,7 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
     assert "agents lost: AC2" in stdout
     doc = json.loads((out / "summary.json").read_text())
     lost = {a["id"]: a["agent_lost_at_s"] for a in doc["aircraft"]}
-    assert lost["AC2"] is not None and all(lost[i] is None for i in ("AC1", "AC3", "AC4"))
+    assert lost["AC2"] is not None and all(lost[i] is None for i in ("AC1", "AC3", "AC4")), lost
     from logs.reader import read_run
 
     log = read_run(out / "run.mcap")
@@ -226,13 +234,13 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
     assert len(ev) == 1 and ev[0]["aircraft_id"] == "AC2" and "exited" in ev[0]["reason"]
     k = ev[0]["step"]
     a2 = log.aircraft["AC2"]
-    assert 0 < k < 60 and np.all(a2.u[k:] == 0) and len(a2.t) == 61
+    assert 10 <= k < 200 and np.all(a2.u[k:] == 0) and len(a2.t) == 201
     # u = 0: straight at constant TAS, heading and path angle
     for col in (3, 4, 5):
         assert np.ptp(a2.state[k:, col]) < 1e-9 * max(1.0, abs(a2.state[k, col]))
     # the other aircraft are unaffected: they fly exactly as in a run where nobody died
     sc = load_scenario(four)
-    ref = run(sc, steps=60)
+    ref = run(sc, steps=200)
     for i, aid in enumerate(("AC1", "AC2", "AC3", "AC4")):
         if aid != "AC2":
             assert np.array_equal(log.aircraft[aid].state, ref[i].states)
