@@ -16,6 +16,7 @@ MAVLink keys (comms side, not recorded in the MCAP):
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -169,6 +170,7 @@ class AgentNode:
     def control(self, k: int, t: float, state: np.ndarray) -> None:
         """Control step k from the measured state: telemetry, then the command (last, so that
         the world, once it has every command, has every agent's telemetry of the step too)."""
+        t_start = time.perf_counter()
         ag = self.agent
         ag.traffic = list(self.traffic.values())  # the traffic picture, for planner and MPC
         st = ag.step(t, state)
@@ -210,9 +212,10 @@ class AgentNode:
             if st.mpc.h.shape[1] == 3
             else float(np.sqrt(max(st.mpc.h[0, 0], 0)))
         )
+        step_ms = (time.perf_counter() - t_start) * 1e3  # the whole control step
         frames = self.enc.mpc_status(
             k,
-            st.mpc.solve_ms,
+            step_ms,
             b1 if np.isfinite(b1) else float("nan"),
             st.n_scenarios,
             st.mpc.cuts,

@@ -80,6 +80,8 @@ class LockstepWorld:
         self._commands: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.lost: dict[str, tuple[int, str]] = {}
         self.ready: set[str] = set()
+        self.timing: list[tuple[float, float]] = []  # per step: (round trip, slowest agent) [s]
+        self._agent_ms = 0.0
         self.alive = alive
         self._subs = [
             bus.subscribe(mav_key(run_id, "*", "command"), self._on_command),
@@ -92,6 +94,8 @@ class LockstepWorld:
         with self._cond:
             msgs = self.dec.decode(payload)
             for m in msgs:
+                if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_MPC_STATUS and m.step == self._k:
+                    self._agent_ms = max(self._agent_ms, float(m.solve_ms))
                 if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_COMMAND:
                     continue
                 if i is None or m.get_srcSystem() != self.sysids[i]:
@@ -269,6 +273,8 @@ class LockstepWorld:
                 self.telemetry.clock(t, k)
             with self._cond:
                 self._k, self._commands = (k if k < steps else -1), {}
+                self._agent_ms = 0.0
+            t_pub = time.perf_counter()
             self._publish_states(k, t, meas, roll, to_agents=k < steps)
             if self.telemetry is not None:
                 for i, aid in enumerate(self.ids):
@@ -277,6 +283,9 @@ class LockstepWorld:
             if k == steps:
                 break
             self._collect(k, t)
+            # the step's wall time from the states' publication to the last command, and the
+            # slowest agent's own control time: their difference is the lockstep's transport
+            self.timing.append((time.perf_counter() - t_pub, self._agent_ms / 1e3))
             for i, aid in enumerate(self.ids):
                 if aid in self.lost:
                     inputs[k, i], us[k, i] = self._lost_commands(k, t, i)

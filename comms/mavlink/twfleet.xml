@@ -44,7 +44,7 @@
     <message id="42102" name="TWFLEET_MPC_STATUS">
       <description>The agent's MPC at step k (the full horizon goes to the telemetry log).</description>
       <field type="uint32_t" name="step">Control step k.</field>
-      <field type="float" name="solve_ms" units="ms">Wall time of the control step.</field>
+      <field type="float" name="solve_ms" units="ms">Wall time of the whole control step (wind models, MPC, inverse FL).</field>
       <field type="float" name="bound1_m" units="m">First-step bound: h_L (component-wise) or sqrt(h) (2-norm).</field>
       <field type="uint16_t" name="n_scenarios">Wind scenarios N.</field>
       <field type="uint16_t" name="cuts">Cutting planes added.</field>
