@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench lint clean
+.PHONY: demo demo-sim2 test test-fast bench lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -14,9 +14,16 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-# The main job: thesis Sim 2 flown by its scenario MPC (a short table from summary.json), its
-# MCAP log plotted and turned into a Rerun recording, and the truth wind it flew in.
+# The main job: a generated 10-aircraft scenario flown in-process, its MCAP log turned into a
+# Rerun recording and thesis-style figures, and a short table from its summary.json.
 demo: $(STAMP)
+	$(VENV)/bin/fleet scenario new --aircraft 10 --seed 1 --out runs/traffic-10.toml
+	$(VENV)/bin/fleet run runs/traffic-10.toml --out runs/traffic-10
+	$(VENV)/bin/fleet replay runs/traffic-10/run.mcap --rrd runs/traffic-10/run.rrd
+	$(VENV)/bin/fleet plot runs/traffic-10/run.mcap --out runs/traffic-10/png --aircraft AC1
+
+# Thesis Sim 2 (Sec. 5.5.2): the run, its figures and recording, and the truth wind it flew in.
+demo-sim2: $(STAMP)
 	$(VENV)/bin/fleet run scenarios/thesis-sim2.toml --out runs/thesis-sim2
 	$(VENV)/bin/fleet plot runs/thesis-sim2/run.mcap --out runs/thesis-sim2/png
 	$(VENV)/bin/fleet replay runs/thesis-sim2/run.mcap --rrd runs/thesis-sim2/run.rrd
