@@ -173,6 +173,19 @@ def test_sim1_and_sim3_keep_every_limit(name, steps):
 
 
 @pytest.mark.slow
+def test_sim1_350_steps_violates_its_bound_at_most_1_percent():
+    """Sim 1 (Sec. 5.5.1): the thesis reports one violation in 350 steps; we measure 1 (0.29 %)
+    and no fallback. Its median |xi| is 126 m: the issue's < 100 m is NOT met (the synthetic
+    jet's headwind pins the TAS at Vmax around the turns; see README), so the median is pinned
+    here at its measured value as a regression guard, not as the target."""
+    sc = load_scenario(resolve_scenario_path("thesis-sim1"))
+    s = summary(sc, run_single(sc, steps=350))["aircraft"][0]
+    assert s["bound_violation_rate"] <= 0.01 and s["fallbacks"] == 0
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
+    assert s["median_norm_xi_m"] < 130
+
+
+@pytest.mark.slow
 def test_mass_uncertainty_run_keeps_the_limits():
     """Ch. 6: the controller knows m / delta_m only (delta_m ~ N(1, 0.1^2) from the seed); the
     mismatch is absorbed by the AR-RLS disturbance model (6.7)."""
