@@ -18,15 +18,17 @@ from logs.recorder import McapRecorder
 from logs.replay import replay
 from logs.synthetic import write_synthetic_log
 
-SIM2_STEPS = int(os.environ.get("BENCH_SIM2_STEPS", "900"))
+SIM2_STEPS = int(os.environ.get("BENCH_SIM2_STEPS", "300"))
+ROUNDS = int(os.environ.get("BENCH_ROUNDS", "4"))
 
 
 def _sim2(recorded: bool, tmp: Path) -> float:
+    """CPU time of the run (less sensitive than wall time to the machine's other load)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     if not recorded:
         run(sc, steps=SIM2_STEPS)
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     bus = InProcessBus()
     ids = [a.id for a in sc.aircraft]
     rec = McapRecorder(
@@ -35,15 +37,18 @@ def _sim2(recorded: bool, tmp: Path) -> float:
     o = sc.origin
     run(sc, steps=SIM2_STEPS, telemetry=Telemetry(bus, "bench", ids, (o.lat_deg, o.lon_deg, 0.0)))
     rec.close()
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def main() -> None:
-    print(f"telemetry: Sim 2 ({SIM2_STEPS} steps) with and without the MCAP recorder")
+    print(
+        f"telemetry: Sim 2 ({SIM2_STEPS} steps) with and without the MCAP recorder "
+        f"(CPU time, best of {ROUNDS} alternating rounds)"
+    )
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         plain, recorded = [], []
-        for _ in range(2):  # alternate, best of two each: the machine's drift hits both
+        for _ in range(ROUNDS):  # alternate, best of each: the machine's drift hits both
             plain.append(_sim2(False, tmp))
             recorded.append(_sim2(True, tmp))
         p, r = min(plain), min(recorded)

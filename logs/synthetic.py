@@ -84,9 +84,10 @@ def write_synthetic_log(
             last = k == steps
             bounds = None if last else np.abs(err[i]) + 20.0 + np.zeros((horizon, 3))
             pred = None if last else pos[i] + pred_i[:, None] * vel[i]
-            tel.tracking(t, k, aid, ref[i], vel[i], err[i], bounds, pred)
+            tel.tracking(t, k, aid, ref[i], vel[i], err[i])
             if last:
                 continue
+            tel.horizon(t, k, aid, bounds, pred)
             tel.control(
                 t,
                 k,

@@ -501,3 +501,16 @@ def test_aircraft_with_different_ts_cannot_share_a_lockstep_run() -> None:
     sc = parse_scenario(TWO % body, "two.toml")
     with pytest.raises(RunError, match=r"two.toml: aircraft\[1\].controller.Ts_s"):
         run(sc, steps=2)
+
+
+def test_synthetic_fleet_log_reads_back(tmp_path: Path) -> None:
+    from logs.synthetic import write_synthetic_log
+
+    log = read_run(write_synthetic_log(tmp_path / "syn.mcap", 3, 10, horizon=5, wind_samples=2))
+    assert list(log.aircraft) == ["AC1", "AC2", "AC3"]
+    a = log.aircraft["AC2"]
+    assert a.state.shape == (11, 7) and a.inputs.shape == (10, 4)
+    assert a.bounds.shape == (10, 5, 3) and a.predicted.shape == (10, 5, 3)
+    assert a.wind_samples.shape == (10, 2, 5, 3)
+    # straight, level, at constant speed along the reference, errors of a few metres
+    assert np.all(np.linalg.norm(a.xi, axis=1) < 60) and np.ptp(a.state[:, 3]) == 0
