@@ -1,0 +1,374 @@
+"""Separation analysis on sampled trajectories (pure computation): losses of separation,
+state-based and intent-based conflict detection, the pairwise minimum separation.
+
+Positions are ENU [m] at the sample times t (T,), for N aircraft: (T, N, 3). Between samples
+the motion is taken as linear (exact for straight, constant-velocity flight), so a loss of
+separation (LoS: horizontal distance < h and vertical < v at the same instant) is found with
+its start, end and closest approach to well below a sample period. Candidate pairs come from a
+KD-tree (scipy.spatial.cKDTree) per sample, never a dense N x N check.
+
+State-based detection follows BlueSky's StateBased CD: at each sample, each pair's current
+positions and velocities are extrapolated linearly; the closest point of approach (CPA) gives
+t_cpa and d_cpa, and the protected zone (a cylinder of radius h and half-height v) the times of
+entry and exit; a conflict is a predicted LoS (t_in < t_out, t_in <= look-ahead, t_out > 0).
+Intent-based detection does the same along each aircraft's intent: its recorded MPC horizon,
+then its reference trajectory, sampled over the look-ahead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+Array = NDArray[np.float64]
+NM = 1852.0  # m per nautical mile
+FT = 0.3048  # m per foot
+
+
+def nm_to_m(x: float) -> float:
+    return x * NM
+
+
+def ft_to_m(x: float) -> float:
+    return x * FT
+
+
+# --------------------------------------------------------------------------------------------
+# losses of separation
+
+
+def _interval_below(a: Array, b: Array, r: float) -> tuple[Array, Array]:
+    """Where |a + b s| < r for s in [0, 1], (P, d) vectors: the interval (lo, hi), NaN if
+    empty (a quadratic in s)."""
+    qa = np.einsum("pd,pd->p", b, b)
+    qb = 2 * np.einsum("pd,pd->p", a, b)
+    qc = np.einsum("pd,pd->p", a, a) - r * r
+    lo = np.full(len(a), np.nan)
+    hi = np.full(len(a), np.nan)
+    still = qa < 1e-12
+    inside = still & (qc < 0)
+    lo[inside], hi[inside] = 0.0, 1.0
+    mv = ~still
+    disc = qb[mv] ** 2 - 4 * qa[mv] * qc[mv]
+    ok = disc > 0
+    s = np.sqrt(np.where(ok, disc, 0.0))
+    l1 = (-qb[mv] - s) / (2 * qa[mv])
+    h1 = (-qb[mv] + s) / (2 * qa[mv])
+    l1, h1 = np.maximum(l1, 0.0), np.minimum(h1, 1.0)
+    good = ok & (l1 < h1)
+    idx = np.flatnonzero(mv)
+    lo[idx[good]], hi[idx[good]] = l1[good], h1[good]
+    return lo, hi
+
+
+def _segment_los(d0: Array, d1: Array, h: float, v: float) -> tuple[Array, Array]:
+    """For relative positions d0 -> d1 (P, 3) over one sample period: the fraction interval
+    of LoS (NaN if none)."""
+    lo_h, hi_h = _interval_below(d0[:, 0:2], d1[:, 0:2] - d0[:, 0:2], h)
+    lo_v, hi_v = _interval_below(d0[:, 2:3], d1[:, 2:3] - d0[:, 2:3], v)
+    lo, hi = np.maximum(lo_h, lo_v), np.minimum(hi_h, hi_v)  # NaN (empty) propagates
+    bad = ~(lo < hi)
+    lo[bad], hi[bad] = np.nan, np.nan
+    return lo, hi
+
+
+def _pairs_near(p: Array, r: float) -> NDArray[np.intp]:
+    """Pairs (i < j) whose horizontal positions are within r: (P, 2)."""
+    if len(p) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    return cKDTree(p[:, 0:2]).query_pairs(r, output_type="ndarray").astype(np.intp)
+
+
+@dataclass
+class LoSEvent:
+    i: int
+    j: int
+    start_s: float
+    end_s: float
+    min_h_m: float
+    min_v_m: float
+    t_min_s: float
+
+
+def los_events(t: Array, pos: Array, h_m: float, v_m: float) -> list[LoSEvent]:
+    """Every LoS of every pair, with its start, end, minimum horizontal and vertical distance
+    and the time of the horizontal minimum. A pair whose LoS spans consecutive sample periods
+    gives one event."""
+    n_t = len(t)
+    open_ev: dict[tuple[int, int], LoSEvent] = {}
+    done: list[LoSEvent] = []
+    for k in range(n_t - 1):
+        dt = t[k + 1] - t[k]
+        reach = np.max(np.linalg.norm(pos[k + 1, :, 0:2] - pos[k, :, 0:2], axis=1), initial=0.0)
+        cand = _pairs_near(pos[k], h_m + 2 * reach)
+        if len(cand):
+            d0 = pos[k, cand[:, 1]] - pos[k, cand[:, 0]]
+            d1 = pos[k + 1, cand[:, 1]] - pos[k + 1, cand[:, 0]]
+            lo, hi = _segment_los(d0, d1, h_m, v_m)
+            hit = np.flatnonzero(np.isfinite(lo))
+        else:
+            hit = np.zeros(0, dtype=np.intp)
+        seen = set()
+        for q in hit:
+            i, j = int(cand[q, 0]), int(cand[q, 1])
+            seen.add((i, j))
+            a, b = d0[q], d1[q] - d0[q]
+            # the horizontal closest approach within the LoS part of the segment
+            bb = b[0] ** 2 + b[1] ** 2
+            s = -(a[0] * b[0] + a[1] * b[1]) / bb if bb > 0 else lo[q]
+            s = float(np.clip(s, lo[q], hi[q]))
+            dh = float(np.hypot(a[0] + b[0] * s, a[1] + b[1] * s))
+            zs = np.array([lo[q], hi[q]])
+            dz = np.abs(a[2] + b[2] * zs)
+            dv = (
+                float(dz.min())
+                if np.sign(a[2] + b[2] * lo[q]) == np.sign(a[2] + b[2] * hi[q])
+                else 0.0
+            )
+            ev = open_ev.get((i, j))
+            t_lo, t_hi = t[k] + lo[q] * dt, t[k] + hi[q] * dt
+            if ev is None or ev.end_s < t_lo - 1e-9:
+                if ev is not None:
+                    done.append(ev)
+                ev = LoSEvent(i, j, float(t_lo), float(t_hi), dh, dv, float(t[k] + s * dt))
+                open_ev[(i, j)] = ev
+            else:
+                ev.end_s = float(t_hi)
+                if dh < ev.min_h_m:
+                    ev.min_h_m, ev.t_min_s = dh, float(t[k] + s * dt)
+                ev.min_v_m = min(ev.min_v_m, dv)
+        for key in [kk for kk, ev in open_ev.items() if kk not in seen]:
+            done.append(open_ev.pop(key))  # the LoS ended within or at the end of the segment
+    done += open_ev.values()
+    return sorted(done, key=lambda e: (e.start_s, e.i, e.j))
+
+
+def los_brute_force(
+    t: Array, pos: Array, h_m: float, v_m: float
+) -> list[tuple[int, int, float, float]]:
+    """The LoS intervals (i, j, start, end) by the dense O(N^2) check per segment, for tests."""
+    out = []
+    n = pos.shape[1]
+    ii, jj = np.triu_indices(n, 1)
+    state: dict[tuple[int, int], list[float]] = {}
+    for k in range(len(t) - 1):
+        d0 = pos[k, jj] - pos[k, ii]
+        d1 = pos[k + 1, jj] - pos[k + 1, ii]
+        lo, hi = _segment_los(d0, d1, h_m, v_m)
+        dt = t[k + 1] - t[k]
+        for q in range(len(ii)):
+            key = (int(ii[q]), int(jj[q]))
+            if np.isfinite(lo[q]):
+                a, b = t[k] + lo[q] * dt, t[k] + hi[q] * dt
+                cur = state.get(key)
+                if cur is not None and cur[1] >= a - 1e-9:
+                    cur[1] = b
+                else:
+                    if cur is not None:
+                        out.append((*key, cur[0], cur[1]))
+                    state[key] = [a, b]
+            elif key in state:
+                cur = state.pop(key)
+                out.append((*key, cur[0], cur[1]))
+    out += [(*k, v[0], v[1]) for k, v in state.items()]
+    return sorted(out, key=lambda e: (e[2], e[0], e[1]))
+
+
+# --------------------------------------------------------------------------------------------
+# conflict detection
+
+
+@dataclass
+class Detection:
+    """Predicted LoS of the pairs at one sample: arrays over the detected pairs."""
+
+    pairs: NDArray[np.intp]  # (P, 2)
+    t_cpa: Array
+    d_cpa: Array  # horizontal distance at CPA [m]
+    t_in: Array
+    t_out: Array
+
+
+def state_based(p: Array, vel: Array, h_m: float, v_m: float, lookahead_s: float) -> Detection:
+    """BlueSky-style state-based detection at one instant: p, vel (N, 3) ground positions and
+    velocities."""
+    vmax = float(np.max(np.linalg.norm(vel[:, 0:2], axis=1), initial=0.0))
+    cand = _pairs_near(p, h_m + 2 * vmax * lookahead_s)
+    if len(cand) == 0:
+        z = np.zeros(0)
+        return Detection(cand, z, z, z, z)
+    i, j = cand[:, 0], cand[:, 1]
+    dp = p[j] - p[i]
+    dv = vel[j] - vel[i]
+    vv = dv[:, 0] ** 2 + dv[:, 1] ** 2
+    pv = dp[:, 0] * dv[:, 0] + dp[:, 1] * dv[:, 1]
+    pp = dp[:, 0] ** 2 + dp[:, 1] ** 2
+    safe = np.where(vv > 1e-12, vv, 1.0)
+    t_cpa = np.where(vv > 1e-12, -pv / safe, 0.0)
+    d2 = np.maximum(pp - np.where(vv > 1e-12, pv * pv / safe, 0.0), 0.0)
+    d_cpa = np.sqrt(d2)
+    half = np.sqrt(np.maximum(h_m * h_m - d2, 0.0)) / np.sqrt(safe)
+    inside_h = d2 < h_m * h_m
+    t_in_h = np.where(vv > 1e-12, t_cpa - half, np.where(inside_h, -np.inf, np.inf))
+    t_out_h = np.where(vv > 1e-12, t_cpa + half, np.where(inside_h, np.inf, -np.inf))
+    t_in_h = np.where(inside_h, t_in_h, np.inf)
+    t_out_h = np.where(inside_h, t_out_h, -np.inf)
+    dz, dvz = dp[:, 2], dv[:, 2]
+    moving = np.abs(dvz) > 1e-9
+    dvz_safe = np.where(moving, dvz, 1.0)
+    a = (-v_m - dz) / dvz_safe
+    b = (v_m - dz) / dvz_safe
+    in_v = np.abs(dz) < v_m
+    t_in_v = np.where(moving, np.minimum(a, b), np.where(in_v, -np.inf, np.inf))
+    t_out_v = np.where(moving, np.maximum(a, b), np.where(in_v, np.inf, -np.inf))
+    t_in = np.maximum(t_in_h, t_in_v)
+    t_out = np.minimum(t_out_h, t_out_v)
+    hit = (t_in < t_out) & (t_in <= lookahead_s) & (t_out > 0)
+    return Detection(cand[hit], t_cpa[hit], d_cpa[hit], t_in[hit], t_out[hit])
+
+
+def intent_based(
+    intent: Array, tau: Array, h_m: float, v_m: float, lookahead_s: float
+) -> Detection:
+    """Detection along intents (N, L, 3): each aircraft's predicted positions at the offsets
+    tau (L,) [s] (tau[0] = 0, the current position). A pair conflicts if at some offset within
+    the look-ahead it is within h horizontally and v vertically; t_in/t_out are the first and
+    last such offsets, t_cpa/d_cpa the horizontal closest approach among them."""
+    use = tau <= lookahead_s + 1e-9
+    traj = intent[:, use]
+    tt = tau[use]
+    reach = float(np.max(np.linalg.norm(traj[:, :, 0:2] - traj[:, :1, 0:2], axis=2), initial=0.0))
+    cand = _pairs_near(traj[:, 0], h_m + 2 * reach)
+    if len(cand) == 0:
+        z = np.zeros(0)
+        return Detection(cand, z, z, z, z)
+    d = traj[cand[:, 1]] - traj[cand[:, 0]]  # (P, L, 3)
+    dh = np.hypot(d[..., 0], d[..., 1])
+    los = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
+    hit = los.any(axis=1)
+    first = np.argmax(los, axis=1)
+    last = len(tt) - 1 - np.argmax(los[:, ::-1], axis=1)
+    kmin = np.argmin(dh, axis=1)
+    sel = np.flatnonzero(hit)
+    return Detection(cand[sel], tt[kmin[sel]], dh[sel, kmin[sel]], tt[first[sel]], tt[last[sel]])
+
+
+@dataclass
+class ConflictEvent:
+    i: int
+    j: int
+    method: str
+    first_detected_s: float
+    last_detected_s: float
+    los_start_s: float | None = None
+    warning_s: float | None = None
+
+
+def conflict_events(
+    t: Array, detections: list[Detection], los: list[LoSEvent], method: str, lookahead_s: float
+) -> list[ConflictEvent]:
+    """Runs of consecutive samples in which a pair is detected; each gets the LoS it warned of
+    (the first LoS of the pair starting between its first detection and its last detection
+    plus the look-ahead), or none."""
+    open_ev: dict[tuple[int, int], ConflictEvent] = {}
+    out: list[ConflictEvent] = []
+    for k, det in enumerate(detections):
+        now = {(int(a), int(b)) for a, b in det.pairs}
+        for key in list(open_ev):
+            if key not in now:
+                out.append(open_ev.pop(key))
+        for key in now:
+            ev = open_ev.get(key)
+            if ev is None:
+                open_ev[key] = ConflictEvent(*key, method, float(t[k]), float(t[k]))
+            else:
+                ev.last_detected_s = float(t[k])
+    out += open_ev.values()
+    by_pair: dict[tuple[int, int], list[LoSEvent]] = {}
+    for e in los:
+        by_pair.setdefault((e.i, e.j), []).append(e)
+    for ev in out:
+        for e in by_pair.get((ev.i, ev.j), []):
+            if ev.first_detected_s - 1e-9 <= e.start_s <= ev.last_detected_s + lookahead_s:
+                ev.los_start_s = e.start_s
+                ev.warning_s = e.start_s - ev.first_detected_s
+                break
+            if e.start_s < ev.first_detected_s <= e.end_s:  # detected during the LoS itself
+                ev.los_start_s, ev.warning_s = e.start_s, 0.0
+                break
+    return sorted(out, key=lambda e: (e.first_detected_s, e.i, e.j))
+
+
+def alert_quality(conflicts: list[ConflictEvent], los: list[LoSEvent]) -> dict[str, float | int]:
+    """Alerts, false alerts (no LoS followed), missed alerts (a LoS no alert announced) and the
+    warning times of one method."""
+    true = [c for c in conflicts if c.los_start_s is not None]
+    warned = {(c.i, c.j, c.los_start_s) for c in true}
+    missed = [e for e in los if (e.i, e.j, e.start_s) not in warned]
+    w = np.array([c.warning_s for c in true], dtype=float)
+    return {
+        "alerts": len(conflicts),
+        "true_alerts": len(true),
+        "false_alerts": len(conflicts) - len(true),
+        "missed_alerts": len(missed),
+        "mean_warning_s": float(w.mean()) if len(w) else None,
+        "min_warning_s": float(w.min()) if len(w) else None,
+    }
+
+
+@dataclass
+class MinSeparation:
+    i: int
+    j: int
+    min_h_m: float
+    v_m: float  # vertical distance at that instant
+    t_s: float
+
+
+def min_separation(t: Array, pos: Array, range_m: float) -> list[MinSeparation]:
+    """Per pair that ever comes within ``range_m`` horizontally: the smallest sampled horizontal
+    distance, the vertical distance then and the time."""
+    best: dict[tuple[int, int], MinSeparation] = {}
+    for k in range(len(t)):
+        cand = _pairs_near(pos[k], range_m)
+        if not len(cand):
+            continue
+        d = pos[k, cand[:, 1]] - pos[k, cand[:, 0]]
+        dh = np.hypot(d[:, 0], d[:, 1])
+        for q in range(len(cand)):
+            key = (int(cand[q, 0]), int(cand[q, 1]))
+            cur = best.get(key)
+            if cur is None or dh[q] < cur.min_h_m:
+                best[key] = MinSeparation(*key, float(dh[q]), float(abs(d[q, 2])), float(t[k]))
+    return sorted(best.values(), key=lambda m: (m.min_h_m, m.i, m.j))
+
+
+@dataclass
+class Analysis:
+    los: list[LoSEvent]
+    conflicts: list[ConflictEvent] = field(default_factory=list)
+    min_sep: list[MinSeparation] = field(default_factory=list)
+    quality: dict[str, dict] = field(default_factory=dict)
+
+
+__all__ = [
+    "FT",
+    "NM",
+    "Analysis",
+    "ConflictEvent",
+    "Detection",
+    "LoSEvent",
+    "MinSeparation",
+    "alert_quality",
+    "conflict_events",
+    "ft_to_m",
+    "intent_based",
+    "los_brute_force",
+    "los_events",
+    "min_separation",
+    "nm_to_m",
+    "state_based",
+]

@@ -1,0 +1,142 @@
+"""Separation analysis: designed encounters (times and distances known in closed form), units,
+the brute-force O(N^2) check, state- and intent-based detection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fleet.separation import (
+    FT,
+    NM,
+    alert_quality,
+    conflict_events,
+    ft_to_m,
+    intent_based,
+    los_brute_force,
+    los_events,
+    nm_to_m,
+    state_based,
+)
+
+V = 236.0  # m/s
+TS = 2.0
+
+
+def crossing(d_cpa_m: float, dz_m: float = 0.0, t_c: float = 401.3, steps: int = 400):
+    """Two aircraft crossing at right angles at V: A east-bound through the origin at t_c,
+    B north-bound, offset so that their closest approach is d_cpa at t_c."""
+    t = TS * np.arange(steps + 1)
+    pos = np.zeros((len(t), 2, 3))
+    pos[:, 0, 0] = V * (t - t_c)
+    pos[:, 0, 2] = 8000.0
+    # B at (c, V tau + c), tau = t - t_c: the relative position (c - V tau, V tau + c) is
+    # shortest at tau = 0, where its length is c sqrt(2) = d_cpa
+    c = d_cpa_m / np.sqrt(2.0)
+    pos[:, 1, 0] = c
+    pos[:, 1, 1] = V * (t - t_c) + c
+    pos[:, 1, 2] = 8000.0 + dz_m
+    return t, pos
+
+
+def expected(d_cpa_m: float, h_m: float, t_c: float = 401.3) -> tuple[float, float]:
+    vrel = V * np.sqrt(2.0)
+    half = np.sqrt(h_m**2 - d_cpa_m**2) / vrel
+    return t_c - half, t_c + half
+
+
+def test_unit_conversions() -> None:
+    assert NM == 1852.0 and FT == 0.3048
+    assert nm_to_m(5) == 9260.0 and ft_to_m(1000) == pytest.approx(304.8)
+
+
+@pytest.mark.parametrize("d_nm", [0.0, 1.0, 2.5, 4.0])
+def test_designed_crossing_is_found_at_its_time_and_distance(d_nm: float) -> None:
+    h, v = nm_to_m(5), ft_to_m(1000)
+    t, pos = crossing(nm_to_m(d_nm))
+    (ev,) = los_events(t, pos, h, v)
+    t0, t1 = expected(nm_to_m(d_nm), h)
+    assert (ev.i, ev.j) == (0, 1)
+    assert abs(ev.start_s - t0) < 1.0 and abs(ev.end_s - t1) < 1.0
+    assert abs(ev.min_h_m - nm_to_m(d_nm)) < 10.0 and abs(ev.t_min_s - 401.3) < 1.0
+    assert ev.min_v_m == 0.0
+
+
+def test_no_loss_where_the_designed_separation_is_1_5_times_the_minima() -> None:
+    h, v = nm_to_m(5), ft_to_m(1000)
+    t, pos = crossing(1.5 * h)
+    assert los_events(t, pos, h, v) == []
+    t, pos = crossing(0.0, dz_m=1.5 * v)
+    assert los_events(t, pos, h, v) == []
+
+
+def test_the_minima_change_the_events_as_expected() -> None:
+    t, pos = crossing(nm_to_m(2.0), dz_m=ft_to_m(1200))
+    assert los_events(t, pos, nm_to_m(5), ft_to_m(1000)) == []  # 1200 ft apart
+    (ev,) = los_events(t, pos, nm_to_m(5), ft_to_m(1500))
+    assert abs(ev.min_v_m - ft_to_m(1200)) < 1e-6
+    (e3,) = los_events(t, pos, nm_to_m(3), ft_to_m(1500))
+    t0, t1 = expected(nm_to_m(2.0), nm_to_m(3))
+    assert abs(e3.start_s - t0) < 1.0 and abs(e3.end_s - t1) < 1.0
+    assert e3.end_s - e3.start_s < ev.end_s - ev.start_s
+    assert los_events(t, pos, nm_to_m(1.5), ft_to_m(1500)) == []
+
+
+def test_kd_tree_events_equal_the_brute_force_check_for_20_aircraft() -> None:
+    rng = np.random.default_rng(4)
+    n, steps = 20, 300
+    t = TS * np.arange(steps + 1)
+    p0 = np.column_stack(
+        [
+            rng.uniform(-60e3, 60e3, n),
+            rng.uniform(-60e3, 60e3, n),
+            rng.choice([7000.0, 7200.0, 7600.0], n),
+        ]
+    )
+    h = rng.uniform(0, 2 * np.pi, n)
+    vel = np.column_stack([V * np.cos(h), V * np.sin(h), rng.normal(0, 1.0, n)])
+    turn = rng.normal(0, 0.003, n)  # gentle turns: not straight between samples exactly
+    pos = np.empty((len(t), n, 3))
+    pos[0] = p0
+    for k in range(steps):
+        c, s = np.cos(turn * TS), np.sin(turn * TS)
+        vel[:, 0], vel[:, 1] = c * vel[:, 0] - s * vel[:, 1], s * vel[:, 0] + c * vel[:, 1]
+        pos[k + 1] = pos[k] + TS * vel
+    h_m, v_m = nm_to_m(5), ft_to_m(1000)
+    ours = [(e.i, e.j, e.start_s, e.end_s) for e in los_events(t, pos, h_m, v_m)]
+    brute = los_brute_force(t, pos, h_m, v_m)
+    assert len(ours) >= 5  # the test has encounters to find
+    assert [(a, b) for a, b, *_ in ours] == [(a, b) for a, b, *_ in brute]
+    np.testing.assert_allclose([e[2:] for e in ours], [e[2:] for e in brute], atol=1e-9)
+
+
+def test_state_based_detection_warns_a_look_ahead_before_the_loss() -> None:
+    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
+    t, pos = crossing(nm_to_m(1.0))
+    vel = np.gradient(pos, TS, axis=0)
+    dets = [state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
+    los = los_events(t, pos, h, v)
+    (c,) = conflict_events(t, dets, los, "state", look)
+    t0, _ = expected(nm_to_m(1.0), h)
+    assert c.los_start_s == los[0].start_s
+    assert t0 - look - TS <= c.first_detected_s <= t0 - look + TS  # the first sample in reach
+    assert abs(c.warning_s - (los[0].start_s - c.first_detected_s)) < 1e-9
+    k = int(np.searchsorted(t, 300.0))
+    (i,) = np.flatnonzero((dets[k].pairs == [0, 1]).all(axis=1))
+    assert abs(dets[k].t_cpa[i] - (401.3 - t[k])) < 1e-6
+    assert abs(dets[k].d_cpa[i] - nm_to_m(1.0)) < 1e-6
+    q = alert_quality([c], los)
+    assert q["true_alerts"] == 1 and q["false_alerts"] == 0 and q["missed_alerts"] == 0
+
+
+def test_intent_along_straight_lines_agrees_with_state_based() -> None:
+    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
+    t, pos = crossing(nm_to_m(1.0))
+    vel = np.gradient(pos, TS, axis=0)
+    tau = TS * np.arange(151)
+    k = 50
+    intent = pos[k][:, None, :] + tau[None, :, None] * vel[k][:, None, :]
+    di = intent_based(intent, tau, h, v, look)
+    ds = state_based(pos[k], vel[k], h, v, look)
+    assert len(di.pairs) == len(ds.pairs) == 1
+    assert abs(di.t_in[0] - ds.t_in[0]) <= TS and abs(di.d_cpa[0] - ds.d_cpa[0]) < 500.0
