@@ -535,6 +535,71 @@ def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
     click.echo(f"wrote {len(paths)} figures to {out}")
 
 
+@main.command("analyze")
+@click.argument("mcap_file", type=click.Path(dir_okay=False))
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the JSON here.")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="PNGs into this dir.")
+@click.option("--h-nm", type=float, default=5.0, show_default=True, help="Horizontal minimum.")
+@click.option("--v-ft", type=float, default=1000.0, show_default=True, help="Vertical minimum.")
+@click.option(
+    "--lookahead-s", type=float, default=300.0, show_default=True, help="Conflict look-ahead."
+)
+def analyze_cmd(
+    mcap_file: str,
+    json_out: str | None,
+    plot_dir: str | None,
+    h_nm: float,
+    v_ft: float,
+    lookahead_s: float,
+) -> None:
+    """Losses of separation, predicted conflicts (state- and intent-based), the minimum
+    separation of each pair and TW compliance, from the MCAP alone."""
+    from fleet.analyze import analyze_log
+    from logs.reader import LogError
+
+    for name, val in (("--h-nm", h_nm), ("--v-ft", v_ft), ("--lookahead-s", lookahead_s)):
+        if not val > 0:
+            raise click.BadParameter(f"must be > 0, got {val:g}", param_hint=name)
+    log = _read_log(mcap_file)
+    try:
+        doc = analyze_log(log, h_nm, v_ft, lookahead_s)
+    except LogError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    click.echo(
+        f"{mcap_file}: {len(doc['aircraft'])} aircraft, t = {doc['time_s'][0]:g}-"
+        f"{doc['time_s'][1]:g} s; minima {h_nm:g} NM / {v_ft:g} ft, look-ahead {lookahead_s:g} s"
+    )
+    click.echo(f"losses of separation: {len(doc['los_events'])}")
+    for e in doc["los_events"]:
+        click.echo(
+            f"  {e['pair'][0]:>8} {e['pair'][1]:<8} {e['start_s']:8.1f}-{e['end_s']:8.1f} s  "
+            f"min {e['min_h_nm']:6.2f} NM {e['min_v_ft']:7.0f} ft at {e['t_min_s']:.1f} s"
+        )
+    for method, q in doc["alert_quality"].items():
+        w = q["mean_warning_s"]
+        click.echo(
+            f"{method}-based alerts: {q['alerts']} ({q['true_alerts']} true, "
+            f"{q['false_alerts']} false), missed {q['missed_alerts']}"
+            + (f", mean warning {w:.0f} s" if w is not None else "")
+        )
+    click.echo("closest pairs:")
+    for m in doc["min_separation"][:10]:
+        click.echo(
+            f"  {m['pair'][0]:>8} {m['pair'][1]:<8} {m['min_h_nm']:7.2f} NM "
+            f"{m['min_v_ft']:7.0f} ft at {m['t_s']:.1f} s"
+        )
+    if json_out:
+        with open(json_out, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=1)
+        click.echo(f"wrote {json_out}")
+    if plot_dir:
+        from logs.separation_plots import plot_separation
+
+        paths = plot_separation(log, doc, plot_dir)
+        click.echo(f"wrote {', '.join(str(p) for p in paths)}")
+
+
 @main.group()
 def scenario() -> None:
     """Scenario files."""

@@ -146,37 +146,6 @@ def los_events(t: Array, pos: Array, h_m: float, v_m: float) -> list[LoSEvent]:
     return sorted(done, key=lambda e: (e.start_s, e.i, e.j))
 
 
-def los_brute_force(
-    t: Array, pos: Array, h_m: float, v_m: float
-) -> list[tuple[int, int, float, float]]:
-    """The LoS intervals (i, j, start, end) by the dense O(N^2) check per segment, for tests."""
-    out = []
-    n = pos.shape[1]
-    ii, jj = np.triu_indices(n, 1)
-    state: dict[tuple[int, int], list[float]] = {}
-    for k in range(len(t) - 1):
-        d0 = pos[k, jj] - pos[k, ii]
-        d1 = pos[k + 1, jj] - pos[k + 1, ii]
-        lo, hi = _segment_los(d0, d1, h_m, v_m)
-        dt = t[k + 1] - t[k]
-        for q in range(len(ii)):
-            key = (int(ii[q]), int(jj[q]))
-            if np.isfinite(lo[q]):
-                a, b = t[k] + lo[q] * dt, t[k] + hi[q] * dt
-                cur = state.get(key)
-                if cur is not None and cur[1] >= a - 1e-9:
-                    cur[1] = b
-                else:
-                    if cur is not None:
-                        out.append((*key, cur[0], cur[1]))
-                    state[key] = [a, b]
-            elif key in state:
-                cur = state.pop(key)
-                out.append((*key, cur[0], cur[1]))
-    out += [(*k, v[0], v[1]) for k, v in state.items()]
-    return sorted(out, key=lambda e: (e[2], e[0], e[1]))
-
-
 # --------------------------------------------------------------------------------------------
 # conflict detection
 
@@ -366,7 +335,6 @@ __all__ = [
     "conflict_events",
     "ft_to_m",
     "intent_based",
-    "los_brute_force",
     "los_events",
     "min_separation",
     "nm_to_m",

@@ -107,4 +107,76 @@ def write_synthetic_log(
     return Path(path)
 
 
-__all__ = ["write_synthetic_log"]
+def write_tracks_log(
+    path: str | Path,
+    t: np.ndarray,
+    pos: np.ndarray,
+    ids: list[str] | None = None,
+    run_id: str = "tracks",
+    horizon: int = 5,
+) -> Path:
+    """A log of given tracks: positions (T, N, 3) [m] at times t (T,), flown exactly (the
+    reference is the track itself, the MPC horizon its continuation). For analysis tests with
+    known geometry."""
+    n = pos.shape[1]
+    ids = ids or [f"AC{i + 1}" for i in range(n)]
+    bus = InProcessBus()
+    rec = McapRecorder(bus, run_id, path, {"seed": "0", "aircraft": ",".join(ids)}, SCENARIO_TEXT)
+    tel = Telemetry(bus, run_id, ids, (45.46, 9.19, 0.0), 0)
+    vel = np.gradient(pos, t, axis=0)
+    ts = float(t[1] - t[0])
+    for i, aid in enumerate(ids):
+        plan = S.Plan(
+            t_s=float(t[0]),
+            aircraft_id=aid,
+            model="complex",
+            ts_s=ts,
+            horizon=horizon,
+            n_scenarios=1,
+        )
+        plan.ref_t_s.extend(t.tolist())
+        plan.ref_position_m.extend(pos[:, i].ravel().tolist())
+        plan.ref_velocity_ms.extend(vel[:, i].ravel().tolist())
+        tel.plan(aid, plan)
+    k_steps = len(t) - 1
+    for k in range(k_steps + 1):
+        v = vel[k]
+        hs = np.hypot(v[:, 0], v[:, 1])
+        state = np.column_stack(
+            [
+                pos[k],
+                np.linalg.norm(v, axis=1),
+                np.arctan2(v[:, 1], v[:, 0]),
+                np.arctan2(v[:, 2], hs),
+                np.full(n, 15e4),
+            ]
+        )
+        tel.clock(float(t[k]), k)
+        tel.states(float(t[k]), k, state, state, np.zeros((n, 3)), np.zeros(n))
+        for i, aid in enumerate(ids):
+            tel.tracking(float(t[k]), k, aid, pos[k, i], vel[k, i], np.zeros(3))
+            if k == k_steps:
+                continue
+            j = np.minimum(np.arange(k + 1, k + 1 + horizon), k_steps)
+            extra = (np.arange(k + 1, k + 1 + horizon) - j)[:, None] * ts * vel[k_steps, i]
+            tel.horizon(float(t[k]), k, aid, np.full((horizon, 3), 50.0), pos[j, i] + extra)
+            tel.control(
+                float(t[k]),
+                k,
+                aid,
+                "complex",
+                inputs=np.zeros(4),
+                u=np.zeros(3),
+                n_scenarios=1,
+                solve_ms=0.0,
+                status="solved",
+                fallback="",
+                cuts=0,
+                iterations=0,
+            )
+            tel.wind(float(t[k]), k, aid, np.zeros((0, horizon, 3)))
+    rec.close()
+    return Path(path)
+
+
+__all__ = ["write_synthetic_log", "write_tracks_log"]

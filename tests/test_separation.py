@@ -13,7 +13,6 @@ from fleet.separation import (
     conflict_events,
     ft_to_m,
     intent_based,
-    los_brute_force,
     los_events,
     nm_to_m,
     state_based,
@@ -82,6 +81,24 @@ def test_the_minima_change_the_events_as_expected() -> None:
     assert los_events(t, pos, nm_to_m(1.5), ft_to_m(1500)) == []
 
 
+def brute_force_los(t, pos, h_m, v_m, sub=200):  # noqa: ANN001, ANN201
+    """The dense check, written here: every pair, every segment finely sub-sampled (linear
+    motion), LoS where both distances are below the minima; (i, j, start, end)."""
+    n = pos.shape[1]
+    out = []
+    s = np.linspace(0.0, 1.0, sub + 1)
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = pos[:, j] - pos[:, i]
+            tt = (t[:-1, None] + s[None] * np.diff(t)[:, None]).ravel()
+            dd = (d[:-1, None] + s[None, :, None] * np.diff(d, axis=0)[:, None]).reshape(-1, 3)
+            los = (np.hypot(dd[:, 0], dd[:, 1]) < h_m) & (np.abs(dd[:, 2]) < v_m)
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], los.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                out.append((i, j, tt[a], tt[b - 1]))
+    return sorted(out, key=lambda e: (e[2], e[0], e[1]))
+
+
 def test_kd_tree_events_equal_the_brute_force_check_for_20_aircraft() -> None:
     rng = np.random.default_rng(4)
     n, steps = 20, 300
@@ -104,10 +121,11 @@ def test_kd_tree_events_equal_the_brute_force_check_for_20_aircraft() -> None:
         pos[k + 1] = pos[k] + TS * vel
     h_m, v_m = nm_to_m(5), ft_to_m(1000)
     ours = [(e.i, e.j, e.start_s, e.end_s) for e in los_events(t, pos, h_m, v_m)]
-    brute = los_brute_force(t, pos, h_m, v_m)
+    brute = brute_force_los(t, pos, h_m, v_m)
     assert len(ours) >= 5  # the test has encounters to find
     assert [(a, b) for a, b, *_ in ours] == [(a, b) for a, b, *_ in brute]
-    np.testing.assert_allclose([e[2:] for e in ours], [e[2:] for e in brute], atol=1e-9)
+    # sub-sampled at Ts / 200 = 10 ms: the brute force's times are that close to the exact ones
+    np.testing.assert_allclose([e[2:] for e in ours], [e[2:] for e in brute], atol=0.011)
 
 
 def test_state_based_detection_warns_a_look_ahead_before_the_loss() -> None:
@@ -140,3 +158,61 @@ def test_intent_along_straight_lines_agrees_with_state_based() -> None:
     ds = state_based(pos[k], vel[k], h, v, look)
     assert len(di.pairs) == len(ds.pairs) == 1
     assert abs(di.t_in[0] - ds.t_in[0]) <= TS and abs(di.d_cpa[0] - ds.d_cpa[0]) < 500.0
+
+
+def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # noqa: ANN001
+    import json
+    import subprocess
+    import sys
+
+    from logs.synthetic import write_tracks_log
+
+    t, pos = crossing(nm_to_m(1.0))
+    # a third aircraft 1.5 v above the first: never in LoS with either
+    third = pos[:, 0] + np.array([0.0, 0.0, 1.5 * ft_to_m(1000)])
+    path = write_tracks_log(tmp_path / "x.mcap", t, np.concatenate([pos, third[:, None]], axis=1))
+    out = tmp_path / "a.json"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleet",
+            "analyze",
+            str(path),
+            "--json",
+            str(out),
+            "--plot",
+            str(tmp_path / "png"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "losses of separation: 1" in r.stdout and "NM" in r.stdout
+    doc = json.loads(out.read_text())
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (5.0, 1000.0, 300.0)
+    (e,) = doc["los_events"]
+    t0, t1 = expected(nm_to_m(1.0), nm_to_m(5))
+    assert e["pair"] == ["AC1", "AC2"]
+    assert abs(e["start_s"] - t0) < 1 and abs(e["end_s"] - t1) < 1
+    assert (
+        abs(e["min_h_nm"] * NM - NM) < 10 and e["min_v_ft"] == 0 and abs(e["t_min_s"] - 401.3) < 1
+    )
+    methods = {c["method"] for c in doc["conflicts"]}
+    assert methods == {"state", "intent"}
+    for c in doc["conflicts"]:
+        assert c["pair"] == ["AC1", "AC2"] and c["los_start_s"] == e["start_s"]
+        assert 290 <= c["warning_s"] <= 302
+    ms = {tuple(m["pair"]): m for m in doc["min_separation"]}
+    assert ms[("AC1", "AC3")]["min_h_nm"] < 1e-9  # right above, all along
+    assert abs(ms[("AC1", "AC3")]["min_v_ft"] - 1500) < 1e-6
+    assert (tmp_path / "png" / "plan_view.png").exists()
+    # other minima, other events: 0.5 NM finds none, 3 NM a shorter one
+    r = subprocess.run(
+        [sys.executable, "-m", "fleet", "analyze", str(path), "--h-nm", "0.5", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0 and json.loads(out.read_text())["los_events"] == []

@@ -1,0 +1,154 @@
+"""`fleet analyze RUN.mcap`: separation analysis of a run from its MCAP alone.
+
+From the log: the true states and the truth wind at each aircraft (ground velocity = air
+velocity + wind), each agent's recorded MPC horizon and reference (its intent), and the TW
+crossings. Output in aviation units at the edge (NM, ft, s); SI inside (fleet.separation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fleet.separation import (
+    FT,
+    NM,
+    alert_quality,
+    conflict_events,
+    intent_based,
+    los_events,
+    min_separation,
+    state_based,
+)
+from fleet.tracking import tw_compliance
+from logs.reader import AircraftLog, LogError, RunLog
+
+MIN_SEP_RANGE_NM = 50.0  # pairs listed in min_separation: those ever within this range
+
+
+def ground_velocity(a: AircraftLog) -> np.ndarray:
+    """(K+1, 3): the air velocity (V, psi, gamma) plus the truth wind at the aircraft."""
+    v, psi, gam = a.state[:, 3], a.state[:, 4], a.state[:, 5]
+    air = np.column_stack(
+        [v * np.cos(gam) * np.cos(psi), v * np.cos(gam) * np.sin(psi), v * np.sin(gam)]
+    )
+    return air + a.wind_truth
+
+
+def intent(a: AircraftLog, k: int, tau: np.ndarray) -> np.ndarray:
+    """Aircraft a's intent at step k on the offsets tau (L,): its position now, its MPC's
+    predicted horizon (recorded at k) while it lasts, then its reference trajectory (the
+    plan's 1 s samples, straight on beyond the last)."""
+    t0 = a.t[k]
+    out = np.empty((len(tau), 3))
+    out[0] = a.state[k, 0:3]
+    m = a.predicted.shape[1] if k < len(a.predicted) else 0
+    ts = a.t[1] - a.t[0] if len(a.t) > 1 else 1.0
+    pred_ok = m > 0 and np.isfinite(a.predicted[k]).all()
+    ref_t = np.asarray(a.plan.ref_t_s) if a.plan is not None else a.t
+    ref_p = np.reshape(a.plan.ref_position_m, (-1, 3)) if a.plan is not None else a.ref_position
+    ref_v = np.reshape(a.plan.ref_velocity_ms, (-1, 3)) if a.plan is not None else a.ref_velocity
+    for l_, tt in enumerate(tau[1:], start=1):
+        step = int(round(tt / ts))
+        if pred_ok and abs(step * ts - tt) < 1e-6 and 1 <= step <= m:
+            out[l_] = a.predicted[k, step - 1]
+            continue
+        t = t0 + tt
+        if t >= ref_t[-1]:
+            out[l_] = ref_p[-1] + (t - ref_t[-1]) * ref_v[-1]
+        elif t <= ref_t[0]:
+            out[l_] = ref_p[0] + (t - ref_t[0]) * ref_v[0]
+        else:
+            out[l_] = [np.interp(t, ref_t, ref_p[:, c]) for c in range(3)]
+    return out
+
+
+def analyze_log(
+    log: RunLog, h_nm: float = 5.0, v_ft: float = 1000.0, lookahead_s: float = 300.0
+) -> dict:
+    """The analysis document (fleet analyze --json; the stable contract plus extras)."""
+    if h_nm <= 0 or v_ft <= 0 or lookahead_s <= 0:
+        raise ValueError("--h-nm, --v-ft and --lookahead-s must be > 0")
+    ids = [aid for aid, a in log.aircraft.items() if len(a.t) > 1]
+    if not ids:
+        raise LogError(f"{log.contents.path}: no aircraft with at least two recorded states")
+    acs = [log.aircraft[i] for i in ids]
+    n_t = min(len(a.t) for a in acs)
+    t = acs[0].t[:n_t]
+    for a in acs[1:]:
+        if not np.array_equal(a.t[:n_t], t):
+            raise LogError(f"{log.contents.path}: aircraft {a.id} is not on the run's time grid")
+    pos = np.stack([a.state[:n_t, 0:3] for a in acs], axis=1)  # (T, N, 3)
+    vel = np.stack([ground_velocity(a)[:n_t] for a in acs], axis=1)
+    h, v = h_nm * NM, v_ft * FT
+    los = los_events(t, pos, h, v)
+    state_det = [state_based(pos[k], vel[k], h, v, lookahead_s) for k in range(n_t)]
+    ts = float(t[1] - t[0])
+    tau = ts * np.arange(int(np.floor(lookahead_s / ts + 1e-9)) + 1)
+    intent_det = []
+    for k in range(n_t):
+        traj = np.stack([intent(a, k, tau) for a in acs])
+        intent_det.append(intent_based(traj, tau, h, v, lookahead_s))
+    c_state = conflict_events(t, state_det, los, "state", lookahead_s)
+    c_intent = conflict_events(t, intent_det, los, "intent", lookahead_s)
+    mins = min_separation(t, pos, MIN_SEP_RANGE_NM * NM)
+    ev_min = {(e.i, e.j): e for e in los}
+    pair = lambda i, j: [ids[i], ids[j]]  # noqa: E731
+    min_doc = []
+    for m in mins:
+        e = ev_min.get((m.i, m.j))
+        if e is not None and e.min_h_m < m.min_h_m:  # the refined closest approach of a LoS
+            min_doc.append(
+                {
+                    "pair": pair(m.i, m.j),
+                    "min_h_nm": e.min_h_m / NM,
+                    "min_v_ft": e.min_v_m / FT,
+                    "t_s": e.t_min_s,
+                }
+            )
+        else:
+            min_doc.append(
+                {
+                    "pair": pair(m.i, m.j),
+                    "min_h_nm": m.min_h_m / NM,
+                    "min_v_ft": m.v_m / FT,
+                    "t_s": m.t_s,
+                }
+            )
+    return {
+        "h_nm": float(h_nm),
+        "v_ft": float(v_ft),
+        "lookahead_s": float(lookahead_s),
+        "los_events": [
+            {
+                "pair": pair(e.i, e.j),
+                "start_s": e.start_s,
+                "end_s": e.end_s,
+                "min_h_nm": e.min_h_m / NM,
+                "min_v_ft": e.min_v_m / FT,
+                "t_min_s": e.t_min_s,
+            }
+            for e in los
+        ],
+        "conflicts": [
+            {
+                "pair": pair(c.i, c.j),
+                "first_detected_s": c.first_detected_s,
+                "los_start_s": c.los_start_s,
+                "warning_s": c.warning_s,
+                "method": c.method,
+            }
+            for c in (*c_state, *c_intent)
+        ],
+        "min_separation": sorted(min_doc, key=lambda d: d["min_h_nm"]),
+        "alert_quality": {
+            "state": alert_quality(c_state, los),
+            "intent": alert_quality(c_intent, los),
+        },
+        "tw_compliance": {a.id: tw_compliance(a.tw_crossings) for a in acs},
+        "aircraft": ids,
+        "time_s": [float(t[0]), float(t[-1])],
+        "min_separation_range_nm": MIN_SEP_RANGE_NM,
+    }
+
+
+__all__ = ["analyze_log", "ground_velocity", "intent"]
