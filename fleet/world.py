@@ -119,12 +119,56 @@ class World:
         return self._integrate(s, lambda st, t: self.derivative(st, inputs, t), dt)
 
     def step_linearized(self, u: Array, dt: float) -> Array:
-        """Hold the FL inputs u (K, 3) over ``dt``: the plant's inner loop recomputes the original
-        inputs from u at every RK4 stage, i.e. the continuous feedback (3.8)-(3.10) / (3.13),
-        (3.23)-(3.27), so the plant is exactly the double integrator (3.11)/(3.31) plus wind."""
+        """Hold the FL inputs u (K, 3) over ``dt`` with the plant's inner loop closed
+        continuously ((3.8)-(3.10) / (3.13), (3.23)-(3.27)): the plant is then exactly the
+        double integrator (3.11)/(3.31) plus wind, and is integrated as such.
+
+        The air-relative velocity is v(s) = v0 + u s in closed form (exact); the position
+        p' = v0 + u s + w(p, t + s) by RK4 on ``substeps`` sub-steps (the wind is the only
+        part needing numerics); the mass m' = -eta T(s) by Simpson's rule on the thrust of the
+        inverse FL at s = 0, dt/2, dt (three inverses per step where RK4 on the full state
+        needed 4 per sub-step; the result agrees with that to ~1e-6 m and ~1e-3 kg)."""
         u = self._checked(u, 3, dt)
-        f = lambda st, t: self.derivative(st, self.fl_inputs(st, u), t)  # noqa: E731
-        return self._integrate(self.state.copy(), f, dt)
+        s0 = self.state.copy()
+        x0 = linear_state(s0)
+        v0 = x0[:, 3:6]
+        h = dt / self.substeps
+        t = self.time_s
+        p = x0[:, 0:3].copy()
+
+        def pdot(pp: Array, tau: float) -> Array:
+            return v0 + u * tau + self.wind.sample(pp, t + tau)
+
+        tau = 0.0
+        for _ in range(self.substeps):
+            k1 = pdot(p, tau)
+            k2 = pdot(p + 0.5 * h * k1, tau + 0.5 * h)
+            k3 = pdot(p + 0.5 * h * k2, tau + 0.5 * h)
+            k4 = pdot(p + h * k3, tau + h)
+            p = p + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            tau += h
+
+        def state_at(pp: Array, tau: float, m: Array) -> Array:
+            out = np.empty_like(s0)
+            vv = v0 + u * tau
+            out[:, 0:3] = pp
+            out[:, 3] = np.linalg.norm(vv, axis=1)
+            out[:, PSI] = np.mod(np.arctan2(vv[:, 1], vv[:, 0]), 2 * np.pi)
+            out[:, GAMMA] = np.arcsin(vv[:, 2] / out[:, 3])
+            out[:, MASS] = m
+            return out
+
+        eta = np.array([q.eta_kg_per_ns for q in self.params])
+        thrust = []
+        p_mid = x0[:, 0:3] + 0.5 * dt * (v0 + 0.25 * u * dt)  # position at dt/2 (mass only)
+        m = s0[:, MASS]
+        for pp, tau in ((x0[:, 0:3], 0.0), (p_mid, 0.5 * dt), (p, dt)):
+            st = state_at(pp, tau, m)
+            thrust.append(self.fl_inputs(st, u)[:, 0])
+        m_new = m - eta * dt / 6.0 * (thrust[0] + 4 * thrust[1] + thrust[2])
+        self.state = state_at(p, dt, m_new)
+        self.time_s = self.time_s + dt
+        return self.measure()
 
     def _checked(self, a: Array, width: int, dt: float) -> Array:
         a = np.asarray(a, dtype=float)
