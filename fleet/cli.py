@@ -600,6 +600,105 @@ def analyze_cmd(
         click.echo(f"wrote {', '.join(str(p) for p in paths)}")
 
 
+@main.command("montecarlo")
+@click.argument("scenario")
+@click.option("-n", "n", type=click.IntRange(min=1), required=True, help="Runs.")
+@click.option(
+    "--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes."
+)
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False),
+    default="montecarlo",
+    show_default=True,
+    help="Output dir (a killed Monte Carlo resumes from it).",
+)
+@click.option("--seed", type=click.IntRange(min=0), help="Base seed (default: the scenario's).")
+@click.option("--steps", type=click.IntRange(min=1), help="Control steps per run.")
+@click.option("--keep-logs", is_flag=True, help="Keep every run's MCAP.")
+@click.option(
+    "--compare-no-wind",
+    is_flag=True,
+    help="Also fly every run with controllers that ignore the wind (Sim 3).",
+)
+@click.option("--epsilon-p", type=float, default=0.05, show_default=True, help="eps_p of (5.32).")
+@click.option("--beta", type=float, default=1e-6, show_default=True, help="beta of (5.32).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+@_bad_input
+def montecarlo_cmd(
+    scenario: str,
+    n: int,
+    jobs: int,
+    out: str,
+    seed: int | None,
+    steps: int | None,
+    keep_logs: bool,
+    compare_no_wind: bool,
+    epsilon_p: float,
+    beta: float,
+    quiet: bool,
+) -> None:
+    """Validation (Sec. 5.5.4): N runs over independent wind realizations; hp of (5.32) and
+    per-pair probabilities of LoS and conflict; DIR/montecarlo.json and the distributions."""
+    from pathlib import Path
+
+    from agents.trajectory import PlanError
+    from fleet.montecarlo import run_montecarlo
+    from logs.montecarlo_plots import plot_distributions
+
+    if not (0 < epsilon_p < 1 and 0 < beta < 1):
+        raise click.BadParameter("--epsilon-p and --beta must lie in (0, 1)")
+    sc = _load(scenario)
+    total = n * (2 if compare_no_wind else 1)
+    t0 = time.perf_counter()
+    try:
+        with _progress(total, quiet, f"{sc.name} Monte Carlo") as bar:
+            doc = run_montecarlo(
+                sc,
+                n,
+                Path(out),
+                seed,
+                steps,
+                jobs,
+                keep_logs,
+                compare_no_wind,
+                epsilon_p,
+                beta,
+                progress=bar.update,
+            )
+    except PlanError as exc:
+        click.echo(f"error: {sc.source}: {exc}", err=True)
+        sys.exit(2)
+    plot_distributions(doc, out)
+    click.echo(
+        f"{sc.name}: {n} runs in {time.perf_counter() - t0:.1f} s; hp = {doc['hp_m']:.1f} m "
+        f"(max over runs and steps of |xi|, (5.32))"
+        + (
+            f"; without the wind model hp = {doc['no_wind']['hp_m']:.1f} m"
+            if "no_wind" in doc
+            else ""
+        )
+    )
+    if doc["guarantee"]:
+        click.echo(
+            f"guarantee: P(|xi| <= hp) >= {1 - epsilon_p:g} with confidence {1 - beta:g} "
+            f"(Np = {doc['np_required']} runs needed, {n} flown)"
+        )
+    else:
+        click.echo(
+            f"the guarantee does NOT hold: {n} runs < Np = {doc['np_required']} needed for "
+            f"eps_p = {epsilon_p:g}, beta = {beta:g}"
+        )
+    for p in sorted(doc["pairs"], key=lambda p: -p["p_los"])[:10]:
+        if p["p_los"] > 0 or p["p_conflict"] > 0:
+            click.echo(
+                f"  {p['pair'][0]:>8} {p['pair'][1]:<8} P(LoS) {p['p_los']:.3f} "
+                f"(upper {p['p_los_upper']:.3f}), P(conflict) {p['p_conflict']:.3f}"
+            )
+    click.echo(f"wrote {Path(out) / 'montecarlo.json'}")
+
+
 @main.group()
 def scenario() -> None:
     """Scenario files."""

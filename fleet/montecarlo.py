@@ -1,0 +1,247 @@
+"""Monte Carlo validation (Sec. 5.5.4): N runs over independent wind realizations, the agents'
+streams re-seeded too, in parallel; the validation bound hp of (5.32) and per-pair
+probabilities of loss of separation and of conflict.
+
+Run r flies the scenario with seed ``run_seed(S, r)`` (a SeedSequence of the base seed and r):
+its truth wind and every agent stream differ, reproducibly. Each run writes
+``DIR/runs/run-XXXX/summary.json`` (atomically: a run whose file exists is done), so a killed
+Monte Carlo resumes where it stopped. Any ``concurrent.futures.Executor`` runs them:
+ProcessPoolExecutor(J) by default; a Dask cluster's ``Client.get_executor()`` spreads them over
+machines (docs/montecarlo.md).
+
+Guarantee (5.32): with Np >= ln(beta) / ln(1 - eps_p) runs, hp = max over runs and steps of
+||xi|| bounds ||xi|| with probability >= 1 - eps_p, at confidence >= 1 - beta. Per pair,
+p_los_upper is the Clopper-Pearson upper bound on P(LoS) at confidence 1 - beta.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import beta as beta_dist
+
+from agents.scenario_count import n_validation
+from fleet.scenario import Scenario, parse_scenario
+from fleet.separation import FT, NM, los_events, state_based
+
+
+def run_seed(base: int, r: int) -> int:
+    """The seed of run r: independent of the other runs' for any base seed."""
+    return int(np.random.SeedSequence([int(base), int(r)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def clopper_pearson_upper(k: int, n: int, beta: float) -> float:
+    """One-sided upper bound on p from k successes in n trials, at confidence 1 - beta."""
+    if k >= n:
+        return 1.0
+    return float(beta_dist.ppf(1.0 - beta, k + 1, n - k))
+
+
+def no_wind(sc: Scenario) -> Scenario:
+    """The same scenario flown by controllers that ignore the wind (the Sim 3 controller)."""
+    acs = tuple(
+        dataclasses.replace(a, controller=dataclasses.replace(a.controller, program="no-wind"))
+        for a in sc.aircraft
+    )
+    return dataclasses.replace(sc, aircraft=acs)
+
+
+def _pairs(recs: list, ids: list[str], h_m: float, v_m: float, lookahead_s: float) -> dict:
+    t = recs[0].t
+    pos = np.stack([r.states[:, 0:3] for r in recs], axis=1)
+    vel = np.gradient(pos, t, axis=0) if len(t) > 1 else np.zeros_like(pos)
+    los = {(ids[e.i], ids[e.j]) for e in los_events(t, pos, h_m, v_m)}
+    conf: set[tuple[str, str]] = set()
+    for k in range(len(t)):
+        for a, b in state_based(pos[k], vel[k], h_m, v_m, lookahead_s).pairs:
+            conf.add((ids[int(a)], ids[int(b)]))
+    return {"los": sorted(map(list, los)), "conflict": sorted(map(list, conf))}
+
+
+def one_run(
+    scenario_text: str,
+    source: str,
+    r: int,
+    base_seed: int,
+    steps: int | None,
+    out_dir: str,
+    keep_log: bool,
+    wind_model: bool,
+    h_nm: float,
+    v_ft: float,
+    lookahead_s: float,
+) -> dict:
+    """Fly run r (in a worker process) and write its summary; returns the per-run record."""
+    from comms.bus import InProcessBus
+    from fleet.closed_loop import run, summary
+    from fleet.telemetry import Telemetry
+
+    sc = parse_scenario(scenario_text, source)
+    seed = run_seed(base_seed, r)
+    sc = dataclasses.replace(sc, seed=seed)
+    if not wind_model:
+        sc = no_wind(sc)
+    d = Path(out_dir) / f"run-{r:04d}"
+    d.mkdir(parents=True, exist_ok=True)
+    if keep_log:
+        from logs.provenance import run_metadata
+        from logs.recorder import McapRecorder
+
+        bus = InProcessBus()
+        ids = [a.id for a in sc.aircraft]
+        rec = McapRecorder(
+            bus, f"mc-{r}", d / "run.mcap", run_metadata(sc.name, sc.source, seed, ids), sc.text
+        )
+        o = sc.origin
+        tel = Telemetry(bus, f"mc-{r}", ids, (o.lat_deg, o.lon_deg, o.alt_m))
+        try:
+            recs = run(sc, steps=steps, telemetry=tel)
+        finally:
+            rec.close()
+    else:
+        recs = run(sc, steps=steps)
+    doc = summary(sc, recs)
+    norms = [np.linalg.norm(x.xi[1:], axis=1) for x in recs]
+    ids = [x.aircraft_id for x in recs]
+    doc["montecarlo"] = {
+        "run": r,
+        "wind_model": wind_model,
+        "max_norm_xi_m": float(max(n.max() for n in norms)),
+        "mean_norm_xi_m": float(np.mean(np.concatenate(norms))),
+        "mean_xi_m": {i: x.xi[1:].mean(axis=0).tolist() for i, x in zip(ids, recs, strict=True)},
+        "pairs": _pairs(recs, ids, h_nm * NM, v_ft * FT, lookahead_s),
+    }
+    tmp = d / "summary.json.tmp"
+    tmp.write_text(json.dumps(doc))
+    os.replace(tmp, d / "summary.json")  # atomic: the run is done once this file exists
+    return doc["montecarlo"]
+
+
+def _done(out_dir: Path, r: int) -> dict | None:
+    p = out_dir / f"run-{r:04d}" / "summary.json"
+    if not p.exists():
+        return None
+    try:
+        return json.loads(p.read_text())["montecarlo"]
+    except (ValueError, KeyError):
+        return None  # a damaged file: the run is flown again
+
+
+def run_montecarlo(
+    scenario: Scenario,
+    n: int,
+    out: Path,
+    seed: int | None = None,
+    steps: int | None = None,
+    jobs: int = 1,
+    keep_logs: bool = False,
+    compare_no_wind: bool = False,
+    epsilon_p: float = 0.05,
+    beta: float = 1e-6,
+    h_nm: float = 5.0,
+    v_ft: float = 1000.0,
+    lookahead_s: float = 300.0,
+    executor: Executor | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """The Monte Carlo document (DIR/montecarlo.json). Runs already in ``out`` are reused."""
+    if n < 1:
+        raise ValueError(f"-n must be >= 1, got {n}")
+    base = scenario.seed if seed is None else int(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    sets = [("runs", True)] + ([("runs-no-wind", False)] if compare_no_wind else [])
+    results: dict[str, dict[int, dict]] = {name: {} for name, _ in sets}
+    todo = []
+    for name, wm in sets:
+        for r in range(n):
+            got = _done(out / name, r)
+            if got is not None:
+                results[name][r] = got
+                if progress:
+                    progress(1)
+            else:
+                todo.append((name, wm, r))
+    own = executor is None and todo
+    ex = executor or (ProcessPoolExecutor(max_workers=jobs) if todo else None)
+    try:
+        futs = {
+            ex.submit(
+                one_run,
+                scenario.text,
+                scenario.source,
+                r,
+                base,
+                steps,
+                str(out / name),
+                keep_logs,
+                wm,
+                h_nm,
+                v_ft,
+                lookahead_s,
+            ): (name, r)
+            for name, wm, r in todo
+        }
+        for f in as_completed(futs):
+            name, r = futs[f]
+            results[name][r] = f.result()
+            if progress:
+                progress(1)
+    finally:
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
+    np_req = n_validation(epsilon_p, beta)
+    ids = [a.id for a in scenario.aircraft]
+    doc = _document(results["runs"], n, np_req, epsilon_p, beta, ids)
+    doc["seed"] = base
+    doc["steps"] = steps
+    doc["guarantee"] = n >= np_req
+    doc["h_nm"], doc["v_ft"], doc["lookahead_s"] = h_nm, v_ft, lookahead_s
+    if compare_no_wind:
+        nw = _document(results["runs-no-wind"], n, np_req, epsilon_p, beta, ids)
+        doc["no_wind"] = {k: nw[k] for k in ("hp_m", "max_norm_xi_m", "mean_norm_xi_m", "pairs")}
+    tmp = out / "montecarlo.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, out / "montecarlo.json")
+    return doc
+
+
+def _document(
+    res: dict[int, dict], n: int, np_req: int, eps: float, beta: float, ids: list[str]
+) -> dict:
+    runs = [res[r] for r in range(n)]
+    counts_los: dict[tuple[str, str], int] = {}
+    counts_conf: dict[tuple[str, str], int] = {}
+    for m in runs:
+        for p in m["pairs"]["los"]:
+            counts_los[tuple(p)] = counts_los.get(tuple(p), 0) + 1
+        for p in m["pairs"]["conflict"]:
+            counts_conf[tuple(p)] = counts_conf.get(tuple(p), 0) + 1
+    pairs = [(a, b) for i, a in enumerate(ids) for b in ids[i + 1 :]]  # every pair, in order
+    return {
+        "runs": n,
+        "np_required": np_req,
+        "epsilon_p": eps,
+        "beta": beta,
+        "hp_m": float(max(m["max_norm_xi_m"] for m in runs)),
+        "max_norm_xi_m": [m["max_norm_xi_m"] for m in runs],
+        "mean_norm_xi_m": [m["mean_norm_xi_m"] for m in runs],
+        "pairs": [
+            {
+                "pair": list(p),
+                "p_los": counts_los.get(p, 0) / n,
+                "p_los_upper": clopper_pearson_upper(counts_los.get(p, 0), n, beta),
+                "p_conflict": counts_conf.get(p, 0) / n,
+            }
+            for p in pairs
+        ],
+        "mean_xi_m": [m["mean_xi_m"] for m in runs],
+    }
+
+
+__all__ = ["clopper_pearson_upper", "no_wind", "one_run", "run_montecarlo", "run_seed"]

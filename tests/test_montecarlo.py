@@ -1,0 +1,147 @@
+"""Monte Carlo validation: Np and the Clopper-Pearson bound, seeds, resuming, the CLI contract,
+correlated errors through the shared wind (slow) and the thesis' validation setting (slow)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.scenario_count import n_validation
+from fleet.montecarlo import clopper_pearson_upper, run_montecarlo, run_seed
+from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
+
+
+def test_np_and_the_clopper_pearson_bound() -> None:
+    assert n_validation(0.05, 1e-6) == 270  # ceil(ln 1e-6 / ln 0.95)
+    # no LoS in n runs: the bound solves (1 - p)^n = beta
+    assert clopper_pearson_upper(0, 270, 1e-6) == pytest.approx(1 - 1e-6 ** (1 / 270), rel=1e-9)
+    assert clopper_pearson_upper(0, 270, 1e-6) <= 0.05  # Np runs certify eps_p
+    assert clopper_pearson_upper(270, 270, 1e-6) == 1.0
+    ups = [clopper_pearson_upper(k, 100, 1e-3) for k in range(0, 101, 10)]
+    assert all(a < b for a, b in zip(ups, ups[1:], strict=False))
+    assert clopper_pearson_upper(30, 100, 1e-3) > 0.3
+
+
+def test_run_seeds_are_reproducible_and_distinct() -> None:
+    seeds = [run_seed(7, r) for r in range(2000)]
+    assert len(set(seeds)) == 2000 and seeds == [run_seed(7, r) for r in range(2000)]
+    assert run_seed(8, 0) != run_seed(7, 0)
+
+
+def test_a_stopped_monte_carlo_resumes_from_its_finished_runs(tmp_path: Path) -> None:
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    first = run_montecarlo(sc, 2, tmp_path / "mc", steps=4, jobs=1)
+    f0 = tmp_path / "mc" / "runs" / "run-0000" / "summary.json"
+    m0 = f0.stat().st_mtime_ns
+    (tmp_path / "mc" / "runs" / "run-0001" / "summary.json").write_text("{damaged")
+    again = run_montecarlo(sc, 3, tmp_path / "mc", steps=4, jobs=1)  # as after a kill
+    assert f0.stat().st_mtime_ns == m0  # run 0 was not flown again
+    fresh = run_montecarlo(sc, 3, tmp_path / "fresh", steps=4, jobs=2)
+    assert again["max_norm_xi_m"] == fresh["max_norm_xi_m"]  # same seeds, same runs
+    assert again["max_norm_xi_m"][:1] == first["max_norm_xi_m"][:1]
+    assert len(set(fresh["max_norm_xi_m"])) == 3  # independent winds: different runs
+
+
+def test_montecarlo_cli_writes_the_contract_and_says_when_no_guarantee(tmp_path: Path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleet",
+            "montecarlo",
+            "thesis-sim2",
+            "-n",
+            "2",
+            "--jobs",
+            "2",
+            "--steps",
+            "4",
+            "--out",
+            str(tmp_path),
+            "--compare-no-wind",
+            "--keep-logs",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "the guarantee does NOT hold: 2 runs < Np = 270" in r.stdout
+    doc = json.loads((tmp_path / "montecarlo.json").read_text())
+    assert {
+        "runs",
+        "np_required",
+        "epsilon_p",
+        "beta",
+        "hp_m",
+        "max_norm_xi_m",
+        "mean_norm_xi_m",
+        "pairs",
+    } <= set(doc)
+    assert doc["runs"] == 2 and doc["np_required"] == 270 and doc["beta"] == 1e-6
+    assert doc["hp_m"] == max(doc["max_norm_xi_m"]) and len(doc["mean_norm_xi_m"]) == 2
+    assert doc["pairs"] == []  # one aircraft: no pair
+    assert "no_wind" in doc and (tmp_path / "max_norm_xi_m.png").exists()
+    assert (tmp_path / "runs" / "run-0001" / "run.mcap").exists()  # --keep-logs
+
+
+PAIR = """
+[[aircraft]]
+id = "%s"
+model = "complex"
+params = "thesis-sim2"
+speed_kmh = 800
+initial = { x_km = -60, y_km = %g, z_km = 7, vx_kmh = 800, vy_kmh = 0, vz_kmh = 0 }
+tws = [
+    { x_km = -60, y_km = %g, z_km = 7, t_s = 0 },
+    { x_km = -15, y_km = %g, z_km = 7, t_s = 202.5 },
+    { x_km = 30, y_km = %g, z_km = 7, t_s = 405 },
+]
+[aircraft.controller]
+Ts_s = 2
+horizon = 20
+"""
+
+
+def _pair(dy_km: float):  # noqa: ANN202
+    body = "".join(PAIR % (i, y, y, y, y) for i, y in (("A", 0.0), ("B", dy_km)))
+    head = (
+        '[scenario]\nname = "pair"\nseed = 3\nduration_s = 400\n[wind]\n'
+        'preset = "stochastic-only"\n[world]\nhold = "linearized"\n'
+    )
+    return parse_scenario(head + body, "pair.toml")
+
+
+@pytest.mark.slow
+def test_the_shared_wind_correlates_the_errors_of_nearby_aircraft(tmp_path: Path) -> None:
+    """Two aircraft in parallel, 3 km apart, feel nearly the same random wind (its horizontal
+    correlation is exp(-sigma2 d) = 0.95 at 3 km): their along-track errors move together
+    across runs. 150 km apart (exp(-2.4) = 0.09) they do not. 30 runs: the sampling standard
+    deviation of a correlation estimate is ~0.18."""
+    corr = {}
+    for dy in (3.0, 150.0):
+        doc = run_montecarlo(_pair(dy), 30, tmp_path / f"d{dy:g}", steps=100, jobs=2)
+        a = np.array([m["A"][0] for m in doc["mean_xi_m"]])
+        b = np.array([m["B"][0] for m in doc["mean_xi_m"]])
+        corr[dy] = float(np.corrcoef(a, b)[0, 1])
+        pair = doc["pairs"][0]
+        assert pair["pair"] == ["A", "B"]
+        assert pair["p_los"] == (1.0 if dy == 3.0 else 0.0)  # 3 km < 5 NM: always in LoS
+    assert corr[3.0] > 0.7, corr
+    assert abs(corr[150.0]) < 0.5, corr
+
+
+@pytest.mark.slow
+def test_thesis_validation_setting_gives_hp_smaller_with_the_wind_model(tmp_path: Path):
+    """Sec. 5.5.4: Sim 2, eps_p = 0.05, beta = 1e-6: Np = 270 runs (of 20 steps in CI; the
+    bench flies 500). hp with the wind model is below hp without it."""
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    doc = run_montecarlo(sc, 270, tmp_path, steps=20, jobs=2, compare_no_wind=True)
+    assert doc["guarantee"] and doc["np_required"] == 270 and doc["runs"] == 270
+    assert doc["hp_m"] < doc["no_wind"]["hp_m"], (doc["hp_m"], doc["no_wind"]["hp_m"])
+    print(f"hp = {doc['hp_m']:.1f} m; without the wind model {doc['no_wind']['hp_m']:.1f} m")
