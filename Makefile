@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo demo-sim2 test test-fast bench lint clean
+.PHONY: demo demo-sim2 test test-slow test-all bench lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -29,13 +29,16 @@ demo-sim2: $(STAMP)
 	$(VENV)/bin/fleet replay runs/thesis-sim2/run.mcap --rrd runs/thesis-sim2/run.rrd
 	$(VENV)/bin/fleet wind scenarios/thesis-sim2.toml --plot wind.png
 
-# All tests, slow ones included (this is what CI runs).
+# The default test run: everything but the long statistical and Monte Carlo tests (< 15 min).
 test: $(STAMP)
-	$(PY) -m pytest -n 2 tests
-
-# The fast subset, for the edit-test loop.
-test-fast: $(STAMP)
 	$(PY) -m pytest -n 2 -m "not slow" tests
+
+# The long statistical and Monte Carlo tests (CI runs them after `make test`).
+test-slow: $(STAMP)
+	$(PY) -m pytest -n 2 -m slow tests
+
+# Both (what .ci/run does).
+test-all: test test-slow
 
 bench: $(STAMP)
 	$(PY) -m bench
