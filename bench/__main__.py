@@ -1,7 +1,23 @@
 """Run every benchmark: `python -m bench` (what `make bench` does)."""
 
-from bench import bench_fleet, bench_mpc, bench_plan, bench_telemetry, bench_wind, bench_world
+from bench import (
+    bench_analysis,
+    bench_fleet,
+    bench_mpc,
+    bench_plan,
+    bench_telemetry,
+    bench_wind,
+    bench_world,
+)
 
-for mod in (bench_wind, bench_world, bench_plan, bench_mpc, bench_telemetry, bench_fleet):
+for mod in (
+    bench_wind,
+    bench_world,
+    bench_plan,
+    bench_mpc,
+    bench_telemetry,
+    bench_fleet,
+    bench_analysis,
+):
     mod.main()
     print()
