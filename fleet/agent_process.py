@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--traffic-log", type=int, default=10)
     ap.add_argument("--idle-s", type=float, default=600.0)
     a = ap.parse_args(argv)
+    from fleet.threads import single_blas_thread
+
+    single_blas_thread()
 
     from comms.zenoh_bus import ZenohBus
     from fleet.agent_node import AgentNode

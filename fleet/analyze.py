@@ -34,32 +34,47 @@ def ground_velocity(a: AircraftLog) -> np.ndarray:
     return air + a.wind_truth
 
 
-def intent(a: AircraftLog, k: int, tau: np.ndarray) -> np.ndarray:
-    """Aircraft a's intent at step k on the offsets tau (L,): its position now, its MPC's
-    predicted horizon (recorded at k) while it lasts, then its reference trajectory (the
-    plan's 1 s samples, straight on beyond the last)."""
-    t0 = a.t[k]
-    out = np.empty((len(tau), 3))
-    out[0] = a.state[k, 0:3]
-    m = a.predicted.shape[1] if k < len(a.predicted) else 0
-    ts = a.t[1] - a.t[0] if len(a.t) > 1 else 1.0
-    pred_ok = m > 0 and np.isfinite(a.predicted[k]).all()
-    ref_t = np.asarray(a.plan.ref_t_s) if a.plan is not None else a.t
-    ref_p = np.reshape(a.plan.ref_position_m, (-1, 3)) if a.plan is not None else a.ref_position
-    ref_v = np.reshape(a.plan.ref_velocity_ms, (-1, 3)) if a.plan is not None else a.ref_velocity
-    for l_, tt in enumerate(tau[1:], start=1):
-        step = int(round(tt / ts))
-        if pred_ok and abs(step * ts - tt) < 1e-6 and 1 <= step <= m:
-            out[l_] = a.predicted[k, step - 1]
-            continue
-        t = t0 + tt
-        if t >= ref_t[-1]:
-            out[l_] = ref_p[-1] + (t - ref_t[-1]) * ref_v[-1]
-        elif t <= ref_t[0]:
-            out[l_] = ref_p[0] + (t - ref_t[0]) * ref_v[0]
+class Intent:
+    """An aircraft's intent over the look-ahead at each step: its position now, its MPC's
+    predicted horizon (recorded at that step) while it lasts, then its reference trajectory
+    (the plan's 1 s samples, straight on beyond the last)."""
+
+    def __init__(self, a: AircraftLog) -> None:
+        self.a = a
+        if a.plan is not None and len(a.plan.ref_t_s):
+            self.ref_t = np.asarray(a.plan.ref_t_s)
+            self.ref_p = np.reshape(a.plan.ref_position_m, (-1, 3))
+            self.ref_v = np.reshape(a.plan.ref_velocity_ms, (-1, 3))
         else:
-            out[l_] = [np.interp(t, ref_t, ref_p[:, c]) for c in range(3)]
-    return out
+            self.ref_t, self.ref_p, self.ref_v = a.t, a.ref_position, a.ref_velocity
+        self.ts = float(a.t[1] - a.t[0]) if len(a.t) > 1 else 1.0
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        rt, rp, rv = self.ref_t, self.ref_p, self.ref_v
+        out = np.column_stack([np.interp(t, rt, rp[:, c]) for c in range(3)])
+        late, early = t > rt[-1], t < rt[0]
+        out[late] = rp[-1] + (t[late] - rt[-1])[:, None] * rv[-1]
+        out[early] = rp[0] + (t[early] - rt[0])[:, None] * rv[0]
+        return out
+
+    def at(self, k: int, tau: np.ndarray) -> np.ndarray:
+        """(L, 3) positions at t_k + tau."""
+        a = self.a
+        out = self.reference(a.t[k] + tau)
+        out[0] = a.state[k, 0:3]
+        if k < len(a.predicted):
+            pred = a.predicted[k]
+            m = pred.shape[0]
+            steps = np.rint(tau / self.ts).astype(int)
+            use = (steps >= 1) & (steps <= m) & (np.abs(steps * self.ts - tau) < 1e-6)
+            if np.isfinite(pred).all():
+                out[use] = pred[steps[use] - 1]
+        return out
+
+
+def intent(a: AircraftLog, k: int, tau: np.ndarray) -> np.ndarray:
+    """Aircraft a's intent at step k on the offsets tau (L,): see Intent."""
+    return Intent(a).at(k, tau)
 
 
 def analyze_log(
@@ -84,9 +99,10 @@ def analyze_log(
     state_det = [state_based(pos[k], vel[k], h, v, lookahead_s) for k in range(n_t)]
     ts = float(t[1] - t[0])
     tau = ts * np.arange(int(np.floor(lookahead_s / ts + 1e-9)) + 1)
+    intents = [Intent(a) for a in acs]
     intent_det = []
     for k in range(n_t):
-        traj = np.stack([intent(a, k, tau) for a in acs])
+        traj = np.stack([it.at(k, tau) for it in intents])
         intent_det.append(intent_based(traj, tau, h, v, lookahead_s))
     c_state = conflict_events(t, state_det, los, "state", lookahead_s)
     c_intent = conflict_events(t, intent_det, los, "intent", lookahead_s)
@@ -151,4 +167,4 @@ def analyze_log(
     }
 
 
-__all__ = ["analyze_log", "ground_velocity", "intent"]
+__all__ = ["Intent", "analyze_log", "ground_velocity", "intent"]

@@ -316,6 +316,10 @@ def run_cmd(
     """Fly the scenario's aircraft under their scenario MPCs; record OUT/run.mcap and write
     OUT/summary.json."""
     import dataclasses
+
+    from fleet.threads import single_blas_thread
+
+    single_blas_thread()
     import secrets
     from pathlib import Path
 

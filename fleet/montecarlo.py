@@ -29,6 +29,7 @@ from scipy.stats import beta as beta_dist
 from agents.scenario_count import n_validation
 from fleet.scenario import Scenario, parse_scenario
 from fleet.separation import FT, NM, los_events, state_based
+from fleet.threads import single_blas_thread
 
 
 def run_seed(base: int, r: int) -> int:
@@ -168,7 +169,9 @@ def run_montecarlo(
             else:
                 todo.append((name, wm, r))
     own = executor is None and todo
-    ex = executor or (ProcessPoolExecutor(max_workers=jobs) if todo else None)
+    ex = executor or (
+        ProcessPoolExecutor(max_workers=jobs, initializer=single_blas_thread) if todo else None
+    )
     try:
         futs = {
             ex.submit(

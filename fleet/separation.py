@@ -299,20 +299,31 @@ class MinSeparation:
 
 def min_separation(t: Array, pos: Array, range_m: float) -> list[MinSeparation]:
     """Per pair that ever comes within ``range_m`` horizontally: the smallest sampled horizontal
-    distance, the vertical distance then and the time."""
-    best: dict[tuple[int, int], MinSeparation] = {}
+    distance, the vertical distance then and the time (a running minimum over the pairs'
+    condensed index, vectorized per sample)."""
+    n = pos.shape[1]
+    size = n * (n - 1) // 2
+    best = np.full(size, np.inf)
+    vert = np.zeros(size)
+    when = np.zeros(size)
     for k in range(len(t)):
         cand = _pairs_near(pos[k], range_m)
         if not len(cand):
             continue
-        d = pos[k, cand[:, 1]] - pos[k, cand[:, 0]]
+        i, j = cand[:, 0], cand[:, 1]
+        key = i * n - i * (i + 1) // 2 + (j - i - 1)  # condensed index of (i < j)
+        d = pos[k, j] - pos[k, i]
         dh = np.hypot(d[:, 0], d[:, 1])
-        for q in range(len(cand)):
-            key = (int(cand[q, 0]), int(cand[q, 1]))
-            cur = best.get(key)
-            if cur is None or dh[q] < cur.min_h_m:
-                best[key] = MinSeparation(*key, float(dh[q]), float(abs(d[q, 2])), float(t[k]))
-    return sorted(best.values(), key=lambda m: (m.min_h_m, m.i, m.j))
+        better = dh < best[key]
+        kb = key[better]
+        best[kb], vert[kb], when[kb] = dh[better], np.abs(d[better, 2]), t[k]
+    seen = np.flatnonzero(np.isfinite(best))
+    ii, jj = np.triu_indices(n, 1)
+    out = [
+        MinSeparation(int(ii[q]), int(jj[q]), float(best[q]), float(vert[q]), float(when[q]))
+        for q in seen
+    ]
+    return sorted(out, key=lambda m: (m.min_h_m, m.i, m.j))
 
 
 @dataclass
