@@ -168,6 +168,13 @@ class ComponentwiseMPC:
         status = "solved"
         z = None
         iters = 0
+        seed = getattr(self, "_seed_u", None)
+        if seed is not None:  # the last solution, shifted: its near-Vmax steps get their cuts now
+            cut = ball_cuts(state, seed, self.ts, self.p.v_max_ms, rtol=BALL_NEAR - 1.0)
+            if cut.G.shape[0]:
+                cuts += cut.G.shape[0]
+                G = np.vstack([G, np.hstack([cut.G, np.zeros((cut.G.shape[0], 3 * m))])])
+                hu = np.concatenate([hu, cut.h])
         for _ in range(BALL_ITER):
             res = self._solve_qp(P, c, G, hu, x_l)
             iters += int(res.info.iter)
@@ -186,10 +193,13 @@ class ComponentwiseMPC:
             status = "ball cuts did not converge"
         ms = (time.perf_counter() - t0) * 1e3
         if z is None or status != "solved":
+            self._seed_u = None
             return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
-        return MPCResult(
-            z[: 3 * m].reshape(m, 3), z[3 * m :].reshape(m, 3), status, ms, cuts, iters
-        )
+        u = z[: 3 * m].reshape(m, 3)
+        # cuts are tangent planes of the ball: valid anywhere, so seeding the next solve with
+        # those of this solution (shifted one step) changes no optimum, only saves re-solves
+        self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
+        return MPCResult(u, z[3 * m :].reshape(m, 3), status, ms, cuts, iters)
 
     def _solve_qp(self, P: Array, c: Array, G: Array, hu: Array, x_l: Array):  # noqa: ANN202
         """piqp: the sparse solver for the component-wise rows (~9 % dense, ~1.6x faster than
