@@ -152,6 +152,11 @@ def analyze_log(
                 "los_start_s": c.los_start_s,
                 "warning_s": c.warning_s,
                 "method": c.method,
+                "last_detected_s": c.last_detected_s,
+                "t_cpa_s": c.t_cpa_s,
+                "d_cpa_nm": c.d_cpa_m / NM,
+                "t_in_s": c.t_in_s,
+                "t_out_s": c.t_out_s,
             }
             for c in (*c_state, *c_intent)
         ],

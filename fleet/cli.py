@@ -648,7 +648,7 @@ def montecarlo_cmd(
     from pathlib import Path
 
     from agents.trajectory import PlanError
-    from fleet.montecarlo import run_montecarlo
+    from fleet.montecarlo import ResumeError, run_montecarlo
     from logs.montecarlo_plots import plot_distributions
 
     if not (0 < epsilon_p < 1 and 0 < beta < 1):
@@ -673,6 +673,9 @@ def montecarlo_cmd(
             )
     except PlanError as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
+        sys.exit(2)
+    except ResumeError as exc:
+        click.echo(f"error: {exc}", err=True)
         sys.exit(2)
     plot_distributions(doc, out)
     click.echo(
@@ -725,16 +728,14 @@ def scenario_check(files: tuple[str, ...]) -> None:
 @click.option(
     "--crossings",
     type=click.IntRange(min=0),
-    default=1,
-    show_default=True,
-    help="Designed crossing points (pairs at the same point, altitude and time).",
+    help="Designed crossing points (pairs at the same point, altitude and time); default 1 "
+    "with K >= 2.",
 )
 @click.option(
     "--merges",
     type=click.IntRange(min=0),
-    default=1,
-    show_default=True,
-    help="Merging pairs (in trail after the merge point).",
+    help="Merging pairs (in trail after the merge point); default 1 when the crossings leave "
+    "two aircraft for it.",
 )
 @click.option(
     "--box-km",
@@ -763,8 +764,8 @@ def scenario_new(
     k: int,
     seed: int,
     out: str,
-    crossings: int,
-    merges: int,
+    crossings: int | None,
+    merges: int | None,
     box_km: float,
     alt_km: str,
     duration_s: float,
@@ -775,6 +776,10 @@ def scenario_new(
     TWs per aircraft (fleet/traffic_gen.py)."""
     from fleet.traffic_gen import GeneratorError, TrafficSpec, generate
 
+    if crossings is None:
+        crossings = 1 if k >= 2 else 0
+    if merges is None:
+        merges = 1 if k >= 2 * crossings + 2 else 0
     lo_hi = _floats(alt_km, "--alt-km")
     if len(lo_hi) != 2:
         raise click.BadParameter(f"expected LOW,HIGH, got {alt_km!r}", param_hint="--alt-km")

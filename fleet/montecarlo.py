@@ -7,7 +7,7 @@ its truth wind and every agent stream differ, reproducibly. Each run writes
 ``DIR/runs/run-XXXX/summary.json`` (atomically: a run whose file exists is done), so a killed
 Monte Carlo resumes where it stopped. Any ``concurrent.futures.Executor`` runs them:
 ProcessPoolExecutor(J) by default; a Dask cluster's ``Client.get_executor()`` spreads them over
-machines (docs/montecarlo.md).
+machines (docs/analysis.md).
 
 Guarantee (5.32): with Np >= ln(beta) / ln(1 - eps_p) runs, hp = max over runs and steps of
 ||xi|| bounds ||xi|| with probability >= 1 - eps_p, at confidence >= 1 - beta. Per pair,
@@ -112,6 +112,7 @@ def one_run(
     ids = [x.aircraft_id for x in recs]
     doc["montecarlo"] = {
         "run": r,
+        "key": run_key(scenario_text, base_seed, steps, wind_model),
         "wind_model": wind_model,
         "max_norm_xi_m": float(max(n.max() for n in norms)),
         "mean_norm_xi_m": float(np.mean(np.concatenate(norms))),
@@ -124,14 +125,32 @@ def one_run(
     return doc["montecarlo"]
 
 
-def _done(out_dir: Path, r: int) -> dict | None:
+def run_key(scenario_text: str, base_seed: int, steps: int | None, wind_model: bool) -> str:
+    """What a finished run must match to be reused: the scenario, the seed, the steps."""
+    import hashlib
+
+    h = hashlib.sha256(scenario_text.encode()).hexdigest()[:16]
+    return f"{h}:{base_seed}:{steps}:{'wind' if wind_model else 'no-wind'}"
+
+
+class ResumeError(ValueError):
+    pass
+
+
+def _done(out_dir: Path, r: int, key: str) -> dict | None:
     p = out_dir / f"run-{r:04d}" / "summary.json"
     if not p.exists():
         return None
     try:
-        return json.loads(p.read_text())["montecarlo"]
+        got = json.loads(p.read_text())["montecarlo"]
     except (ValueError, KeyError):
         return None  # a damaged file: the run is flown again
+    if got.get("key") != key:
+        raise ResumeError(
+            f"{p}: this run was flown with another scenario, seed or step count "
+            f"({got.get('key')} != {key}): use another --out"
+        )
+    return got
 
 
 def run_montecarlo(
@@ -161,7 +180,7 @@ def run_montecarlo(
     todo = []
     for name, wm in sets:
         for r in range(n):
-            got = _done(out / name, r)
+            got = _done(out / name, r, run_key(scenario.text, base, steps, wm))
             if got is not None:
                 results[name][r] = got
                 if progress:
@@ -247,4 +266,11 @@ def _document(
     }
 
 
-__all__ = ["clopper_pearson_upper", "no_wind", "one_run", "run_montecarlo", "run_seed"]
+__all__ = [
+    "ResumeError",
+    "clopper_pearson_upper",
+    "no_wind",
+    "one_run",
+    "run_montecarlo",
+    "run_seed",
+]

@@ -234,6 +234,12 @@ class ConflictEvent:
     last_detected_s: float
     los_start_s: float | None = None
     warning_s: float | None = None
+    # the prediction at the first detection: time to and distance at the closest point of
+    # approach, and the times of entry into and exit from the protected zone (from then)
+    t_cpa_s: float = float("nan")
+    d_cpa_m: float = float("nan")
+    t_in_s: float = float("nan")
+    t_out_s: float = float("nan")
 
 
 def conflict_events(
@@ -245,14 +251,25 @@ def conflict_events(
     open_ev: dict[tuple[int, int], ConflictEvent] = {}
     out: list[ConflictEvent] = []
     for k, det in enumerate(detections):
-        now = {(int(a), int(b)) for a, b in det.pairs}
+        now = {(int(a), int(b)): q for q, (a, b) in enumerate(det.pairs)}
         for key in list(open_ev):
             if key not in now:
                 out.append(open_ev.pop(key))
-        for key in now:
+        for key, q in now.items():
             ev = open_ev.get(key)
             if ev is None:
-                open_ev[key] = ConflictEvent(*key, method, float(t[k]), float(t[k]))
+                open_ev[key] = ConflictEvent(
+                    *key,
+                    method,
+                    float(t[k]),
+                    float(t[k]),
+                    None,
+                    None,
+                    float(det.t_cpa[q]),
+                    float(det.d_cpa[q]),
+                    float(det.t_in[q]),
+                    float(det.t_out[q]),
+                )
             else:
                 ev.last_detected_s = float(t[k])
     out += open_ev.values()

@@ -3,17 +3,17 @@
 
 A file cut short (a run killed midway) is read up to its last complete chunk and flagged
 ``truncated``, with ``reached_s`` saying how far the data reaches. A file that is not MCAP,
-is corrupted before its first complete data chunk, or holds no messages raises ``LogError``.
+is corrupted (a CRC, decompression or record error anywhere), or holds no complete data chunk
+raises ``LogError``.
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -102,10 +102,13 @@ def read_mcap(path: str | Path) -> McapContents:
                         complete = True
             except LogError:
                 raise
-            except (McapError, struct.error, ValueError, EOFError, MemoryError) as exc:
-                problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-            except Exception as exc:  # zstd and others raise their own error types
-                problem = f"{type(exc).__name__}: {exc}"
+            except (EndOfFile, EOFError) as exc:  # cut short: a run killed while writing
+                problem = f"cut short ({type(exc).__name__})"
+            except Exception as exc:  # CRC, zstd, record errors: the bytes are damaged
+                why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                raise LogError(
+                    f"{path}: corrupted after {count} messages, at t = {reached / 1e9:g} s ({why})"
+                ) from exc
     except LogError:
         raise
     if count == 0:

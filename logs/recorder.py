@@ -87,6 +87,7 @@ class McapRecorder:
         self.recorded = 0
         self.unknown = 0
         self.ignored = 0
+        self.malformed = 0
         self._mav = f"{self._prefix}mav/"
         self.closed = False
         self._sub: Subscription = bus.subscribe(f"twfleet/{run_id}/**", self._on_message)
@@ -118,7 +119,11 @@ class McapRecorder:
             if self.closed:
                 return
             if key == f"{self._prefix}clock":
-                t = sim_ns(Clock.FromString(payload).t_s)
+                try:
+                    t = sim_ns(Clock.FromString(payload).t_s)
+                except Exception:  # a forged or damaged clock: recorded, but keeps no time
+                    self.malformed += 1
+                    t = self._t_ns
                 if t - self._last_flush_ns >= self._chunk_ns:
                     self._w.flush()  # close the chunk: readable after a crash
                     self._last_flush_ns = t

@@ -105,7 +105,7 @@ def test_scenario_new_bad_input_exits_2(tmp_path: Path) -> None:
         "--crossings",
         "2",
     )
-    assert r.returncode == 2 and "need 6 aircraft, got 2" in r.stderr
+    assert r.returncode == 2 and "need 4 aircraft, got 2" in r.stderr
 
 
 # ---------------------------------------------------------------------------------------------

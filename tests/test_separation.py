@@ -204,6 +204,12 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
     for c in doc["conflicts"]:
         assert c["pair"] == ["AC1", "AC2"] and c["los_start_s"] == e["start_s"]
         assert 290 <= c["warning_s"] <= 302
+        assert c["t_in_s"] <= 300 + 1e-6
+        if c["method"] == "state":  # the CPA of the straight extrapolation: t_c, 1 NM
+            assert abs(c["t_cpa_s"] - (401.3 - c["first_detected_s"])) < 1e-6
+            assert abs(c["d_cpa_nm"] - 1.0) < 1e-6 and c["t_out_s"] > 300
+        else:  # intent: the closest approach within the look-ahead it samples
+            assert c["t_cpa_s"] <= 300 and c["d_cpa_nm"] < 5
     ms = {tuple(m["pair"]): m for m in doc["min_separation"]}
     assert ms[("AC1", "AC3")]["min_h_nm"] < 1e-9  # right above, all along
     assert abs(ms[("AC1", "AC3")]["min_v_ft"] - 1500) < 1e-6

@@ -297,6 +297,7 @@ def test_bad_files_exit_2_with_a_clear_error(cli_run: Path, tmp_path: Path, cont
         ("summary", str(path)),
         ("replay", str(path), "--rrd", str(tmp_path / "x.rrd")),
         ("plot", str(path), "--out", str(tmp_path / "png")),
+        ("analyze", str(path)),
     ):
         r = fleet(*args)
         assert r.returncode == 2, (args, r.stderr)
@@ -304,7 +305,7 @@ def test_bad_files_exit_2_with_a_clear_error(cli_run: Path, tmp_path: Path, cont
         assert "Traceback" not in r.stderr
 
 
-def test_corruption_inside_the_data_is_read_up_to_it(cli_run: Path, tmp_path: Path) -> None:
+def test_a_corrupted_file_exits_2_naming_the_damage(cli_run: Path, tmp_path: Path) -> None:
     cont = read_mcap(cli_run / "run.mcap")
     from mcap.reader import make_reader
 
@@ -317,10 +318,16 @@ def test_corruption_inside_the_data_is_read_up_to_it(cli_run: Path, tmp_path: Pa
     data[at : at + 64] = bytes(64)  # zero a run of bytes inside the last chunk
     path = tmp_path / "corrupt.mcap"
     path.write_bytes(bytes(data))
-    part = read_mcap(path)
-    assert not part.complete and 0 < part.count < cont.count
-    r = fleet("summary", str(path))
-    assert r.returncode == 0 and "incomplete" in r.stderr and "reaches t =" in r.stderr
+    with pytest.raises(LogError, match="corrupted after"):
+        read_mcap(path)
+    assert cont.count > 0
+    for args in (
+        ("summary", str(path)),
+        ("analyze", str(path)),
+        ("plot", str(path), "--out", str(tmp_path / "png")),
+    ):
+        r = fleet(*args)
+        assert r.returncode == 2 and "corrupted after" in r.stderr and str(path) in r.stderr
 
 
 def test_a_run_killed_midway_leaves_a_readable_log(tmp_path: Path) -> None:
@@ -366,6 +373,7 @@ def test_a_run_killed_midway_leaves_a_readable_log(tmp_path: Path) -> None:
         ("summary", str(path)),
         ("replay", str(path), "--rrd", str(tmp_path / "k.rrd")),
         ("plot", str(path), "--out", str(tmp_path / "png")),
+        ("analyze", str(path)),
     ):
         r = fleet(*args)
         assert r.returncode == 0, (args, r.stderr)
