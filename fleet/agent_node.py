@@ -81,10 +81,12 @@ class AgentNode:
         telemetry: Telemetry | None = None,
         key: bytes | None = None,
         traffic_log: int = 10,
+        tw_sizes: list[tuple[float, float]] | None = None,
     ) -> None:
         self.agent, self.id, self.index = agent, aircraft_id, index
         self.bus, self.run_id, self.origin, self.model = bus, run_id, origin, model
         self.telemetry, self.traffic_log = telemetry, int(traffic_log)
+        self.tw_sizes = tw_sizes  # (half width, half height) [m] of each TW, for the plan
         sysid, compid = system_ids(index)
         self.sysid = sysid
         self.enc = MavEncoder(sysid, compid, key, link_id=AGENT_LINK)
@@ -230,8 +232,9 @@ class AgentNode:
     def announce(self) -> None:
         """Publish the plan (TWFLEET_TW frames): the world takes it as 'ready'."""
         tws = self.agent.plan.tws
+        sizes = self.tw_sizes or [(0.0, 0.0)] * len(tws)
         frames = b"".join(
-            self.enc.tw(i + 1, len(tws), float(tw.t_s), np.asarray(tw.position), 0.0, 0.0)
+            self.enc.tw(i + 1, len(tws), float(tw.t_s), np.asarray(tw.position), *sizes[i])
             for i, tw in enumerate(tws)
         )
         self.bus.publish(mav_key(self.run_id, self.id, "plan"), frames)

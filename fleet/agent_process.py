@@ -67,7 +67,17 @@ def main(argv: list[str] | None = None) -> int:
         agent = make_agent(sc, ac, plan_aircraft(ac), forecast)
         nodes.append(
             AgentNode(
-                agent, aid, index[aid], bus, a.run_id, origin, ac.model, tel, key, a.traffic_log
+                agent,
+                aid,
+                index[aid],
+                bus,
+                a.run_id,
+                origin,
+                ac.model,
+                tel,
+                key,
+                a.traffic_log,
+                [(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
             )
         )
     time.sleep(0.2)  # let the subscriptions reach the world before announcing

@@ -100,6 +100,7 @@ def run(
             telemetry,
             key,
             traffic_log,
+            [(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
         )
         for i, (ac, ag) in enumerate(zip(acs, agents, strict=True))
     ]

@@ -454,3 +454,19 @@ def _seeded(path: Path, seed: int | None):  # noqa: ANN202
 
     sc = load_scenario(path)
     return sc if seed is None else dataclasses.replace(sc, seed=seed)
+
+
+def test_agents_announce_their_plan_with_the_tw_sizes() -> None:
+    from comms.bus import InProcessBus
+
+    sc = load_scenario(Path(__file__).parents[1] / "scenarios" / "thesis-sim2.toml")
+    bus = InProcessBus()
+    got: list = []
+    dec = MavDecoder()
+    bus.subscribe("twfleet/run/mav/*/plan", lambda k, p: got.extend(dec.decode(p)))
+    run(sc, steps=1, bus=bus)
+    assert [m.index for m in got] == list(range(1, 13)) and {m.count for m in got} == {12}
+    tw = sc.aircraft[0].tws
+    for m, w in zip(got, tw, strict=True):
+        assert (m.t, m.x, m.y, m.z) == (w.t_s, w.x_m, w.y_m, w.z_m)
+        assert (m.half_width, m.half_height) == (w.half_width_m, w.half_height_m)
