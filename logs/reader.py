@@ -9,6 +9,7 @@ raises ``LogError``.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -102,7 +103,8 @@ def read_mcap(path: str | Path) -> McapContents:
                         complete = True
             except LogError:
                 raise
-            except (EndOfFile, EOFError) as exc:  # cut short: a run killed while writing
+            except (EndOfFile, EOFError, struct.error) as exc:  # cut short (a killed run): a
+                # record whose bytes end early (struct.error: a header read past the end)
                 problem = f"cut short ({type(exc).__name__})"
             except Exception as exc:  # CRC, zstd, record errors: the bytes are damaged
                 why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__

@@ -522,3 +522,22 @@ def test_synthetic_fleet_log_reads_back(tmp_path: Path) -> None:
     assert a.wind_samples.shape == (10, 2, 5, 3)
     # straight, level, at constant speed along the reference, errors of a few metres
     assert np.all(np.linalg.norm(a.xi, axis=1) < 60) and np.ptp(a.state[:, 3]) == 0
+
+
+def test_a_log_cut_anywhere_reads_or_says_so_but_is_never_called_corrupted(
+    cli_run: Path, tmp_path: Path
+) -> None:
+    data = _mcap_bytes(cli_run)
+    path = tmp_path / "cut.mcap"
+    read, empty = 0, 0
+    for cut in range(8, len(data), 1499):
+        path.write_bytes(data[:cut])
+        try:
+            cont = read_mcap(path)
+        except LogError as exc:
+            assert "no complete data chunk" in str(exc), (cut, str(exc))
+            empty += 1
+            continue
+        assert not cont.complete and cont.count > 0
+        read += 1
+    assert read > 10 and empty > 0
