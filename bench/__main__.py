@@ -1,6 +1,11 @@
-"""Run every benchmark: `python -m bench` (what `make bench` does)."""
+"""Run every benchmark: `python -m bench` (what `make bench` does), on one BLAS thread per
+process like `fleet run` (fleet/threads.py)."""
 
-from bench import (
+from fleet.threads import single_blas_thread
+
+single_blas_thread()
+
+from bench import (  # noqa: E402
     bench_analysis,
     bench_fleet,
     bench_mpc,
