@@ -132,21 +132,13 @@ class World:
         s0 = self.state.copy()
         x0 = linear_state(s0)
         v0 = x0[:, 3:6]
-        h = dt / self.substeps
         t = self.time_s
         p = x0[:, 0:3].copy()
 
         def pdot(pp: Array, tau: float) -> Array:
             return v0 + u * tau + self.wind.sample(pp, t + tau)
 
-        tau = 0.0
-        for _ in range(self.substeps):
-            k1 = pdot(p, tau)
-            k2 = pdot(p + 0.5 * h * k1, tau + 0.5 * h)
-            k3 = pdot(p + 0.5 * h * k2, tau + 0.5 * h)
-            k4 = pdot(p + h * k3, tau + h)
-            p = p + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-            tau += h
+        p = self._rk4(pdot, p, 0.0, dt)  # tau from 0: the wind is sampled at t + tau
 
         def state_at(pp: Array, tau: float, m: Array) -> Array:
             out = np.empty_like(s0)
@@ -180,17 +172,21 @@ class World:
             raise ValueError(f"dt must be positive, got {dt}")
         return a
 
-    def _integrate(self, s: Array, f, dt: float) -> Array:  # noqa: ANN001
-        """Classic RK4 on ``substeps`` equal sub-steps of the derivative f(state, t)."""
+    def _rk4(self, f, y: Array, t: float, dt: float) -> Array:  # noqa: ANN001
+        """Classic RK4 on ``substeps`` equal sub-steps of y' = f(y, t) from t over dt."""
         h = dt / self.substeps
-        t = self.time_s
         for _ in range(self.substeps):
-            k1 = f(s, t)
-            k2 = f(s + 0.5 * h * k1, t + 0.5 * h)
-            k3 = f(s + 0.5 * h * k2, t + 0.5 * h)
-            k4 = f(s + h * k3, t + h)
-            s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            k1 = f(y, t)
+            k2 = f(y + 0.5 * h * k1, t + 0.5 * h)
+            k3 = f(y + 0.5 * h * k2, t + 0.5 * h)
+            k4 = f(y + h * k3, t + h)
+            y = y + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             t += h
+        return y
+
+    def _integrate(self, s: Array, f, dt: float) -> Array:  # noqa: ANN001
+        """RK4 of the full state under the derivative f(state, t), then measure."""
+        s = self._rk4(f, s, self.time_s, dt)
         s[:, PSI] = np.mod(s[:, PSI], 2 * np.pi)
         self.state = s
         self.time_s = self.time_s + dt
