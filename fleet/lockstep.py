@@ -144,7 +144,8 @@ class LockstepWorld:
                             float(roll[i]),
                             0.0,
                             self.origin,
-                        )[:2]
+                            traffic_only=True,
+                        )
                     )
                 )
         if self.telemetry is not None:

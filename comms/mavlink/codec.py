@@ -150,8 +150,10 @@ def aircraft_frames(
     bank: float,
     alpha: float,
     origin: tuple[float, float, float],
+    traffic_only: bool = False,
 ) -> list[bytes]:
-    """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft.
+    """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft
+    (with ``traffic_only`` the first two: what a ground station needs for the traffic).
 
     ADSB_VEHICLE: heading = psi from north; velocities over ground (air velocity plus the
     wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z. ATTITUDE: roll = phi,
@@ -165,9 +167,7 @@ def aircraft_frames(
     gs = float(np.hypot(gnd[0], gnd[1]))
     ms = int(t * 1000) & 0xFFFFFFFF
     mav = enc.mav
-    yaw = np.radians(hdg)
-    yaw = yaw - 2 * np.pi if yaw > np.pi else yaw
-    return [
+    traffic = [
         enc.heartbeat(),
         enc.pack(
             mav.adsb_vehicle_encode(
@@ -186,6 +186,13 @@ def aircraft_frames(
                 0,
             )
         ),
+    ]
+    if traffic_only:
+        return traffic
+    yaw = np.radians(hdg)
+    yaw = yaw - 2 * np.pi if yaw > np.pi else yaw
+    return [
+        *traffic,
         enc.pack(
             mav.global_position_int_encode(
                 ms,
