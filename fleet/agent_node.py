@@ -115,8 +115,7 @@ class AgentNode:
                         self.traffic[m.ICAO_address] = traffic_report(m)
                 elif mid == M.MAVLINK_MSG_ID_TWFLEET_STATE:
                     if m.get_srcSystem() != self.sysid:
-                        self.dec.counts.frames -= 1
-                        self.dec.drop("wrong_source")
+                        self.dec.reject("wrong_source")
                     else:
                         todo.append(m)
         for m in todo:

@@ -99,8 +99,7 @@ class LockstepWorld:
                 if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_COMMAND:
                     continue
                 if i is None or m.get_srcSystem() != self.sysids[i]:
-                    self.dec.counts.frames -= 1
-                    self.dec.drop("wrong_source")
+                    self.dec.reject("wrong_source")
                     continue
                 if m.step != self._k or aid in self.lost:
                     continue  # late, early or from a lost agent: ignored
@@ -175,8 +174,7 @@ class LockstepWorld:
                 if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_TW:
                     continue
                 if i is None or m.get_srcSystem() != self.sysids[i]:
-                    self.dec.counts.frames -= 1
-                    self.dec.drop("wrong_source")
+                    self.dec.reject("wrong_source")
                     continue
                 self.ready.add(aid)
             self._cond.notify_all()

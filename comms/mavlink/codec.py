@@ -245,6 +245,11 @@ class MavDecoder:
     def drop(self, reason: str) -> None:
         self.counts.dropped[reason] += 1
 
+    def reject(self, reason: str) -> None:
+        """Drop a frame ``decode`` accepted but the caller refuses (e.g. ``wrong_source``)."""
+        self.counts.frames -= 1
+        self.drop(reason)
+
     def decode(self, payload: bytes) -> list:
         m = self.mav
         m.buf, m.buf_index = bytearray(), 0
