@@ -242,16 +242,7 @@ class AgentNode:
         """The AgentReport (telemetry published, frames accepted and dropped)."""
         if self.telemetry is None:
             return
-        from logs import schema as S
-
-        c = self.dec.counts
-        msg = S.AgentReport(
-            aircraft_id=self.id,
-            telemetry_published=self.published,
-            frames_accepted=c.frames,
-            **{f"dropped_{k}": v for k, v in c.dropped.items()},
-        )
-        self.telemetry.publish_message(self.id, "report", msg)
+        self.telemetry.report(self.id, self.published, self.dec.counts)
 
     def close(self) -> None:
         for s in self._subs:

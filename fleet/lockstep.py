@@ -312,16 +312,7 @@ class LockstepWorld:
         twfleet/<run>/report."""
         if self.telemetry is None:
             return
-        from logs import schema as S
-
-        c = self.dec.counts
-        msg = S.AgentReport(
-            aircraft_id="",
-            telemetry_published=0,
-            frames_accepted=c.frames,
-            **{f"dropped_{k}": v for k, v in c.dropped.items()},
-        )
-        self.telemetry.publish_message(None, "report", msg)
+        self.telemetry.report(None, 0, self.dec.counts)
 
     def close(self) -> None:
         for s in self._subs:

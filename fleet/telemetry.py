@@ -157,6 +157,17 @@ class Telemetry:
             m.predicted_m.extend(predicted.ravel().tolist())
         self._pub(self._keys[aircraft_id]["horizon"], m)
 
+    def report(self, aircraft_id: str | None, published: int, counts: object) -> None:
+        """An AgentReport (a MAVLink decoder's DropCounts, and the telemetry published) on the
+        aircraft's ``report`` channel, or on the run's for the world (aircraft_id None)."""
+        msg = S.AgentReport(
+            aircraft_id=aircraft_id or "",
+            telemetry_published=published,
+            frames_accepted=counts.frames,
+            **{f"dropped_{k}": v for k, v in counts.dropped.items()},
+        )
+        self.publish_message(aircraft_id, "report", msg)
+
     def publish_message(self, aircraft_id: str | None, channel: str, msg: object) -> None:
         """Any message on an aircraft's channel (or a run-wide one with aircraft_id None)."""
         key = f"{self._pre}/{channel}" if aircraft_id is None else self._keys[aircraft_id][channel]
