@@ -140,9 +140,12 @@ def plan_cmd(
     """Plan the 4-D reference through each aircraft's Target Windows (thesis Chapter 4)."""
     from agents.trajectory import PlanError
     from agents.trajectory.export import trajectory_document
+    from fleet.airspeed_check import reference_airspeed
     from fleet.planning import plan_aircraft
+    from fleet.wind.build import agent_forecast
 
     sc = _load(scenario)
+    forecast = agent_forecast(sc)
     chosen = [ac for ac in sc.aircraft if aircraft_id in (None, ac.id)]
     if not chosen:
         ids = ", ".join(ac.id for ac in sc.aircraft)
@@ -150,6 +153,7 @@ def plan_cmd(
             f"no aircraft {aircraft_id!r} (have: {ids})", param_hint="--aircraft"
         )
     plans = []
+    checks = []
     for ac in chosen:
         t0 = time.perf_counter()
         try:
@@ -159,14 +163,23 @@ def plan_cmd(
             sys.exit(2)
         dt = time.perf_counter() - t0
         plans.append((ac.id, traj))
+        checks.append(reference_airspeed(traj, forecast, ac.params.v_min_ms, ac.params.v_max_ms))
         kinds = "".join("c" if leg.profile.kind == "constant" else "p" for leg in traj.legs)
         click.echo(
             f"{ac.id}: {len(traj.tws)} TWs, {len(traj.legs)} legs ({kinds}: c constant, p PWA), "
             f"path {traj.total_length / 1e3:.2f} km, {len(traj.primitives)} primitives, "
-            f"planned in {dt:.3f} s"
+            f"planned in {dt:.3f} s; {checks[-1].describe()}"
         )
+        if not checks[-1].ok:
+            click.echo(
+                f"warning: {sc.source}: aircraft {ac.id}: the reference cannot be flown in the "
+                f"forecast wind: {checks[-1].describe()}",
+                err=True,
+            )
     if json_out:
         doc = {"aircraft": [trajectory_document(i, t) for i, t in plans]}
+        for entry, check in zip(doc["aircraft"], checks, strict=True):
+            entry["forecast_tas_ms"] = check.as_dict()
         with open(json_out, "w", encoding="utf-8") as fh:
             json.dump(doc, fh)
         click.echo(f"wrote {json_out}")
@@ -435,6 +448,15 @@ def run_cmd(
     path = outdir / "summary.json"
     path.write_text(json.dumps(doc, indent=2))
     _print_summary(doc, time.perf_counter() - t0)
+    from fleet.airspeed_check import EVENT
+
+    for _, aid, kind, reason in tel.events:
+        if kind == EVENT:
+            click.echo(
+                f"warning: {sc.source}: aircraft {aid}: the reference cannot be flown in the "
+                f"forecast wind ({reason}); expect Vmax/Vmin saturation and large errors there",
+                err=True,
+            )
     lost = [a["id"] for a in doc["aircraft"] if a.get("agent_lost_at_s") is not None]
     if lost:
         click.echo(f"agents lost: {', '.join(lost)} (their aircraft flew on with u = 0)")

@@ -12,6 +12,7 @@ import numpy as np
 from agents.limits import Limits
 from comms.bus import Bus
 from fleet.agent_setup import make_agent, plan_message, scenario_count, scenario_count_rest
+from fleet.airspeed_check import EVENT, unflyable
 from fleet.planning import plan_aircraft
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.telemetry import Telemetry
@@ -108,6 +109,8 @@ def run(
     if telemetry is not None:
         for ac, pl, ag in zip(acs, plans, agents, strict=True):
             telemetry.plan(ac.id, plan_message(ac, pl, ag.n_scenarios + ag.n_rest, ag.mass_error))
+        for aid, chk in unflyable(acs, plans, fc):
+            telemetry.event(t0, 0, aid, EVENT, chk.describe())
     lw = LockstepWorld(scenario, world, plans, bus, run_id, telemetry, key, 0.0, bridge)
     try:
         for nd in nodes:

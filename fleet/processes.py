@@ -22,6 +22,7 @@ from pathlib import Path
 from comms.zenoh_bus import ZenohBus
 from fleet.agent_process import KEY_ENV
 from fleet.agent_setup import mass_error, plan_message, scenario_count, scenario_count_rest
+from fleet.airspeed_check import EVENT, unflyable
 from fleet.closed_loop import lockstep_timing
 from fleet.lockstep import LockstepWorld, WorldRecord
 from fleet.planning import plan_aircraft
@@ -75,6 +76,8 @@ def run_processes(
     for ac, pl in zip(acs, plans, strict=True):
         n = scenario_count(ac) + scenario_count_rest(ac)
         telemetry.plan(ac.id, plan_message(ac, pl, n, mass_error(scenario, ac)))
+    for aid, chk in unflyable(acs, plans, world.wind.forecast):
+        telemetry.event(t0, 0, aid, EVENT, chk.describe())
 
     groups = [ids[i : i + agents_per_process] for i in range(0, len(ids), agents_per_process)]
     env = dict(os.environ)

@@ -65,6 +65,7 @@ class Telemetry:
         self.origin = origin
         self.wind_samples = int(wind_samples)
         self.published = 0  # messages published (the recorder must hold as many)
+        self.events: list[tuple[float, str, str, str]] = []  # (t, aircraft, kind, reason)
         self._pre = f"twfleet/{run_id}"
         self._keys = {
             i: {
@@ -94,6 +95,7 @@ class Telemetry:
         self._pub(f"{self._pre}/clock", S.Clock(t_s=t, step=k))
 
     def event(self, t: float, k: int, aircraft_id: str, kind: str, reason: str) -> None:
+        self.events.append((t, aircraft_id, kind, reason))
         self._pub(
             f"{self._pre}/events",
             S.Event(t_s=t, step=k, aircraft_id=aircraft_id, kind=kind, reason=reason),

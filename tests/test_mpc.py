@@ -174,15 +174,34 @@ def test_sim1_and_sim3_keep_every_limit(name, steps):
 
 @pytest.mark.slow
 def test_sim1_350_steps_violates_its_bound_at_most_1_percent():
-    """Sim 1 (Sec. 5.5.1): the thesis reports one violation in 350 steps; we measure 1 (0.29 %)
-    and no fallback. Its median |xi| is 126 m: the issue's < 100 m is NOT met (the synthetic
-    jet's headwind pins the TAS at Vmax around the turns; see README), so the median is pinned
-    here at its measured value as a regression guard, not as the target."""
+    """Sim 1 (Sec. 5.5.1): the thesis reports one violation in 350 steps and errors mostly
+    below 100 m; we measure 0 violations, median |xi| 9.5 m, no fallback."""
     sc = load_scenario(resolve_scenario_path("thesis-sim1"))
     s = summary(sc, run_single(sc, steps=350))["aircraft"][0]
     assert s["bound_violation_rate"] <= 0.01 and s["fallbacks"] == 0
     assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
-    assert s["median_norm_xi_m"] < 130
+    assert s["median_norm_xi_m"] < 100
+
+
+@pytest.mark.slow
+def test_sim3_against_sim2_on_the_same_wind():
+    """Sec. 5.5.3: the same 900 steps and wind realization (same seed) with the wind ignored in
+    the MPC. Thesis: sum |xi| ratios 6.9, 9.2, 8.4 (L, l, v), 99.8 % violations. Measured
+    (seed 7): Sim 2 [5.56 0.74 0.026] km, Sim 3 [53.4 22.2 1.12] km, ratios 9.6, 30, 43;
+    Sim 3 violates in 100 % of steps; Sim 2 in 5.4 % (thesis 5.2 %), median 0.27 m."""
+    s2 = load_scenario(resolve_scenario_path("thesis-sim2"))
+    s3 = load_scenario(resolve_scenario_path("thesis-sim3"))
+    assert s2.seed == s3.seed and s2.wind == s3.wind
+    a = summary(s2, run_single(s2))["aircraft"][0]
+    b = summary(s3, run_single(s3))["aircraft"][0]
+    assert a["steps"] == b["steps"] == 900
+    ratio = np.array(b["sum_abs_xi_m"]) / np.array(a["sum_abs_xi_m"])
+    print("Sim 3 / Sim 2 sum |xi| ratios:", ratio)
+    assert np.all(ratio >= 5.0), ratio
+    assert b["bound_violation_rate"] >= 0.9
+    assert a["bound_violation_rate"] <= 0.10 and a["median_norm_xi_m"] < 100.0
+    for x in (a, b):
+        assert max(x["limit_ratio_max"].values()) <= 1 + 1e-9, x["limit_ratio_max"]
 
 
 @pytest.mark.slow
@@ -241,10 +260,11 @@ def test_multi_chance_scenario_counts():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
 def test_sim2_figures_hold_for_other_seeds(seed):
-    """Sim 2 on other wind realizations (and agent streams), 300 steps each. Measured spread
-    (seeds 1-6): median |xi| 6-56 m, violation 2.0-8.3 %, no fallback."""
+    """Sim 2 (900 steps) on other wind realizations and agent streams. Measured spread
+    (seeds 1-6): median |xi| 0.20-0.26 m, violation 4.8-8.1 %, max |xi| 42-173 m, 0-1
+    fallbacks; Sim 3 / Sim 2 sum |xi| ratios 5.8-11.3 (L), 14.5-193 (l), 13.7-47 (v)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
-    s = summary(dataclasses.replace(sc, seed=seed), run_single(sc, steps=300, seed=seed))
+    s = summary(dataclasses.replace(sc, seed=seed), run_single(sc, seed=seed))
     a = s["aircraft"][0]
     print(
         f"seed {seed}: median {a['median_norm_xi_m']:.1f} m, violation "

@@ -60,6 +60,24 @@ class Forecast:
         idx, w = self.grid.weights(pos)
         return self.sample_weighted(idx, w, t)
 
+    def sample_along(self, pos: Array, times: Array) -> Array:
+        """Forecast wind (K, 3) [m/s] at each position (K, 3) [m] at its own time (K,) [s], as
+        ``sample`` per point: a path's points at their times, one interpolation per field."""
+        idx, w = self.grid.weights(pos)
+        ts = self.times_s
+        t = np.clip(np.asarray(times, dtype=float), ts[0], ts[-1])
+        if len(ts) == 1:
+            return interpolate(self.wind[0], idx, w)
+        i0 = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
+        f = ((t - ts[i0]) / (ts[i0 + 1] - ts[i0]))[:, None]
+        out = np.empty((len(t), 3))
+        for i in np.unique(i0):
+            m = i0 == i
+            a = interpolate(self.wind[i], idx[m], w[m])
+            b = interpolate(self.wind[i + 1], idx[m], w[m])
+            out[m] = (1.0 - f[m]) * a + f[m] * b
+        return out
+
     def sample_times(self, pos: Array, times: Array) -> Array:
         """Forecast wind (T, K, 3) at positions (K, 3) and each of the times (T,): the same
         values as ``sample`` per time, with the spatial weights and each forecast field's
