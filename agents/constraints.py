@@ -201,16 +201,25 @@ def predicted_velocities(state: Array, u: Array, ts: float) -> Array:
 
 
 def ball_cuts(
-    state: Array, u: Array, ts: float, v_max: float, rtol: float = 1e-9, near: float | None = None
+    state: Array,
+    u: Array,
+    ts: float,
+    v_max: float,
+    rtol: float = 1e-9,
+    near: float | None = None,
+    rtol_rest: float | None = None,
 ) -> Rows:
-    """Tangent cuts of the ball (3.34) at the predicted velocities that leave it:
-    n_i . v_i <= Vmax with n_i = v_i/|v_i| (valid for the ball, exact at the point). With
-    ``near``, once any step leaves the ball every step faster than near * Vmax gets its cut
-    too (fewer rounds of the cutting-plane loop)."""
+    """Tangent cuts of the ball (3.34) at the predicted velocities that leave it by more than
+    ``rtol`` (relative; ``rtol_rest``, if given, for steps 2..M, whose velocities are only
+    predicted, never applied): n_i . v_i <= Vmax with n_i = v_i/|v_i| (valid for the ball,
+    exact at the point). With ``near``, once any step leaves the ball every step faster than
+    near * Vmax gets its cut too (fewer rounds of the cutting-plane loop)."""
     m = len(u) // 3
     v = predicted_velocities(state, u, ts)
     speed = np.linalg.norm(v, axis=1)
-    bad = np.flatnonzero(speed > v_max * (1 + rtol))
+    tol = np.full(m, rtol if rtol_rest is None else rtol_rest)
+    tol[0] = rtol
+    bad = np.flatnonzero(speed > v_max * (1 + tol))
     if near is not None and bad.size:
         bad = np.flatnonzero(speed > near * v_max)
     vk = linear_state(state)[3:6]

@@ -36,6 +36,11 @@ from agents.params import AircraftParams
 Array = NDArray[np.float64]
 BALL_ITER = 25
 BALL_NEAR = 0.98  # once a step leaves the ball, cut every step above 0.98 Vmax
+# The applied velocity (step 1) must keep TAS <= Vmax (1 + 1e-9) in closed loop: cut to 1e-9.
+# Steps 2..M are predictions, re-planned next step: 1e-6 (0.25 mm/s at 910 km/h) takes fewer
+# cutting-plane rounds at the Vmax-bound steps (Sim 2, 150 steps: p95 30 -> 18 ms, mean 9.3 ->
+# 7.6 ms) and leaves the applied u_0 the same to 3e-10 m/s^2.
+BALL_RTOL_REST = 1e-6
 PIQP_MAX_ITER = 500
 
 
@@ -183,7 +188,14 @@ class ComponentwiseMPC:
                 z = None
                 break
             z = np.asarray(res.x).copy()
-            cut = ball_cuts(state, z[: 3 * m], self.ts, self.p.v_max_ms, near=BALL_NEAR)
+            cut = ball_cuts(
+                state,
+                z[: 3 * m],
+                self.ts,
+                self.p.v_max_ms,
+                near=BALL_NEAR,
+                rtol_rest=BALL_RTOL_REST,
+            )
             if cut.G.shape[0] == 0:
                 break
             cuts += cut.G.shape[0]

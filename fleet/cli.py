@@ -341,6 +341,7 @@ def run_cmd(
     from comms.udp_bridge import UdpBridge, parse_hostport
     from fleet.closed_loop import RunError, run, summary
     from fleet.telemetry import RUN_ID, Telemetry
+    from fleet.world import InitialStateError
     from logs.provenance import run_metadata
     from logs.recorder import McapRecorder
 
@@ -418,7 +419,7 @@ def run_cmd(
                     bridge=bridge,
                     traffic_log=traffic_log,
                 )
-    except (PlanError, RunError) as exc:
+    except (PlanError, RunError, InitialStateError) as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
         sys.exit(2)
     finally:

@@ -130,10 +130,14 @@ class TargetWindow:
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial position [m] and inertial velocity [m/s] in ENU (x east, y north, z up)."""
+    """Initial position [m] and velocity [m/s] in ENU (x east, y north, z up). ``frame`` "air":
+    the velocity is the air-relative one (TAS vector, the thesis' x4..x6); "ground": it is the
+    inertial velocity, and the world starts the aircraft with air velocity = it minus the truth
+    wind there (established on a reference that starts with this velocity)."""
 
     position_m: tuple[float, float, float]
     velocity_ms: tuple[float, float, float]
+    frame: str = "air"
 
     @property
     def speed_ms(self) -> float:
@@ -266,6 +270,7 @@ class _InitialIn(_Strict):
     vx_kmh: float
     vy_kmh: float
     vz_kmh: float
+    velocity_frame: Literal["air", "ground"] = "air"
 
 
 class _TWIn(_Strict):
@@ -637,6 +642,7 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
     initial = InitialState(
         position_m=(i.x_km * 1e3, i.y_km * 1e3, i.z_km * 1e3),
         velocity_ms=(i.vx_kmh * KMH, i.vy_kmh * KMH, i.vz_kmh * KMH),
+        frame=i.velocity_frame,
     )
     tas_kmh = initial.speed_ms * kmh
     vmin, vmax = params.v_min_ms * kmh, params.v_max_ms * kmh
@@ -646,7 +652,7 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
         "initial true air speed |(vx, vy, vz)| must be > 0, got 0 km/h",
     )
     _need(
-        vmin <= tas_kmh <= vmax,
+        i.velocity_frame == "ground" or vmin <= tas_kmh <= vmax,  # ground: the world checks
         f"{at}.initial",
         f"initial true air speed |(vx, vy, vz)| = {tas_kmh:.6g} km/h outside "
         f"[Vmin, Vmax] = [{vmin:g}, {vmax:g}] km/h (2.4) of params {_show(a.params)}",

@@ -11,6 +11,7 @@ on position and air-relative velocity, from the world's own random stream).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -211,15 +212,37 @@ class World:
         return self.wind.sample(self.state[:, 0:3], self.time_s)
 
 
-def initial_states(aircraft: Sequence[AircraftConfig]) -> Array:
-    """(K, 7) initial plant states from scenario aircraft (position, TAS vector, preset mass)."""
+class InitialStateError(ValueError):
+    """An initial state the world cannot start from (names the field and the reason)."""
+
+
+def initial_states(
+    aircraft: Sequence[AircraftConfig], wind: TruthWind | None = None, t0_s: float = 0.0
+) -> Array:
+    """(K, 7) initial plant states from scenario aircraft (position, TAS vector, preset mass).
+    An initial velocity in the "ground" frame becomes the air velocity it minus the truth wind
+    at the aircraft at t0 (needs ``wind``); the TAS must then lie in [Vmin, Vmax] (2.4)."""
     out = np.empty((len(aircraft), N_STATE))
     for i, ac in enumerate(aircraft):
         ini = ac.initial
+        v = np.asarray(ini.velocity_ms, dtype=float)
+        if ini.frame == "ground":
+            if wind is None:
+                raise ValueError("a ground-frame initial velocity needs the truth wind")
+            v = v - wind.sample(np.asarray(ini.position_m, dtype=float)[None], t0_s)[0]
+            tas = float(np.linalg.norm(v))
+            p = ac.params
+            if not p.v_min_ms <= tas <= p.v_max_ms:
+                raise InitialStateError(
+                    f"aircraft[{i}].initial.velocity_frame: the ground velocity minus the truth "
+                    f"wind gives TAS {tas * 3.6:.1f} km/h, outside [Vmin, Vmax] = "
+                    f"[{p.v_min_ms * 3.6:g}, {p.v_max_ms * 3.6:g}] km/h (2.4)"
+                )
+        air = dataclasses.replace(ini, velocity_ms=tuple(float(c) for c in v))
         out[i, 0:3] = ini.position_m
-        out[i, 3] = ini.speed_ms
-        out[i, PSI] = ini.heading_rad
-        out[i, GAMMA] = ini.path_angle_rad
+        out[i, 3] = air.speed_ms
+        out[i, PSI] = air.heading_rad
+        out[i, GAMMA] = air.path_angle_rad
         out[i, MASS] = ac.params.mass_kg
     return out
 
@@ -228,10 +251,12 @@ def world_from_scenario(scenario: Scenario, wind: TruthWind | None = None) -> Wo
     """The world of a scenario, with its truth wind and measurement-noise stream."""
     wind = wind if wind is not None else build_truth_wind(scenario)
     w = scenario.world
+    t0 = scenario.aircraft[0].tws[0].t_s  # the lockstep's start (fleet.closed_loop)
     return World(
         [ac.params for ac in scenario.aircraft],
-        initial_states(scenario.aircraft),
+        initial_states(scenario.aircraft, wind, t0),
         wind,
+        t0_s=t0,
         substeps=w.substeps,
         hold=w.hold,
         position_noise_m=w.position_noise_m,

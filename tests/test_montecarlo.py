@@ -139,13 +139,10 @@ def test_the_shared_wind_correlates_the_errors_of_nearby_aircraft(tmp_path: Path
 @pytest.mark.slow
 def test_thesis_validation_setting_with_and_without_the_wind_model(tmp_path: Path):
     """Sec. 5.5.4: Sim 2, eps_p = 0.05, beta = 1e-6: Np = 270 runs (of 20 steps here; the bench
-    flies longer ones). hp is computed and certified; the wind model's mean error is below the
-    no-wind controller's in the bulk of the runs.
-
-    NOT asserted: hp with the wind model < hp without it. Over 20 steps both hp come from the
-    same initial transient (the aircraft starts with the reference's air velocity in a
-    crosswind; max |xi| ~ 0.3-0.9 km in either case) and they are within 2 % of each other;
-    the README reports the longer-run figures."""
+    flies 500). hp is computed and certified, and the wind model's hp is below the no-wind
+    controller's, as are its mean errors in the bulk of the runs. Measured: hp 30.5 m with the
+    wind model, 290.5 m without; median of the runs' mean |xi| 2.7 m vs 75.8 m, the with-wind
+    mean below in every run (60 runs of 60 steps: hp 45 m vs 266 m)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     doc = run_montecarlo(sc, 270, tmp_path, steps=20, jobs=2, compare_no_wind=True)
     assert doc["guarantee"] and doc["np_required"] == 270 and doc["runs"] == 270
@@ -153,6 +150,7 @@ def test_thesis_validation_setting_with_and_without_the_wind_model(tmp_path: Pat
     wind = np.array(doc["mean_norm_xi_m"])
     none = np.array(doc["no_wind"]["mean_norm_xi_m"])
     assert np.median(wind) < np.median(none)
+    assert doc["hp_m"] < doc["no_wind"]["hp_m"]
     print(
         f"hp = {doc['hp_m']:.1f} m, without the wind model {doc['no_wind']['hp_m']:.1f} m; "
         f"median mean |xi| {np.median(wind):.1f} m vs {np.median(none):.1f} m; with-wind mean "

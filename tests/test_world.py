@@ -1,5 +1,7 @@
 """The world: RK4 plants under the truth wind, u = 0 flight (Sec. 3.4), determinism."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -173,3 +175,49 @@ def test_inputs_outside_the_model_domain_are_rejected(calm):
     with pytest.raises(ValueError, match="outside the model domain"):
         w.step(np.array([[1e5, 0.0, 1.6, 0.0]]), TS)
     assert w.time_s == 0.0  # nothing was integrated
+
+
+def test_a_ground_frame_initial_velocity_starts_the_aircraft_on_its_reference():
+    """thesis-sim2 gives x0's velocity (600, 600, 0) km/h in the ground frame: the world starts
+    with air velocity + truth wind = that velocity, at the start time, to rounding."""
+    from agents.models import linear_state
+
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    ac = sc.aircraft[0]
+    assert ac.initial.frame == "ground"
+    world = world_from_scenario(sc)
+    assert world.time_s == ac.tws[0].t_s
+    air = linear_state(world.state)[0, 3:6]
+    ground = air + world.wind_at_aircraft()[0]
+    np.testing.assert_allclose(ground, np.array(ac.initial.velocity_ms), atol=1e-9)
+    assert np.linalg.norm(world.wind_at_aircraft()[0]) > 5.0  # the wind really is subtracted
+    air_sc = dataclasses.replace(
+        sc,
+        aircraft=(dataclasses.replace(ac, initial=dataclasses.replace(ac.initial, frame="air")),),
+    )
+    np.testing.assert_allclose(
+        linear_state(world_from_scenario(air_sc).state)[0, 3:6], ac.initial.velocity_ms, atol=1e-9
+    )
+
+
+def test_a_ground_velocity_needing_a_tas_above_vmax_is_refused_by_name(tmp_path):
+    """Into the wind at Vmax - 1 km/h ground speed: TAS > Vmax. fleet run exits 2 naming the
+    file and the field, before anything is flown."""
+    from click.testing import CliRunner
+
+    from fleet.cli import main
+    from fleet.wind.build import build_truth_wind
+
+    path = resolve_scenario_path("thesis-sim2")
+    sc = load_scenario(path)
+    w = build_truth_wind(sc).sample(np.array([[-60e3, -60e3, 6e3]]), 0.0)[0]
+    v = -w[:2] / np.linalg.norm(w[:2]) * (909.0 / 3.6)  # ground speed 909 km/h, into the wind
+    text = path.read_text().replace(
+        "vx_kmh = 600, vy_kmh = 600,", f"vx_kmh = {v[0] * 3.6:.6f}, vy_kmh = {v[1] * 3.6:.6f},"
+    )
+    bad = tmp_path / "into-the-wind.toml"
+    bad.write_text(text)
+    r = CliRunner().invoke(main, ["run", str(bad), "--steps", "2", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert str(bad) in r.stderr and "aircraft[0].initial.velocity_frame" in r.stderr
+    assert "outside [Vmin, Vmax]" in r.stderr
