@@ -175,7 +175,7 @@ def test_sim1_and_sim3_keep_every_limit(name, steps):
 @pytest.mark.slow
 def test_sim1_350_steps_violates_its_bound_at_most_1_percent():
     """Sim 1 (Sec. 5.5.1): the thesis reports one violation in 350 steps and errors mostly
-    below 100 m; we measure 0 violations, median |xi| 9.5 m, no fallback."""
+    below 100 m; we measure 0 violations, median |xi| 9.4 m, no fallback."""
     sc = load_scenario(resolve_scenario_path("thesis-sim1"))
     s = summary(sc, run_single(sc, steps=350))["aircraft"][0]
     assert s["bound_violation_rate"] <= 0.01 and s["fallbacks"] == 0
@@ -187,8 +187,8 @@ def test_sim1_350_steps_violates_its_bound_at_most_1_percent():
 def test_sim3_against_sim2_on_the_same_wind():
     """Sec. 5.5.3: the same 900 steps and wind realization (same seed) with the wind ignored in
     the MPC. Thesis: sum |xi| ratios 6.9, 9.2, 8.4 (L, l, v), 99.8 % violations. Measured
-    (seed 7): Sim 2 [5.56 0.74 0.026] km, Sim 3 [53.4 22.2 1.12] km, ratios 9.6, 30, 43;
-    Sim 3 violates in 100 % of steps; Sim 2 in 5.4 % (thesis 5.2 %), median 0.27 m."""
+    (seed 7): Sim 2 [5.42 0.126 0.025] km, Sim 3 [53.5 22.6 1.15] km, ratios 9.9, 180, 46;
+    Sim 3 violates in 100 % of steps; Sim 2 in 5.3 % (thesis 5.2 %), median 0.26 m."""
     s2 = load_scenario(resolve_scenario_path("thesis-sim2"))
     s3 = load_scenario(resolve_scenario_path("thesis-sim3"))
     assert s2.seed == s3.seed and s2.wind == s3.wind
@@ -261,8 +261,8 @@ def test_multi_chance_scenario_counts():
 @pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
 def test_sim2_figures_hold_for_other_seeds(seed):
     """Sim 2 (900 steps) on other wind realizations and agent streams. Measured spread
-    (seeds 1-6): median |xi| 0.20-0.26 m, violation 4.8-8.1 %, max |xi| 42-173 m, 0-1
-    fallbacks; Sim 3 / Sim 2 sum |xi| ratios 5.8-11.3 (L), 14.5-193 (l), 13.7-47 (v)."""
+    (seeds 1-6): median |xi| 0.19-0.24 m, violation 4.9-8.0 %, max |xi| 42-51 m, 0-1
+    fallbacks; Sim 3 / Sim 2 sum |xi| ratios 6.2-12.9 (L), 127-257 (l), 23-52 (v)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     s = summary(dataclasses.replace(sc, seed=seed), run_single(sc, seed=seed))
     a = s["aircraft"][0]

@@ -94,22 +94,27 @@ class WindGrid:
         Positions outside the grid take the value at its boundary (constant extrapolation).
         """
         pos = np.atleast_2d(np.asarray(pos, dtype=float))
+        mn, mx = np.minimum, np.maximum  # ufuncs: np.clip's wrapper dominated small calls
         gx = (pos[:, 0] - self.x0_m) / self.spacing_m
         gy = (pos[:, 1] - self.y0_m) / self.spacing_m
-        ix = np.clip(np.floor(gx).astype(np.intp), 0, self.nx - 2)
-        iy = np.clip(np.floor(gy).astype(np.intp), 0, self.ny - 2)
-        fx = np.clip(gx - ix, 0.0, 1.0)
-        fy = np.clip(gy - iy, 0.0, 1.0)
+        ix = mn(mx(np.floor(gx).astype(np.intp), 0), self.nx - 2)
+        iy = mn(mx(np.floor(gy).astype(np.intp), 0), self.ny - 2)
+        fx = mn(mx(gx - ix, 0.0), 1.0)
+        fy = mn(mx(gy - iy, 0.0), 1.0)
         z = self.z_m
-        iz = np.clip(np.searchsorted(z, pos[:, 2], side="right") - 1, 0, self.nz - 2)
-        fz = np.clip((pos[:, 2] - z[iz]) / (z[iz + 1] - z[iz]), 0.0, 1.0)
+        iz = mn(mx(np.searchsorted(z, pos[:, 2], side="right") - 1, 0), self.nz - 2)
+        fz = mn(mx((pos[:, 2] - z[iz]) / (z[iz + 1] - z[iz]), 0.0), 1.0)
         nz, ny = self.nz, self.ny
         base = (ix * ny + iy) * nz + iz
         offs = np.array([0, 1, nz, nz + 1, ny * nz, ny * nz + 1, ny * nz + nz, ny * nz + nz + 1])
         idx = base[:, None] + offs[None, :]
-        wx = np.stack([1 - fx, fx], axis=1)
-        wy = np.stack([1 - fy, fy], axis=1)
-        wz = np.stack([1 - fz, fz], axis=1)
+        k = len(pos)
+        wx = np.empty((k, 2))
+        wx[:, 0], wx[:, 1] = 1 - fx, fx
+        wy = np.empty((k, 2))
+        wy[:, 0], wy[:, 1] = 1 - fy, fy
+        wz = np.empty((k, 2))
+        wz[:, 0], wz[:, 1] = 1 - fz, fz
         w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
         return idx, w
 
