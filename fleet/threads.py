@@ -11,9 +11,15 @@ _limiter = None
 
 
 def single_blas_thread() -> None:
+    """Limit every BLAS this process has loaded, and those numpy and scipy will use, to one
+    thread. threadpoolctl reaches only libraries already loaded, so numpy's and scipy's
+    OpenBLAS copies are loaded first (called before them, the limit used to reach none, and
+    two processes' spinning BLAS threads made the wind field's products ~40x slower)."""
     global _limiter
-    if _limiter is None:
-        _limiter = threadpool_limits(limits=1, user_api="blas")
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+    _limiter = threadpool_limits(limits=1, user_api="blas")
 
 
 __all__ = ["single_blas_thread"]
