@@ -209,8 +209,17 @@ def intent_based(
     use = tau <= lookahead_s + 1e-9
     traj = intent[:, use]
     tt = tau[use]
-    reach = float(np.max(np.linalg.norm(traj[:, :, 0:2] - traj[:, :1, 0:2], axis=2), initial=0.0))
-    cand = _pairs_near(traj[:, 0], h_m + 2 * reach)
+    # candidates: the pairs within h of each other at some common offset (what a conflict
+    # needs), one KD-tree per offset. A radius h + 2 x reach around the current positions
+    # (~160 km for 300 s) made nearly every pair of a dense fleet a candidate: 2 s per sample
+    # at 1000 aircraft, the (pairs, offsets) arrays being the cost.
+    n = len(traj)
+    keys = [np.zeros(0, np.intp)]
+    for k in range(len(tt)):
+        pr = _pairs_near(traj[:, k], h_m)
+        keys.append(pr[:, 0] * n + pr[:, 1])
+    key = np.unique(np.concatenate(keys))  # a pair once, in (i, j) order
+    cand = np.column_stack([key // n, key % n]).astype(np.intp)
     if len(cand) == 0:
         z = np.zeros(0)
         return Detection(cand, z, z, z, z)

@@ -160,6 +160,40 @@ def test_intent_along_straight_lines_agrees_with_state_based() -> None:
     assert abs(di.t_in[0] - ds.t_in[0]) <= TS and abs(di.d_cpa[0] - ds.d_cpa[0]) < 500.0
 
 
+def test_intent_based_equals_the_all_pairs_definition_on_a_dense_fleet() -> None:
+    """200 random intents (curving, climbing) in a 150 km box: the detected pairs and their
+    t_in, t_out, t_cpa, d_cpa equal a check of every pair at every offset, written here."""
+    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
+    rng = np.random.default_rng(11)
+    n, tau = 200, TS * np.arange(160)  # offsets past the look-ahead are ignored
+    p0 = rng.uniform([0, 0, 8000], [150e3, 150e3, 11000], (n, 3))
+    psi = rng.uniform(0, 2 * np.pi, n)[:, None] + rng.normal(0, 2e-3, n)[:, None] * tau[None]
+    speed = rng.uniform(200, 250, n)[:, None]
+    step = np.stack(
+        [speed * np.cos(psi), speed * np.sin(psi), rng.normal(0, 5, (n, 1)) + 0 * psi], -1
+    )
+    intent = p0[:, None, :] + np.concatenate(
+        [np.zeros((n, 1, 3)), np.cumsum(step * TS, 1)[:, :-1]], 1
+    )
+    got = intent_based(intent, tau, h, v, look)
+    use = tau <= look
+    want = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = intent[j, use] - intent[i, use]
+            dh = np.hypot(d[:, 0], d[:, 1])
+            los = (dh < h) & (np.abs(d[:, 2]) < v)
+            if los.any():
+                k = np.flatnonzero(los)
+                want[(i, j)] = (tau[k[0]], tau[k[-1]], tau[np.argmin(dh)], dh.min())
+    assert len(want) > 20  # the fleet really is dense
+    assert {tuple(map(int, pr)) for pr in got.pairs} == set(want)
+    for m, pr in enumerate(got.pairs):
+        t_in, t_out, t_cpa, d_cpa = want[tuple(map(int, pr))]
+        assert (got.t_in[m], got.t_out[m], got.t_cpa[m]) == (t_in, t_out, t_cpa)
+        assert abs(got.d_cpa[m] - d_cpa) < 1e-9
+
+
 def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # noqa: ANN001
     import json
     import subprocess
