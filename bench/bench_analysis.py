@@ -16,6 +16,7 @@ from fleet.separation import FT, NM, _segment_los, los_events, min_separation, s
 STEPS = int(os.environ.get("BENCH_ANALYSIS_STEPS", "1800"))
 MC_RUNS = int(os.environ.get("BENCH_MC_RUNS", "20"))
 MC_STEPS = int(os.environ.get("BENCH_MC_STEPS", "500"))
+LOG_STEPS_1000 = int(os.environ.get("BENCH_LOG_STEPS_1000", "90"))  # the 1000-aircraft MCAP
 
 
 def traffic(n: int, steps: int, seed: int = 0, ts: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
@@ -87,18 +88,19 @@ def main() -> None:
     from logs.reader import read_run
     from logs.synthetic import write_synthetic_log
 
-    with tempfile.TemporaryDirectory() as d:
-        path = write_synthetic_log(Path(d) / "fleet.mcap", 100, 900, wind_samples=1)
-        t0 = time.perf_counter()
-        log = read_run(path)
-        t_read = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        doc = analyze_log(log)
-        t_an = time.perf_counter() - t0
-    print(
-        f"  fleet analyze, 100 aircraft x 900 steps MCAP: read {t_read:.1f} s, analysis "
-        f"{t_an:.1f} s (intent-based included), {len(doc['los_events'])} LoS events"
-    )
+    for n, k in ((100, 900), (1000, LOG_STEPS_1000)):
+        with tempfile.TemporaryDirectory() as d:
+            path = write_synthetic_log(Path(d) / "fleet.mcap", n, k, wind_samples=1)
+            t0 = time.perf_counter()
+            log = read_run(path)
+            t_read = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            doc = analyze_log(log)
+            t_an = time.perf_counter() - t0
+        print(
+            f"  fleet analyze, {n} aircraft x {k} steps MCAP: read {t_read:.1f} s, analysis "
+            f"{t_an:.1f} s (intent-based included), {len(doc['los_events'])} LoS events"
+        )
     print(f"Monte Carlo at the Sim 2 settings: {MC_RUNS} runs x {MC_STEPS} steps, 2 jobs")
     from fleet.montecarlo import run_montecarlo
     from fleet.scenario import load_scenario, resolve_scenario_path
