@@ -386,7 +386,17 @@ def run_cmd(
     recorder = McapRecorder(
         bus, run_id, outdir / "run.mcap", meta, sc.text, chunk_interval_s=chunk_s
     )
-    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples)
+    from fleet.airspeed_check import EVENT
+
+    def warn(t: float, aid: str, kind: str, reason: str) -> None:
+        if kind == EVENT:  # at the start, before anything is flown
+            click.echo(
+                f"warning: {sc.source}: aircraft {aid}: the reference cannot be flown in the "
+                f"forecast wind ({reason}); expect Vmax/Vmin saturation and large errors there",
+                err=True,
+            )
+
+    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples, warn)
     prun = None
     try:
         with _progress(total, quiet, sc.name) as bar:
@@ -449,15 +459,6 @@ def run_cmd(
     path = outdir / "summary.json"
     path.write_text(json.dumps(doc, indent=2))
     _print_summary(doc, time.perf_counter() - t0)
-    from fleet.airspeed_check import EVENT
-
-    for _, aid, kind, reason in tel.events:
-        if kind == EVENT:
-            click.echo(
-                f"warning: {sc.source}: aircraft {aid}: the reference cannot be flown in the "
-                f"forecast wind ({reason}); expect Vmax/Vmin saturation and large errors there",
-                err=True,
-            )
     lost = [a["id"] for a in doc["aircraft"] if a.get("agent_lost_at_s") is not None]
     if lost:
         click.echo(f"agents lost: {', '.join(lost)} (their aircraft flew on with u = 0)")
@@ -671,7 +672,9 @@ def montecarlo_cmd(
     from pathlib import Path
 
     from agents.trajectory import PlanError
+    from fleet.closed_loop import RunError
     from fleet.montecarlo import ResumeError, run_montecarlo
+    from fleet.world import InitialStateError
     from logs.montecarlo_plots import plot_distributions
 
     if not (0 < epsilon_p < 1 and 0 < beta < 1):
@@ -694,7 +697,7 @@ def montecarlo_cmd(
                 beta,
                 progress=bar.update,
             )
-    except PlanError as exc:
+    except (PlanError, RunError, InitialStateError) as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
         sys.exit(2)
     except ResumeError as exc:

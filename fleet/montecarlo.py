@@ -30,6 +30,7 @@ from agents.scenario_count import n_validation
 from fleet.scenario import Scenario, parse_scenario
 from fleet.separation import FT, NM, los_events, state_based
 from fleet.threads import single_blas_thread
+from fleet.world import InitialStateError
 
 
 def run_seed(base: int, r: int) -> int:
@@ -211,7 +212,10 @@ def run_montecarlo(
         }
         for f in as_completed(futs):
             name, r = futs[f]
-            results[name][r] = f.result()
+            try:
+                results[name][r] = f.result()
+            except InitialStateError as exc:  # its own wind: name the run (finished ones stay)
+                raise InitialStateError(f"run {r} (seed {run_seed(base, r)}): {exc}") from exc
             if progress:
                 progress(1)
     finally:

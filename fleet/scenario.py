@@ -137,7 +137,13 @@ class InitialState:
 
     position_m: tuple[float, float, float]
     velocity_ms: tuple[float, float, float]
-    frame: str = "air"
+    frame: Literal["air", "ground"] = "air"
+
+    def __post_init__(self) -> None:
+        if self.frame not in ("air", "ground"):
+            raise ValueError(
+                f"initial velocity frame must be 'air' or 'ground', got {self.frame!r}"
+            )
 
     @property
     def speed_ms(self) -> float:
@@ -649,7 +655,8 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
     _need(
         tas_kmh > 0,
         f"{at}.initial",
-        "initial true air speed |(vx, vy, vz)| must be > 0, got 0 km/h",
+        f"initial {'ground' if i.velocity_frame == 'ground' else 'true air'} speed "
+        "|(vx, vy, vz)| must be > 0, got 0 km/h",
     )
     _need(
         i.velocity_frame == "ground" or vmin <= tas_kmh <= vmax,  # ground: the world checks

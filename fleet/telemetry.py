@@ -26,6 +26,7 @@ origin's plus z).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +59,7 @@ class Telemetry:
         ids: list[str],
         origin: tuple[float, float, float],
         wind_samples: int = 4,
+        on_event: Callable[[float, str, str, str], None] | None = None,
     ) -> None:
         if not RUN_ID.match(run_id):
             raise ValueError(f"run id {run_id!r} must be letters, digits, '_', '.' or '-'")
@@ -66,6 +68,7 @@ class Telemetry:
         self.wind_samples = int(wind_samples)
         self.published = 0  # messages published (the recorder must hold as many)
         self.events: list[tuple[float, str, str, str]] = []  # (t, aircraft, kind, reason)
+        self.on_event = on_event  # called with each event as it is published
         self._pre = f"twfleet/{run_id}"
         self._keys = {
             i: {
@@ -96,6 +99,8 @@ class Telemetry:
 
     def event(self, t: float, k: int, aircraft_id: str, kind: str, reason: str) -> None:
         self.events.append((t, aircraft_id, kind, reason))
+        if self.on_event is not None:
+            self.on_event(t, aircraft_id, kind, reason)
         self._pub(
             f"{self._pre}/events",
             S.Event(t_s=t, step=k, aircraft_id=aircraft_id, kind=kind, reason=reason),

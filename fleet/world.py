@@ -238,6 +238,14 @@ def initial_states(
                     f"wind gives TAS {tas * 3.6:.1f} km/h, outside [Vmin, Vmax] = "
                     f"[{p.v_min_ms * 3.6:g}, {p.v_max_ms * 3.6:g}] km/h (2.4)"
                 )
+            gam = float(np.arcsin(np.clip(v[2] / tas, -1.0, 1.0)))
+            if not p.gamma_min_rad <= gam <= p.gamma_max_rad:
+                raise InitialStateError(
+                    f"aircraft[{i}].initial.velocity_frame: the ground velocity minus the truth "
+                    f"wind gives a path angle of {np.degrees(gam):.2f} deg, outside [gamma_min, "
+                    f"gamma_max] = [{np.degrees(p.gamma_min_rad):g}, "
+                    f"{np.degrees(p.gamma_max_rad):g}] deg (2.8)"
+                )
         air = dataclasses.replace(ini, velocity_ms=tuple(float(c) for c in v))
         out[i, 0:3] = ini.position_m
         out[i, 3] = air.speed_ms

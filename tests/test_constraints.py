@@ -103,6 +103,23 @@ def test_ball_cuts_are_tangent_and_only_where_violated():
     np.testing.assert_allclose(velocity_map(2, 1.0)[3:, :3], np.eye(3))
 
 
+def test_ball_cuts_hold_the_applied_step_tighter_than_the_predicted_ones():
+    """rtol_rest loosens steps 2..M only. Every step 5e-7 over Vmax: step 1 (applied) is cut
+    at rtol 1e-9, steps 2..M are not at rtol_rest 1e-6, and are at rtol_rest 1e-7."""
+    p = preset("thesis-sim2")
+    vmax = p.v_max_ms
+    st = np.array([0.0, 0.0, 6000.0, vmax, 0.3, 0.0, 150e3])
+    d = np.array([np.cos(0.3), np.sin(0.3), 0.0])
+    u = np.zeros(3 * M)
+    u[:3] = vmax * 5e-7 / TS * d  # v_1 = v_k + Ts u_0, then u = 0 keeps it
+    v = predicted_velocities(st, u, TS)
+    over = np.linalg.norm(v, axis=1) / vmax - 1
+    np.testing.assert_allclose(over, 5e-7, rtol=1e-3)  # every step 5e-7 over
+    assert ball_cuts(st, u, TS, vmax, rtol=1e-9, rtol_rest=1e-6).G.shape[0] == 1  # step 1
+    assert ball_cuts(st, u, TS, vmax, rtol=1e-6, rtol_rest=1e-6).G.shape[0] == 0
+    assert ball_cuts(st, u, TS, vmax, rtol=1e-9, rtol_rest=1e-7).G.shape[0] == M
+
+
 def test_unknown_rule_names_are_rejected():
     p = preset("thesis-sim2")
     st = np.array([0.0, 0.0, 6000.0, 230.0, 0.0, 0.0, 150e3])

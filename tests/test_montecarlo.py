@@ -156,3 +156,21 @@ def test_thesis_validation_setting_with_and_without_the_wind_model(tmp_path: Pat
         f"median mean |xi| {np.median(wind):.1f} m vs {np.median(none):.1f} m; with-wind mean "
         f"below no-wind in {np.mean(wind < none):.0%} of the runs"
     )
+
+
+def test_a_start_no_run_can_fly_exits_2_naming_the_file_run_and_field(tmp_path: Path) -> None:
+    """A ground velocity of 1100 km/h needs a TAS above Vmax = 910 km/h in any wind of the
+    scenario: the worker's error reaches the CLI as one line, exit 2, no traceback."""
+    from click.testing import CliRunner
+
+    from fleet.cli import main
+
+    text = resolve_scenario_path("thesis-sim2").read_text()
+    bad = tmp_path / "too-fast.toml"
+    bad.write_text(text.replace("vx_kmh = 600, vy_kmh = 600,", "vx_kmh = 777.8, vy_kmh = 777.8,"))
+    r = CliRunner().invoke(
+        main, ["montecarlo", str(bad), "-n", "2", "--steps", "2", "--out", str(tmp_path / "mc")]
+    )
+    assert r.exit_code == 2, r.output
+    assert str(bad) in r.stderr and "run " in r.stderr
+    assert "aircraft[0].initial.velocity_frame" in r.stderr and "Traceback" not in r.output

@@ -185,12 +185,16 @@ def test_a_ground_frame_initial_velocity_starts_the_aircraft_on_its_reference():
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     ac = sc.aircraft[0]
     assert ac.initial.frame == "ground"
+    for shift in (0.0, 1000.0):  # the world's clock and the subtracted wind are at TW 1's time
+        tws = tuple(dataclasses.replace(w, t_s=w.t_s + shift) for w in ac.tws)
+        late = dataclasses.replace(sc, aircraft=(dataclasses.replace(ac, tws=tws),))
+        world = world_from_scenario(late)
+        assert world.time_s == shift
+        air = linear_state(world.state)[0, 3:6]
+        ground = air + world.wind_at_aircraft()[0]
+        np.testing.assert_allclose(ground, np.array(ac.initial.velocity_ms), atol=1e-9)
+        assert np.linalg.norm(world.wind_at_aircraft()[0]) > 5.0  # the wind is subtracted
     world = world_from_scenario(sc)
-    assert world.time_s == ac.tws[0].t_s
-    air = linear_state(world.state)[0, 3:6]
-    ground = air + world.wind_at_aircraft()[0]
-    np.testing.assert_allclose(ground, np.array(ac.initial.velocity_ms), atol=1e-9)
-    assert np.linalg.norm(world.wind_at_aircraft()[0]) > 5.0  # the wind really is subtracted
     air_sc = dataclasses.replace(
         sc,
         aircraft=(dataclasses.replace(ac, initial=dataclasses.replace(ac.initial, frame="air")),),

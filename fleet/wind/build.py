@@ -33,7 +33,8 @@ def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
         stream(scenario.seed, "wind", "forecast"), cfg.jet_speed_ms, cfg.jet_direction_rad
     )
     n = int(np.ceil(scenario.duration_s / cfg.forecast_interval_s)) + 1
-    times = cfg.forecast_interval_s * np.arange(n)
+    t0 = min(ac.tws[0].t_s for ac in scenario.aircraft)  # the run starts there (the lockstep)
+    times = t0 + cfg.forecast_interval_s * np.arange(n)
     return synthetic_forecast(grid, times, jet)
 
 
