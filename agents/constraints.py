@@ -77,16 +77,19 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
     d, lat = _frame(psi, gam)
     up = np.cross(d, lat)
     g_lat = G0 * np.cos(gam) * np.tan(p.phi_max_rad) * 1.2
-    pts = []
-    for tau in (-p.a_l_ms2, 0.0, p.a_l_ms2):
-        for a_l in (-g_lat, 0.0, g_lat):
-            for u3 in (-p.a_z_ms2, 0.0, p.a_z_ms2):
-                # u with d.u = tau, lat.u = a_l (horizontal lateral), u_z = u3 exactly
-                basis = np.column_stack([d, lat, up])
-                # solve for the 'up' coefficient so that the z component equals u3
-                c = (u3 - tau * d[2] - a_l * lat[2]) / up[2] if abs(up[2]) > 1e-12 else 0.0
-                pts.append(basis @ np.array([tau, a_l, c]))
-    u = np.array(pts)
+    # the 27 points: u with d.u = tau, lat.u = a_l (horizontal lateral) and u_z = u3 exactly
+    # (the 'up' coefficient c solves for the z component), tau, a_l, u3 in {-, 0, +}
+    tau, a_l, u3 = (
+        g.ravel()
+        for g in np.meshgrid(
+            [-p.a_l_ms2, 0.0, p.a_l_ms2],
+            [-g_lat, 0.0, g_lat],
+            [-p.a_z_ms2, 0.0, p.a_z_ms2],
+            indexing="ij",
+        )
+    )
+    c = (u3 - tau * d[2] - a_l * lat[2]) / up[2] if abs(up[2]) > 1e-12 else np.zeros_like(tau)
+    u = tau[:, None] * d + a_l[:, None] * lat + c[:, None] * up
     st = np.broadcast_to(state, (len(u), state.shape[-1]))
     res = inverse_complex(st, u, p)
     a = res.inputs[:, 2][res.converged]
@@ -125,7 +128,7 @@ def horizon_rows(
         names.extend([name] * len(np.atleast_1d(h)))
 
     def per_step(c: Array) -> Array:
-        return np.kron(eye_m, c[None, :])  # (M, 3M): c . u_i
+        return (eye_m[:, :, None] * c[None, None, :]).reshape(m, n)  # (M, 3M): c . u_i
 
     e3 = np.array([0.0, 0.0, 1.0])
     # (3.33) vertical acceleration
