@@ -1,7 +1,7 @@
 """One BLAS thread per process for the control loops: the MPC's matrices are small (a second
-BLAS thread costs more than it saves: Sim 2 runs 1.2x faster on one), and the Monte Carlo
-workers and agent processes already use every core. Called at the process edges (the CLI,
-the workers), not by the computation."""
+BLAS thread costs more than it saves: 300 Sim 2 steps beside another job take 10.4 s on one
+thread, 16.5 s on two), and the Monte Carlo workers and agent processes already use every
+core. Called at the process edges (the CLI, the workers), not by the computation."""
 
 from __future__ import annotations
 
