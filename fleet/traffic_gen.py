@@ -123,6 +123,7 @@ def _aircraft(aid: str, wps: list, spec: TrafficSpec) -> dict:
             "vx_kmh": round(float(vx), 3),
             "vy_kmh": round(float(vy), 3),
             "vz_kmh": 0.0,
+            "velocity_frame": "ground",  # established on its reference at the start
         },
         "tws": [
             {"x_km": round(x, 3), "y_km": round(y, 3), "z_km": round(z, 3), "t_s": ti}
