@@ -46,12 +46,36 @@ def _cvxpy_baseline(rec_problems, mpc, m):  # noqa: ANN001, ANN202
 def main() -> None:
     warnings.simplefilter("ignore")
     print("scenario MPC")
+    from agents.agent import Agent
+
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
-    t0 = time.perf_counter()
-    rec = run_single(sc, steps=100)
-    wall = time.perf_counter() - t0
+    step_s: list[float] = []
+    plain = Agent.step
+
+    def timed(self, t, state):  # noqa: ANN001, ANN202
+        t1 = time.perf_counter()
+        out = plain(self, t, state)
+        step_s.append(time.perf_counter() - t1)
+        return out
+
+    Agent.step = timed  # the whole agent step, as the issue counts it
+    try:
+        t0 = time.perf_counter()
+        rec = run_single(sc, steps=100)
+        wall = time.perf_counter() - t0
+    finally:
+        Agent.step = plain
     ms = rec.solve_ms[5:] / 1e3
-    print(row("Sim 2 MPC solve per step (M=20, N=59), median", float(np.median(ms)), goal_s=0.002))
+    agent = np.array(step_s[5:])
+    print(
+        row(
+            "Sim 2 agent step (wind-model update, scenarios, QP build, solve, FL inverse), median",
+            float(np.median(agent)),
+            goal_s=0.002,
+            note=f"p95 {np.percentile(agent, 95) * 1e3:.2f} ms",
+        )
+    )
+    print(row("Sim 2 MPC solve alone (QP build + piqp + cuts), median", float(np.median(ms))))
     print(row("Sim 2 MPC solve per step, p95", float(np.percentile(ms, 95))))
     print(row("Sim 2 closed-loop step (agent + world), mean of 100", wall / 100))
     # the same problems for the baseline: replay the agent's inputs at a few states
