@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Callable
 from functools import wraps
+from pathlib import Path
 from typing import Any
 
 import click
@@ -46,6 +47,20 @@ def _floats(text: str, what: str) -> list[float]:
     return vals
 
 
+def _out_file(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """An output file's directory is created, as ``--out DIR`` is; one that cannot be is a usage
+    error (exit 2) naming the option, not a traceback."""
+    if value is None:
+        return None
+    parent = Path(value).parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        msg = f"cannot create the directory {str(parent)!r}: {exc.strerror}"
+        raise click.BadParameter(msg) from exc
+    return value
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="twfleet")
 def main() -> None:
@@ -56,7 +71,11 @@ def main() -> None:
 @main.command()
 @click.argument("scenario")
 @click.option(
-    "--plot", "plot", type=click.Path(dir_okay=False), help="Write the slices to this PNG."
+    "--plot",
+    "plot",
+    type=click.Path(dir_okay=False),
+    callback=_out_file,
+    help="Write the slices to this PNG.",
 )
 @click.option(
     "--t-s", "t_s", default="0,600,1200", show_default=True, help="Times [s], comma-separated."
@@ -131,8 +150,12 @@ def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool)
 @main.command("plan")
 @click.argument("scenario")
 @click.option("--aircraft", "aircraft_id", help="Plan only this aircraft (default: all).")
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the plan here.")
-@click.option("--plot", "plot", type=click.Path(dir_okay=False), help="Write a PNG here.")
+@click.option(
+    "--json", "json_out", type=click.Path(dir_okay=False), callback=_out_file, help="Plan JSON."
+)
+@click.option(
+    "--plot", "plot", type=click.Path(dir_okay=False), callback=_out_file, help="Write a PNG here."
+)
 @_bad_input
 def plan_cmd(
     scenario: str, aircraft_id: str | None, json_out: str | None, plot: str | None
@@ -499,7 +522,9 @@ def summary_cmd(mcap_file: str) -> None:
 
 @main.command("replay")
 @click.argument("mcap_file", type=click.Path(dir_okay=False))
-@click.option("--rrd", "rrd", type=click.Path(dir_okay=False), help="Write a Rerun .rrd here.")
+@click.option(
+    "--rrd", "rrd", type=click.Path(dir_okay=False), callback=_out_file, help="Write an .rrd here."
+)
 @click.option("--spawn", is_flag=True, help="Spawn the native Rerun viewer and stream to it.")
 @click.option(
     "--serve-web", "serve_web", is_flag=True, help="Serve a web viewer on 127.0.0.1 (Ctrl-C ends)."
@@ -565,7 +590,9 @@ def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
 
 @main.command("analyze")
 @click.argument("mcap_file", type=click.Path(dir_okay=False))
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), help="Write the JSON here.")
+@click.option(
+    "--json", "json_out", type=click.Path(dir_okay=False), callback=_out_file, help="JSON here."
+)
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="PNGs into this dir.")
 @click.option("--h-nm", type=float, default=5.0, show_default=True, help="Horizontal minimum.")
 @click.option("--v-ft", type=float, default=1000.0, show_default=True, help="Vertical minimum.")
@@ -750,7 +777,14 @@ def scenario_check(files: tuple[str, ...]) -> None:
 @scenario.command("new")
 @click.option("--aircraft", "k", type=click.IntRange(min=1), required=True, help="Aircraft K.")
 @click.option("--seed", type=click.IntRange(min=0), required=True, help="Seed of the draw.")
-@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="FILE.toml")
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(dir_okay=False),
+    required=True,
+    callback=_out_file,
+    help="FILE.toml",
+)
 @click.option(
     "--crossings",
     type=click.IntRange(min=0),

@@ -149,3 +149,34 @@ def test_run_command_writes_the_summary(tmp_path):
         "lateral_miss_m": 0.0,
         "vertical_miss_m": 0.0,
     }
+
+
+def test_output_files_get_their_directories_or_a_usage_error(tmp_path: Path) -> None:
+    """`make demo` writes runs/traffic-10.toml on a fresh clone, where runs/ does not exist:
+    every output file's directory is created; one that cannot be (a file is in the way) is
+    exit 2 naming the option, not a traceback."""
+    out = tmp_path / "new" / "dir"
+    r = CliRunner().invoke(
+        main, ["scenario", "new", "--aircraft", "2", "--seed", "1", "--out", str(out / "s.toml")]
+    )
+    assert r.exit_code == 0, r.output
+    assert (out / "s.toml").is_file()
+    r = CliRunner().invoke(
+        main,
+        [
+            "plan",
+            str(out / "s.toml"),
+            "--json",
+            str(out / "p" / "p.json"),
+            "--plot",
+            str(out / "q" / "p.png"),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert (out / "p" / "p.json").is_file() and (out / "q" / "p.png").is_file()
+    (tmp_path / "afile").write_text("")
+    r = CliRunner().invoke(
+        main, ["plan", str(out / "s.toml"), "--json", str(tmp_path / "afile" / "x.json")]
+    )
+    assert r.exit_code == 2 and "--json" in r.output and "cannot create the directory" in r.output
+    assert "Traceback" not in r.output
