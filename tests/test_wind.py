@@ -266,3 +266,21 @@ def test_presets_select_the_parts():
         dataclasses.replace(base, wind=dataclasses.replace(base.wind, preset="stochastic-only"))
     )
     assert so.field is not None and np.all(so.forecast.wind == 0)
+
+
+def test_the_forecast_spans_the_run_from_its_start_time():
+    """A scenario whose first TW is at t0 = 5000 s: the forecast fields run from t0 to past
+    t0 + duration (before, they ran from 0 and froze for the last t0 seconds), and the agents'
+    forecast equals the truth wind's."""
+    from fleet.wind.build import agent_forecast
+
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    ac = sc.aircraft[0]
+    tws = tuple(dataclasses.replace(w, t_s=w.t_s + 5000.0) for w in ac.tws)
+    wind = dataclasses.replace(sc.wind, forecast_interval_s=600.0)
+    late = dataclasses.replace(sc, aircraft=(dataclasses.replace(ac, tws=tws),), wind=wind)
+    fc = build_truth_wind(late).forecast
+    assert fc.times_s[0] == 5000.0 and fc.times_s[-1] >= 5000.0 + sc.duration_s
+    np.testing.assert_array_equal(agent_forecast(late).times_s, fc.times_s)
+    p = np.array([[0.0, 0.0, 5000.0]])
+    assert not np.allclose(fc.sample(p, 5000.0 + 1500.0), fc.sample(p, 5000.0 + 1790.0))
