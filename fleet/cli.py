@@ -47,6 +47,15 @@ def _floats(text: str, what: str) -> list[float]:
     return vals
 
 
+def _warn_unflyable(source: str, aircraft_id: str, needed: str) -> None:
+    """The stderr warning for a reference that needs a TAS outside the limits (fleet plan/run)."""
+    click.echo(
+        f"warning: {source}: aircraft {aircraft_id}: the reference cannot be flown in the "
+        f"forecast wind ({needed}); expect Vmax/Vmin saturation and large errors there",
+        err=True,
+    )
+
+
 def _out_file(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     """An output file's directory is created, as ``--out DIR`` is; one that cannot be is a usage
     error (exit 2) naming the option, not a traceback."""
@@ -194,11 +203,7 @@ def plan_cmd(
             f"planned in {dt:.3f} s; {checks[-1].describe()}"
         )
         if not checks[-1].ok:
-            click.echo(
-                f"warning: {sc.source}: aircraft {ac.id}: the reference cannot be flown in the "
-                f"forecast wind: {checks[-1].describe()}",
-                err=True,
-            )
+            _warn_unflyable(sc.source, ac.id, checks[-1].describe())
     if json_out:
         doc = {"aircraft": [trajectory_document(i, t) for i, t in plans]}
         for entry, check in zip(doc["aircraft"], checks, strict=True):
@@ -362,6 +367,7 @@ def run_cmd(
     from agents.trajectory import PlanError
     from comms.bus import InProcessBus
     from comms.udp_bridge import UdpBridge, parse_hostport
+    from fleet.airspeed_check import EVENT
     from fleet.closed_loop import RunError, run, summary
     from fleet.telemetry import RUN_ID, Telemetry
     from fleet.world import InitialStateError
@@ -409,15 +415,10 @@ def run_cmd(
     recorder = McapRecorder(
         bus, run_id, outdir / "run.mcap", meta, sc.text, chunk_interval_s=chunk_s
     )
-    from fleet.airspeed_check import EVENT
 
     def warn(t: float, aid: str, kind: str, reason: str) -> None:
         if kind == EVENT:  # at the start, before anything is flown
-            click.echo(
-                f"warning: {sc.source}: aircraft {aid}: the reference cannot be flown in the "
-                f"forecast wind ({reason}); expect Vmax/Vmin saturation and large errors there",
-                err=True,
-            )
+            _warn_unflyable(sc.source, aid, reason)
 
     tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples, warn)
     prun = None

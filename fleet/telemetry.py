@@ -67,7 +67,6 @@ class Telemetry:
         self.origin = origin
         self.wind_samples = int(wind_samples)
         self.published = 0  # messages published (the recorder must hold as many)
-        self.events: list[tuple[float, str, str, str]] = []  # (t, aircraft, kind, reason)
         self.on_event = on_event  # called with each event as it is published
         self._pre = f"twfleet/{run_id}"
         self._keys = {
@@ -98,7 +97,6 @@ class Telemetry:
         self._pub(f"{self._pre}/clock", S.Clock(t_s=t, step=k))
 
     def event(self, t: float, k: int, aircraft_id: str, kind: str, reason: str) -> None:
-        self.events.append((t, aircraft_id, kind, reason))
         if self.on_event is not None:
             self.on_event(t, aircraft_id, kind, reason)
         self._pub(

@@ -224,21 +224,20 @@ def initial_states(
     at the aircraft at t0 (needs ``wind``); the TAS must then lie in [Vmin, Vmax] (2.4)."""
     out = np.empty((len(aircraft), N_STATE))
     for i, ac in enumerate(aircraft):
-        ini = ac.initial
-        v = np.asarray(ini.velocity_ms, dtype=float)
+        ini = air = ac.initial
         if ini.frame == "ground":
             if wind is None:
                 raise ValueError("a ground-frame initial velocity needs the truth wind")
-            v = v - wind.sample(np.asarray(ini.position_m, dtype=float)[None], t0_s)[0]
-            tas = float(np.linalg.norm(v))
-            p = ac.params
+            w = wind.sample(np.asarray(ini.position_m, dtype=float)[None], t0_s)[0]
+            v = np.asarray(ini.velocity_ms, dtype=float) - w
+            air = dataclasses.replace(ini, velocity_ms=tuple(float(c) for c in v))
+            p, tas, gam = ac.params, air.speed_ms, air.path_angle_rad
             if not p.v_min_ms <= tas <= p.v_max_ms:
                 raise InitialStateError(
                     f"aircraft[{i}].initial.velocity_frame: the ground velocity minus the truth "
                     f"wind gives TAS {tas * 3.6:.1f} km/h, outside [Vmin, Vmax] = "
                     f"[{p.v_min_ms * 3.6:g}, {p.v_max_ms * 3.6:g}] km/h (2.4)"
                 )
-            gam = float(np.arcsin(np.clip(v[2] / tas, -1.0, 1.0)))
             if not p.gamma_min_rad <= gam <= p.gamma_max_rad:
                 raise InitialStateError(
                     f"aircraft[{i}].initial.velocity_frame: the ground velocity minus the truth "
@@ -246,7 +245,6 @@ def initial_states(
                     f"gamma_max] = [{np.degrees(p.gamma_min_rad):g}, "
                     f"{np.degrees(p.gamma_max_rad):g}] deg (2.8)"
                 )
-        air = dataclasses.replace(ini, velocity_ms=tuple(float(c) for c in v))
         out[i, 0:3] = ini.position_m
         out[i, 3] = air.speed_ms
         out[i, PSI] = air.heading_rad
