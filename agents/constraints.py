@@ -24,14 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.atmosphere import G0
-from agents.linearization import inverse_complex
+from agents.atmosphere import G0, isa_density
+from agents.hold_margin import hold_margin
+from agents.linearization import alpha_newton, inverse_complex
 from agents.models import GAMMA, MASS, PSI, V, Z, complex_drag_lift, linear_state, simple_kd
 from agents.params import AircraftParams
 
 Array = NDArray[np.float64]
 
 PATH_ANGLE_RULES = ("3.44", "3.40", "3.43")
+HOLDS = ("inputs", "linearized")
 THRUST_RULES_SIMPLE = ("3.50", "3.51")
 
 
@@ -72,13 +74,38 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
     """[alpha_min(x_k), alpha_max(x_k)] of (3.54): alpha from (3.27) over the accelerations the
     other rows allow at i = 0 (|tau| <= aL, |u3| <= aZ, lateral acceleration up to the bank
     limit), evaluated on the corners, edges and centre of that box in the local frame, and
-    widened by 2 % of its width."""
+    widened by 2 % of its width.
+
+    In the local frame u = tau d + a_lat lat + c up with u_z = u3, so (3.23)-(3.24) give
+    tau, nu2 = a_lat and nu1 = u3 - tau sin(gamma) + g cos^2(gamma) directly: the 27 points
+    need no rotation, and nu2 enters (3.26) squared, so 18 of them are distinct. (3.27) is
+    solved by Newton's method from its linearization at alpha = 0 (converged to 1e-15 rad in
+    a few steps; where it is not, the bracketed inverse of agents.linearization decides)."""
+    gam, v, z, mass = state[GAMMA], state[V], state[Z], state[MASS]
+    cg, sg = np.cos(gam), np.sin(gam)
+    g_lat = G0 * cg * np.tan(p.phi_max_rad) * 1.2
+    tau = np.array([-p.a_l_ms2, 0.0, p.a_l_ms2])[:, None, None]
+    nu2 = np.array([0.0, g_lat])[None, :, None]
+    u3 = np.array([-p.a_z_ms2, 0.0, p.a_z_ms2])[None, None, :]
+    nu1 = u3 - tau * sg + G0 * cg**2
+    lhs = (mass * np.sqrt(nu1**2 / cg**2 + nu2**2) * np.sign(nu1)).ravel()
+    m_tau_g = np.broadcast_to(mass * (tau + G0 * sg), (3, 2, 3)).ravel()
+    qs = 0.5 * isa_density(z) * p.wing_area_m2 * v**2
+    alpha, ok = alpha_newton(lhs, qs, m_tau_g, p)
+    if not np.all(ok):
+        return _alpha_range_bracketed(state, p)
+    lo, hi = float(alpha.min()), float(alpha.max())
+    pad = 0.02 * (hi - lo)
+    return lo - pad, hi + pad
+
+
+def _alpha_range_bracketed(state: Array, p: AircraftParams) -> tuple[float, float]:
+    """:func:`alpha_range` through the general bracketed inverse (3.23)-(3.27) on the 27
+    points in the world frame; the points whose root it cannot find are left out."""
     psi, gam = state[PSI], state[GAMMA]
     d, lat = _frame(psi, gam)
     up = np.cross(d, lat)
     g_lat = G0 * np.cos(gam) * np.tan(p.phi_max_rad) * 1.2
-    # the 27 points: u with d.u = tau, lat.u = a_l (horizontal lateral) and u_z = u3 exactly
-    # (the 'up' coefficient c solves for the z component), tau, a_l, u3 in {-, 0, +}
     tau, a_l, u3 = (
         g.ravel()
         for g in np.meshgrid(
@@ -98,6 +125,135 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
+@dataclass(frozen=True)
+class StepLimits:
+    """The coefficients of Sec. 3.3's rows at one state, step by step over the horizon: what
+    both QP forms (condensed rows on u, state-space rows on u_i and v_i) are written from.
+
+    Rows on u_i (i = 0..M-1): (3.38) |d . u_i| <= aL; (3.33) |u3_i| <= aZ; the bank rows
+    ``bank_lo <= bank_rows . u_i <= bank_hi`` ((3.46): one two-sided row, (3.48): two one-
+    sided rows); thrust, scaled by the mass, ``thrust_lo[i] <= d . u_i + thrust_v x6_i <=
+    thrust_hi[i]`` with x6_0 = x6_k folded into the bounds of step 0 ((3.50)/(3.51)/(3.54)
+    divided by m). Rows on the velocities v_i (i = 1..M): (3.36) d . v_i >= v_min[i-1], the
+    path angle ``vz_lo[i-1] <= x6_i <= vz_hi[i-1]`` ((3.44)/(3.40)/(3.43)), and the ball
+    |v_i| <= v_max[i-1] (3.34). With held original inputs the bounds of step 1 are tightened
+    by the drift of agents.hold_margin."""
+
+    d: Array  # (3,) unit velocity direction d_k (first row of Ry Rz)
+    lat: Array  # (3,) lateral horizontal unit vector
+    v_k: Array  # (3,) air-relative velocity x4..x6 at k
+    a_l: float
+    a_z: float
+    v_min: Array  # (M,) the (3.36) bound of each step
+    v_max: Array  # (M,) the radius of the ball (3.34) at each step
+    vz_lo: Array  # (M,)
+    vz_hi: Array  # (M,)
+    bank_rows: Array  # (nb, 3)
+    bank_lo: Array  # (nb,)
+    bank_hi: Array  # (nb,)
+    bank_name: str
+    thrust_v: float  # g / V_k: the coefficient of x6_i in the mass-scaled thrust rows
+    thrust_lo: Array  # (M,)
+    thrust_hi: Array  # (M,)
+    thrust_name: str
+    path_name: str
+
+
+def step_limits(
+    state: Array,
+    p: AircraftParams,
+    m: int,
+    ts: float,
+    path_angle: str = "3.44",
+    thrust_simple: str = "3.50",
+    hold: str = "linearized",
+) -> StepLimits:
+    """The row coefficients of Sec. 3.3 for one aircraft at its current state (7,).
+
+    ``hold`` is how the world applies the control over [kTs, (k+1)Ts): "linearized" (u, the
+    double integrator exactly) or "inputs" (the original inputs held: step 1 tightened by
+    :func:`agents.hold_margin.hold_margin`)."""
+    if path_angle not in PATH_ANGLE_RULES:
+        raise ValueError(f"path_angle must be one of {PATH_ANGLE_RULES}")
+    if thrust_simple not in THRUST_RULES_SIMPLE:
+        raise ValueError(f"thrust_simple must be one of {THRUST_RULES_SIMPLE}")
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+    v_k, psi, gam, z, mass = state[V], state[PSI], state[GAMMA], state[Z], state[MASS]
+    vk = linear_state(state)[3:6]
+    d, lat = _frame(psi, gam)
+    wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
+    if path_angle == "3.44":
+        vb = np.full(m, wc_minus[1])
+    elif path_angle == "3.40":
+        vb = np.full(m, v_k)
+    else:
+        vb = wc_minus[1:]
+    thrust_v = G0 / v_k
+    x6_0 = thrust_v * vk[2]  # (g / V_k) x6_k: the thrust rows' constant at i = 0
+    first = np.zeros(m)
+    first[0] = x6_0
+    if p.model == "simple":
+        # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
+        b = G0 * np.cos(gam) * np.tan(p.phi_max_rad)
+        bank_rows, bank_lo, bank_hi, bank_name = lat[None], np.array([-b]), np.array([b]), "3.46"
+        # (3.50)/(3.51): Tmin <= m d.u_i + (m g / V_k) x6_i + K_D V^2 <= Tmax, K_D robust in phi
+        if thrust_simple == "3.50":
+            drag_hi = simple_kd(z, v_k, p.phi_max_rad, mass, p) * v_k**2 * np.ones(m)
+            drag_lo = simple_kd(z, v_k, 0.0, mass, p) * v_k**2 * np.ones(m)
+        else:  # (3.51): worst-case speeds along the horizon
+            drag_hi = simple_kd(z, wc_plus[:m], p.phi_max_rad, mass, p) * wc_plus[:m] ** 2
+            drag_lo = simple_kd(z, wc_minus[:m], 0.0, mass, p) * wc_minus[:m] ** 2
+        t_hi = (p.thrust_max_n - drag_hi) / mass - first
+        t_lo = (p.thrust_min_n - drag_lo) / mass - first
+        thrust_name = thrust_simple
+    else:
+        # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
+        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step
+        cot = np.cos(p.phi_max_rad) / np.sin(p.phi_max_rad)
+        rhs_u = np.array([0.0, 0.0, 1.0]) - np.sin(gam) * d  # u3 - sin(g) (d . u)
+        bank_rows = np.array([sgn * cot * np.cos(gam) * lat - rhs_u for sgn in (1.0, -1.0)])
+        bank_hi = np.full(2, G0 * np.cos(gam) ** 2)
+        bank_lo, bank_name = np.full(2, -np.inf), "3.48"
+        # (3.54): alpha-robust thrust bounds
+        a_lo, a_hi = alpha_range(state, p)
+        alphas = np.linspace(a_lo, a_hi, 64)
+        drag, _ = complex_drag_lift(z, v_k, alphas, p)
+        t_min = float(np.max(p.thrust_min_n * np.cos(alphas) - drag))
+        t_max = float(np.min(p.thrust_max_n * np.cos(alphas) - drag))
+        t_hi, t_lo = t_max / mass - first, t_min / mass - first
+        thrust_name = "3.54"
+    v_min, v_max = np.full(m, float(p.v_min_ms)), np.full(m, float(p.v_max_ms))
+    vz_lo, vz_hi = vb * np.sin(p.gamma_min_rad), vb * np.sin(p.gamma_max_rad)
+    if hold == "inputs":
+        a_range = (a_lo, a_hi) if p.model == "complex" else (0.0, 0.0)
+        hm = hold_margin(state, p, ts, *a_range)
+        v_min[0] += hm.dv
+        v_max[0] -= hm.dv
+        vz_lo[0] = (vb[0] - hm.dv) * np.sin(p.gamma_min_rad) + hm.dx6
+        vz_hi[0] = (vb[0] - hm.dv) * np.sin(p.gamma_max_rad) - hm.dx6
+    return StepLimits(
+        d=d,
+        lat=lat,
+        v_k=vk,
+        a_l=float(p.a_l_ms2),
+        a_z=float(p.a_z_ms2),
+        v_min=v_min,
+        v_max=v_max,
+        vz_lo=vz_lo,
+        vz_hi=vz_hi,
+        bank_rows=bank_rows,
+        bank_lo=bank_lo,
+        bank_hi=bank_hi,
+        bank_name=bank_name,
+        thrust_v=float(thrust_v),
+        thrust_lo=t_lo,
+        thrust_hi=t_hi,
+        thrust_name=thrust_name,
+        path_name=path_angle,
+    )
+
+
 def horizon_rows(
     state: Array,
     p: AircraftParams,
@@ -105,16 +261,16 @@ def horizon_rows(
     ts: float,
     path_angle: str = "3.44",
     thrust_simple: str = "3.50",
+    hold: str = "linearized",
 ) -> Rows:
-    """All linear rows of Sec. 3.3 for one aircraft at its current state (7,)."""
-    if path_angle not in PATH_ANGLE_RULES:
-        raise ValueError(f"path_angle must be one of {PATH_ANGLE_RULES}")
-    if thrust_simple not in THRUST_RULES_SIMPLE:
-        raise ValueError(f"thrust_simple must be one of {THRUST_RULES_SIMPLE}")
-    v_k, psi, gam, z, mass = state[V], state[PSI], state[GAMMA], state[Z], state[MASS]
-    xk = linear_state(state)
-    vk = xk[3:6]
-    d, lat = _frame(psi, gam)
+    """All linear rows of Sec. 3.3 for one aircraft at its current state (7,), condensed on the
+    stacked inputs u (the velocities v_i = v_k + (S u)_i); see :func:`step_limits`."""
+    return condensed_rows(step_limits(state, p, m, ts, path_angle, thrust_simple, hold), m, ts)
+
+
+def condensed_rows(lim: StepLimits, m: int, ts: float) -> Rows:
+    """The rows of ``lim`` on the stacked inputs u (3M,)."""
+    d, vk = lim.d, lim.v_k
     eye_m = np.eye(m)
     n = 3 * m
     S = velocity_map(m, ts)
@@ -130,69 +286,26 @@ def horizon_rows(
     def per_step(c: Array) -> Array:
         return (eye_m[:, :, None] * c[None, None, :]).reshape(m, n)  # (M, 3M): c . u_i
 
+    def two_sided(g: Array, lo: Array, hi: Array, name: str) -> None:
+        add(g, hi, name)
+        if np.all(np.isfinite(lo)):
+            add(-g, -lo, name)
+
     e3 = np.array([0.0, 0.0, 1.0])
-    # (3.33) vertical acceleration
-    add(per_step(e3), np.full(m, p.a_z_ms2), "3.33")
-    add(-per_step(e3), np.full(m, p.a_z_ms2), "3.33")
-    # (3.38) longitudinal acceleration: cos(g)(u1 cos(psi) + u2 sin(psi) + u3 tan(g)) = d . u
-    add(per_step(d), np.full(m, p.a_l_ms2), "3.38")
-    add(-per_step(d), np.full(m, p.a_l_ms2), "3.38")
+    two_sided(per_step(e3), np.full(m, -lim.a_z), np.full(m, lim.a_z), "3.33")
+    two_sided(per_step(d), np.full(m, -lim.a_l), np.full(m, lim.a_l), "3.38")
     # velocity rows act on v_i = v_k + (S u)_i
     dv = per_step(d) @ S  # d . v_i - d . v_k
-    # (3.36) Vmin: d . v_i >= Vmin
-    add(-dv, -(p.v_min_ms - d @ vk) * np.ones(m), "3.36")
-    # path angle (3.44) / (3.40) / (3.43) on x6_i
-    z6 = per_step(e3) @ S
-    v6k = vk[2] * np.ones(m)
-    wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
-    if path_angle == "3.44":
-        vb = np.full(m, wc_minus[1])
-    elif path_angle == "3.40":
-        vb = np.full(m, v_k)
-    else:
-        vb = wc_minus[1:]
-    add(z6, vb * np.sin(p.gamma_max_rad) - v6k, path_angle)
-    add(-z6, -(vb * np.sin(p.gamma_min_rad) - v6k), path_angle)
+    add(-dv, -(lim.v_min - d @ vk), "3.36")
+    z6 = per_step(e3) @ S  # x6_i - x6_k
+    two_sided(z6, lim.vz_lo - vk[2], lim.vz_hi - vk[2], lim.path_name)
     # x6_i for i = 0..M-1 (used by thrust rows): x6_0 = x6_k, x6_i = x6_k + Ts sum_{j<i} u3_j
     x6_prev = np.vstack([np.zeros((1, n)), z6[:-1]])  # (M, 3M)
-    if p.model == "simple":
-        # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
-        b = G0 * np.cos(gam) * np.tan(p.phi_max_rad)
-        add(per_step(lat), np.full(m, b), "3.46")
-        add(-per_step(lat), np.full(m, b), "3.46")
-        # (3.50)/(3.51): Tmin <= m d.u_i + (m g / V_k) x6_i + K_D V^2 <= Tmax, K_D robust in phi
-        kd_hi = simple_kd(z, v_k, p.phi_max_rad, mass, p)
-        kd_lo = simple_kd(z, v_k, 0.0, mass, p)
-        gth = mass * per_step(d) + (mass * G0 / v_k) * x6_prev
-        base = (mass * G0 / v_k) * vk[2]
-        if thrust_simple == "3.50":
-            drag_hi, drag_lo = kd_hi * v_k**2 * np.ones(m), kd_lo * v_k**2 * np.ones(m)
-        else:  # (3.51): worst-case speeds along the horizon
-            drag_hi = simple_kd(z, wc_plus[:m], p.phi_max_rad, mass, p) * wc_plus[:m] ** 2
-            drag_lo = simple_kd(z, wc_minus[:m], 0.0, mass, p) * wc_minus[:m] ** 2
-        add(gth, p.thrust_max_n - drag_hi - base, thrust_simple)
-        add(-gth, -(p.thrust_min_n - drag_lo - base), thrust_simple)
-    else:
-        # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
-        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step
-        cot = np.cos(p.phi_max_rad) / np.sin(p.phi_max_rad)
-        rhs_u = e3 - np.sin(gam) * d  # u3 - sin(g) (d . u)
-        for sgn in (1.0, -1.0):
-            add(
-                per_step(sgn * cot * np.cos(gam) * lat - rhs_u),
-                np.full(m, G0 * np.cos(gam) ** 2),
-                "3.48",
-            )
-        # (3.54): alpha-robust thrust bounds
-        a_lo, a_hi = alpha_range(state, p)
-        alphas = np.linspace(a_lo, a_hi, 64)
-        drag, _ = complex_drag_lift(z, v_k, alphas, p)
-        t_min = float(np.max(p.thrust_min_n * np.cos(alphas) - drag))
-        t_max = float(np.min(p.thrust_max_n * np.cos(alphas) - drag))
-        gth = mass * per_step(d) + (mass * G0 / v_k) * x6_prev
-        base = (mass * G0 / v_k) * vk[2]
-        add(gth, np.full(m, t_max - base), "3.54")
-        add(-gth, np.full(m, -(t_min - base)), "3.54")
+    x6_const = lim.thrust_v * vk[2] * np.r_[0.0, np.ones(m - 1)]  # step 0's is in the bounds
+    for r, lo, hi in zip(lim.bank_rows, lim.bank_lo, lim.bank_hi, strict=True):
+        two_sided(per_step(r), np.full(m, lo), np.full(m, hi), lim.bank_name)
+    gth = per_step(d) + lim.thrust_v * x6_prev
+    two_sided(gth, lim.thrust_lo - x6_const, lim.thrust_hi - x6_const, lim.thrust_name)
     return Rows(np.vstack(rows_g), np.concatenate(rows_h), tuple(names))
 
 
@@ -203,35 +316,46 @@ def predicted_velocities(state: Array, u: Array, ts: float) -> Array:
     return (np.tile(vk, m) + velocity_map(m, ts) @ u).reshape(m, 3)
 
 
-def ball_cuts(
-    state: Array,
-    u: Array,
-    ts: float,
-    v_max: float,
+def ball_cut_steps(
+    v: Array,
+    v_max: float | Array,
     rtol: float = 1e-9,
     near: float | None = None,
     rtol_rest: float | None = None,
-) -> Rows:
-    """Tangent cuts of the ball (3.34) at the predicted velocities that leave it by more than
-    ``rtol`` (relative; ``rtol_rest``, if given, for steps 2..M, whose velocities are only
-    predicted, never applied): n_i . v_i <= Vmax with n_i = v_i/|v_i| (valid for the ball,
-    exact at the point). With ``near``, once any step leaves the ball every step faster than
-    near * Vmax gets its cut too (fewer rounds of the cutting-plane loop)."""
-    m = len(u) // 3
-    v = predicted_velocities(state, u, ts)
-    speed = np.linalg.norm(v, axis=1)
-    tol = np.full(m, rtol if rtol_rest is None else rtol_rest)
+) -> tuple[NDArray[np.intp], Array]:
+    """The steps whose predicted velocity v (M, 3) leaves the ball (3.34) by more than ``rtol``
+    (relative; ``rtol_rest``, if given, for steps 2..M, whose velocities are only predicted,
+    never applied), and the unit normals n_i = v_i/|v_i| of their tangent cuts n_i . v_i <= Vmax
+    (valid for the ball, exact at the point); ``v_max`` is one radius or one per step. With
+    ``near``, once any step leaves the ball every step faster than near * Vmax gets its cut
+    too (fewer rounds of the cutting-plane loop). Returns (steps (k,), normals (k, 3)), steps
+    0-based (step 0 is v_1)."""
+    speed = np.sqrt(np.einsum("ma,ma->m", v, v))
+    tol = np.full(len(v), rtol if rtol_rest is None else rtol_rest)
     tol[0] = rtol
     bad = np.flatnonzero(speed > v_max * (1 + tol))
     if near is not None and bad.size:
         bad = np.flatnonzero(speed > near * v_max)
+    return bad, v[bad] / speed[bad, None]
+
+
+def ball_cuts(
+    state: Array,
+    u: Array,
+    ts: float,
+    v_max: float | Array,
+    rtol: float = 1e-9,
+    near: float | None = None,
+    rtol_rest: float | None = None,
+) -> Rows:
+    """The tangent cuts of :func:`ball_cut_steps` as rows on the stacked inputs u (3M,)."""
+    m = len(u) // 3
+    v = predicted_velocities(state, u, ts)
+    bad, nrm = ball_cut_steps(v, v_max, rtol, near, rtol_rest)
+    if not bad.size:
+        return Rows(np.zeros((0, 3 * m)), np.zeros(0), ())
     vk = linear_state(state)[3:6]
     S = velocity_map(m, ts)
-    g, h = [], []
-    for i in bad:
-        nrm = v[i] / speed[i]
-        g.append(nrm @ S[3 * i : 3 * i + 3])
-        h.append(v_max - nrm @ vk)
-    if not g:
-        return Rows(np.zeros((0, 3 * m)), np.zeros(0), ())
-    return Rows(np.array(g), np.array(h), tuple("3.34" for _ in g))
+    g = np.array([n @ S[3 * i : 3 * i + 3] for i, n in zip(bad, nrm, strict=True)])
+    radius = np.broadcast_to(v_max, (m,))[bad]
+    return Rows(g, radius - nrm @ vk, tuple("3.34" for _ in bad))

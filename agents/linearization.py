@@ -142,6 +142,36 @@ def _newton_in_bracket(lo: Array, hi: Array, args: tuple, iters: int = 40) -> tu
     return x, done
 
 
+NEWTON_ITERS = 12
+
+
+def alpha_newton(lhs: Array, qs: float, m_tau_g: Array, p: AircraftParams) -> tuple[Array, Array]:
+    """alpha solving (3.27) by plain Newton steps with the slope (3.29), started from the
+    linearization of (3.27) at alpha = 0, for points well inside the flight envelope (the
+    convexified rows' acceleration box). With t = tan(alpha), (3.27) reads
+    A + B alpha + (C + E alpha + F alpha^2) t = lhs, A = qs Cl, B = qs Cl a, C = m tau +
+    m g sin(gamma) + qs Cd, E = qs Cd b1, F = qs Cd b2. Returns (alpha, converged): converged
+    where the last step was below 1e-15 rad and alpha lies in the bracket of
+    :func:`inverse_complex` (callers use that inverse wherever it is False)."""
+    a0, b0 = qs * p.cl, qs * p.cl * p.a
+    c0 = m_tau_g + qs * p.cd
+    e0, f0 = qs * p.cd * p.b1, qs * p.cd * p.b2
+    rhs = lhs - a0
+    alpha = rhs / (b0 + c0)
+    step = np.full(np.shape(alpha), np.inf)
+    for _ in range(NEWTON_ITERS):
+        t = np.tan(alpha)
+        quad = c0 + alpha * (e0 + f0 * alpha)
+        f = b0 * alpha + quad * t - rhs
+        df = b0 + quad * (1.0 + t * t) + (e0 + 2.0 * f0 * alpha) * t
+        step = f / df
+        alpha = alpha - step
+        if np.max(np.abs(step)) < 1e-15:
+            break
+    ok = (np.abs(step) < 1e-15) & (np.abs(alpha) < ALPHA_BRACKET_RAD)
+    return alpha, ok
+
+
 def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     """u -> (T, phi, alpha) for the complex model: tau (3.23), phi (3.25), alpha (3.27), T (3.13).
 
