@@ -37,3 +37,12 @@ class DiscreteModel:
         if w is not None:
             out = out + w @ self.Bw.T
         return out
+
+
+def predict(x: Array, u: Array, ts: float) -> tuple[Array, Array]:
+    """Positions and air velocities at steps 1..M (each (M, 3)) of (3.32) with no wind, from the
+    linear state x (6,) and the inputs u (M, 3) of steps 0..M-1."""
+    v = x[3:6] + ts * np.cumsum(u, axis=0)
+    v_prev = np.vstack([x[None, 3:6], v[:-1]])
+    p = x[0:3] + np.cumsum(ts * v_prev + 0.5 * ts**2 * u, axis=0)
+    return p, v

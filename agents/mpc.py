@@ -21,6 +21,7 @@ parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,19 +30,140 @@ from numpy.typing import NDArray
 from scipy import sparse
 
 from agents.atmosphere import G0
-from agents.constraints import ball_cuts, horizon_rows
+from agents.constraints import Rows, ball_cut_steps, ball_cuts, condensed_rows, step_limits
 from agents.models import PSI, linear_state
 from agents.params import AircraftParams
 
 Array = NDArray[np.float64]
-BALL_ITER = 25
 BALL_NEAR = 0.98  # once a step leaves the ball, cut every step above 0.98 Vmax
 # The applied velocity (step 1) must keep TAS <= Vmax (1 + 1e-9) in closed loop: cut to 1e-9.
 # Steps 2..M are predictions, re-planned next step: 1e-6 (0.25 mm/s at 910 km/h) takes fewer
 # cutting-plane rounds at the Vmax-bound steps (Sim 2, 150 steps: p95 30 -> 18 ms, mean 9.3 ->
 # 7.6 ms) and leaves the applied u_0 the same to 3e-10 m/s^2.
 BALL_RTOL_REST = 1e-6
+BALL_RTOL = 1e-10  # the 2-norm programs: (3.34) to 1e-10 on every step
 PIQP_MAX_ITER = 500
+# piqp's tolerances for both forms. The far horizon steps weigh little in (5.23) (mu_d^19 ~
+# 2e-3 of the first), so at piqp's defaults (1e-8, 1e-9) their bounds are determined to only
+# ~1e-4 relative and two correct solvers of the same program disagree there by as much;
+# at 1e-11 / 1e-12 every bound agrees to 1e-6 for about one more iteration (Sim 2: 18 -> 19).
+PIQP_EPS_ABS = 1e-11
+PIQP_EPS_REL = 1e-12
+PIQP_GAP_ABS = 1e-11
+PIQP_GAP_REL = 1e-12
+
+
+def configure_piqp(settings: object, extra: dict[str, object] | None = None) -> None:
+    """The piqp settings of every program, in both forms: quiet, the iteration cap, the
+    tolerances above, then ``extra``."""
+    settings.verbose = False
+    settings.max_iter = PIQP_MAX_ITER
+    settings.eps_abs, settings.eps_rel = PIQP_EPS_ABS, PIQP_EPS_REL
+    settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = PIQP_GAP_ABS, PIQP_GAP_REL
+    for key, value in (extra or {}).items():
+        setattr(settings, key, value)
+
+
+@dataclass(frozen=True)
+class BallRule:
+    """When the loop of tangent cuts of the Vmax ball (3.34) cuts, in both QP forms.
+
+    ``seed``: start from the cuts of the last solution, shifted one step (tangent planes of the
+    ball are valid anywhere: they change no optimum, they only save re-solves). A predicted
+    velocity is cut when it leaves the ball by more than ``rtol`` (step 1) or ``rtol_rest``
+    (steps 2..M); with ``near``, once any step leaves it every step above near * Vmax is cut."""
+
+    seed: bool = True
+    near: float | None = BALL_NEAR
+    rtol: float = 1e-9
+    rtol_rest: float | None = BALL_RTOL_REST
+
+    @property
+    def seed_cuts_rtol(self) -> float:
+        """The seed cuts every step of the shifted solution above ``near`` Vmax."""
+        return (BALL_NEAR if self.near is None else self.near) - 1.0
+
+    def cuts(self, v: Array, v_max: Array) -> tuple[NDArray[np.intp], Array]:
+        """The steps to cut at the predicted velocities v (M, 3) and their normals."""
+        return ball_cut_steps(v, v_max, self.rtol, self.near, self.rtol_rest)
+
+
+S_UNIT_M2 = 1e3  # the unit of the 2-norm programs' s_i
+SCENARIO_SEED = 16  # 2-norm programs: the scenarios per step whose rows are written first
+SCENARIO_RTOL = 1e-9  # ... and one more is added while it lies beyond its bound by this
+SCENARIO_ATOL_M2 = 1e-6
+MAX_ROUNDS = 60  # solves per step (Vmax-ball cuts, scenario rows) before giving up
+# The 2-norm programs weigh h in km^2 (c_i ~ 1e-5 per m^2) against an input cost of order 1:
+# piqp converges only with its cost scaled (at its defaults it stalls at a duality gap of
+# ~1e-5 and reaches max_iter on most Sim 1 steps).
+TWO_NORM_PIQP: dict[str, object] = {"preconditioner_scale_cost": True}
+
+
+class ScenarioOffsets:
+    """The offsets cw_ij = Ts sum_{l<i} w_l^(j) of the 2-norm programs, step by step: from
+    ``wind`` (N, M, 3), or for steps 2..M from ``wind_rest`` (N', M, 3) (the multi-chance
+    (5.20)). The exact program needs only the rows of the scenarios that bind; they are found
+    by an active-set loop: start from the SCENARIO_SEED farthest from the step's mean, then
+    add, per step, the scenario farthest from the solution while it lies beyond its bound."""
+
+    def __init__(self, ts: float, wind: Array, wind_rest: Array | None = None) -> None:
+        self.first = ts * np.cumsum(wind, axis=1)
+        self.rest = None if wind_rest is None else ts * np.cumsum(wind_rest, axis=1)
+        self.m = wind.shape[1]
+
+    def _sets(self) -> list[tuple[Array, slice]]:
+        """(offsets (n, M', 3), the steps they serve)."""
+        if self.rest is None:
+            return [(self.first, slice(0, self.m))]
+        return [(self.first[:, :1], slice(0, 1)), (self.rest[:, 1:], slice(1, self.m))]
+
+    def at(self, steps: NDArray[np.intp], j: NDArray[np.intp]) -> Array:
+        """The offsets of scenarios j (k,) at 0-based steps (k,): (k, 3)."""
+        out = self.first[j, steps] if self.rest is None else np.where(
+            (steps == 0)[:, None], self.first[np.where(steps == 0, j, 0), steps],
+            self.rest[np.where(steps > 0, j, 0), steps],
+        )  # fmt: skip
+        return np.asarray(out)
+
+    def seed(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """(steps, scenarios) of the first rows: per step the SCENARIO_SEED scenarios farthest
+        from the step's mean offset (all of them when there are fewer)."""
+        steps, js = [], []
+        for cum, sl in self._sets():
+            d = cum - cum.mean(axis=0)
+            d2 = np.einsum("nma,nma->nm", d, d)
+            k = min(SCENARIO_SEED, len(cum))
+            j = np.argpartition(-d2, k - 1, axis=0)[:k] if k < len(cum) else np.arange(k)[:, None]
+            j = np.broadcast_to(j, (k, d2.shape[1]))
+            steps.append(np.broadcast_to(np.arange(sl.start, sl.stop), j.shape).ravel())
+            js.append(j.ravel())
+        return np.concatenate(steps), np.concatenate(js)
+
+    def worst(self, e: Array) -> tuple[Array, NDArray[np.intp]]:
+        """max_j ||e_i + cw_ij||^2 (M,) and the maximizing scenarios (M,), for errors e (M, 3)."""
+        h, arg = np.empty(self.m), np.empty(self.m, dtype=np.intp)
+        for cum, sl in self._sets():
+            d = cum + e[None, sl]
+            d2 = np.einsum("nma,nma->nm", d, d)
+            arg[sl] = np.argmax(d2, axis=0)
+            h[sl] = d2[arg[sl], np.arange(d2.shape[1])]
+        return h, arg
+
+    def violated(self, e: Array, h: Array) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """(steps, scenarios): per step the farthest scenario, where it exceeds the bound h."""
+        worst, arg = self.worst(e)
+        steps = np.flatnonzero(worst > h * (1 + SCENARIO_RTOL) + SCENARIO_ATOL_M2)
+        return steps, arg[steps]
+
+
+def norm_rows(cw: Array) -> tuple[Array, Array, Array]:
+    """The rows of the exact 2-norm form for the scenario offsets cw (k, 3) of one step:
+    ||e + cw_j||^2 <= ||e||^2 + s  <=>  2 cw_j . e - s <= -|cw_j|^2, each divided by
+    max(2 |cw_j|, 1 m) (rows of unit size). Returns (coefficients of e (k, 3), of s (k,),
+    right-hand sides (k,))."""
+    sq = np.einsum("ja,ja->j", cw, cw)
+    scale = 1.0 / np.maximum(2.0 * np.sqrt(sq), 1.0)
+    return 2.0 * scale[:, None] * cw, -scale, -scale * sq
 
 
 @dataclass(frozen=True)
@@ -52,6 +174,11 @@ class MPCWeights:
     mu_ud: float = 0.72
     mu_c: tuple[float, float, float] = (8.0, 6.0, 6.0)  # mu_Lc, mu_lc, mu_vc
     mu_d: tuple[float, float, float] = (0.72, 0.72, 0.72)  # mu_Ld, mu_ld, mu_vd
+
+
+def componentwise_bound_costs(w: MPCWeights, m: int) -> Array:
+    """The cost of the bounds in (5.23): mu_cc mu_cd^(i-1), i = 1..M, c = L, l, v: (M, 3)."""
+    return np.asarray(w.mu_c)[None, :] * np.asarray(w.mu_d)[None, :] ** np.arange(m)[:, None]
 
 
 @dataclass
@@ -78,10 +205,19 @@ def rz(psi: Array) -> Array:
 SIM2_WEIGHTS = MPCWeights()
 
 
+def cost_block(p: AircraftParams, rc: tuple[float, float, float], psi: float) -> Array:
+    """R = Rrot' Rnor' Rc Rnor Rrot of (5.23), Sec. 5.1: the input weight of one step (3, 3),
+    Rc in the aircraft's frame at heading psi_k, normalized by the acceleration limits."""
+    rrot = rz(np.asarray(psi))
+    rnor = np.diag([1 / p.a_l_ms2, 1 / (G0 * np.tan(p.phi_max_rad)), 1 / p.a_n_ms2])
+    return rrot.T @ rnor.T @ np.diag(rc) @ rnor @ rrot
+
+
 class ComponentwiseMPC:
     """One aircraft's component-wise MPC (5.25)/(5.29)."""
 
     dense_qp = False  # sparse piqp: the condensed rows are ~9 % dense
+    piqp_settings: dict[str, object] = {}
 
     def __init__(
         self,
@@ -90,9 +226,11 @@ class ComponentwiseMPC:
         ts: float,
         weights: MPCWeights = SIM2_WEIGHTS,
         path_angle: str = "3.44",
+        *,
+        hold: str = "linearized",
     ) -> None:
         self.p, self.m, self.ts, self.w = params, int(horizon), float(ts), weights
-        self.path_angle = path_angle
+        self.path_angle, self.hold = path_angle, hold
         m = self.m
         # condensed position map: p_i - p_k - i Ts v_k = Phi[i] u, i = 1..M
         coef = np.zeros((m, m))
@@ -100,19 +238,12 @@ class ComponentwiseMPC:
             for l in range(i):
                 coef[i - 1, l] = ts**2 / 2 + (i - 1 - l) * ts**2
         self.phi = np.kron(coef, np.eye(3))  # (3M, 3M)
-        steps = np.arange(1, m + 1)
-        self.c_h = np.concatenate(
-            [[weights.mu_c[c] * weights.mu_d[c] ** (i - 1) for c in range(3)] for i in steps]
-        )
+        self.c_h = componentwise_bound_costs(weights, m).ravel()
         self.mu_u = weights.mu_ud ** np.arange(m)
 
     def cost_matrix(self, psi: float) -> Array:
-        """Hessian block of (5.23): blockdiag(2 mu_ud^i R), R = Rrot' Rnor' Rc Rnor Rrot."""
-        p = self.p
-        rrot = rz(np.asarray(psi))
-        rnor = np.diag([1 / p.a_l_ms2, 1 / (G0 * np.tan(p.phi_max_rad)), 1 / p.a_n_ms2])
-        r = rrot.T @ rnor.T @ np.diag(self.w.rc) @ rnor @ rrot
-        return np.kron(np.diag(2 * self.mu_u), r)
+        """Hessian block of (5.23): blockdiag(2 mu_ud^i R), R of :func:`cost_block`."""
+        return np.kron(np.diag(2 * self.mu_u), cost_block(self.p, self.w.rc, psi))
 
     def free_motion(self, state: Array) -> Array:
         """p_k + i Ts v_k, i = 1..M (M, 3): the positions with u = 0 and no wind."""
@@ -159,74 +290,96 @@ class ComponentwiseMPC:
     ) -> MPCResult:
         t0 = time.perf_counter()
         m, n = self.m, 6 * self.m
-        lim = horizon_rows(state, self.p, m, self.ts, path_angle=self.path_angle)
+        limits = step_limits(state, self.p, m, self.ts, self.path_angle, hold=self.hold)
+        lim = condensed_rows(limits, m, self.ts)
         g_pos, b_pos = self.position_rows(state, ref_pos, ref_psi, wind, wind_rest)
         g_lim = np.hstack([lim.G, np.zeros((lim.G.shape[0], 3 * m))])
-        G = np.vstack([g_lim, g_pos])
-        hu = np.concatenate([lim.h, b_pos])
         P = np.zeros((n, n))
         P[: 3 * m, : 3 * m] = self.cost_matrix(state[PSI])
         P[3 * m :, 3 * m :] = 1e-9 * np.eye(3 * m)  # strictly convex in h too (well-posed)
         c = np.concatenate([np.zeros(3 * m), self.c_h])
         x_l = np.concatenate([np.full(3 * m, -np.inf), np.zeros(3 * m)])
-        cuts = 0
-        status = "solved"
-        z = None
-        iters = 0
+        z, status, cuts, iters = self._solve_rounds(
+            state, P, c, np.vstack([g_lim, g_pos]), np.concatenate([lim.h, b_pos]), x_l,
+            limits.v_max,
+        )  # fmt: skip
+        ms = (time.perf_counter() - t0) * 1e3
+        if z is None:
+            return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
+        return MPCResult(z[: 3 * m].reshape(m, 3), z[3 * m :].reshape(m, 3), status, ms, cuts,
+                         iters)  # fmt: skip
+
+    ball_rule = BallRule()
+
+    def _solve_rounds(
+        self,
+        state: Array,
+        P: Array,
+        c: Array,
+        G: Array,
+        hu: Array,
+        x_l: Array,
+        v_max: Array,
+        more: Callable[[Array], Rows] | None = None,
+        u_offset: Array | None = None,
+    ) -> tuple[Array | None, str, int, int]:
+        """Solve, then add rows and solve again until none is needed: tangent cuts of (3.34)
+        by the rule ``ball_rule`` (the same in the state-space form), and the rows ``more(z)``
+        returns. The first 3M variables are u - ``u_offset`` (default 0). Returns (z or
+        None, status, rows added, iterations)."""
+        m, n_extra, rule = self.m, len(c) - 3 * self.m, self.ball_rule
+        cuts, iters, status, z = 0, 0, "solved", None
+        off = np.zeros(3 * m) if u_offset is None else u_offset
+
+        def add(rows: Rows, on_u: bool = True) -> None:
+            """Rows on u (on_u: padded, shifted to u - off) or on z as they are."""
+            nonlocal G, hu, cuts
+            cuts += rows.G.shape[0]
+            g, h = rows.G, rows.h
+            if on_u:
+                g, h = np.hstack([g, np.zeros((g.shape[0], n_extra))]), h - g @ off
+            G = np.vstack([G, g])
+            hu = np.concatenate([hu, h])
+
         seed = getattr(self, "_seed_u", None)
-        if seed is not None:  # the last solution, shifted: its near-Vmax steps get their cuts now
-            cut = ball_cuts(state, seed, self.ts, self.p.v_max_ms, rtol=BALL_NEAR - 1.0)
-            if cut.G.shape[0]:
-                cuts += cut.G.shape[0]
-                G = np.vstack([G, np.hstack([cut.G, np.zeros((cut.G.shape[0], 3 * m))])])
-                hu = np.concatenate([hu, cut.h])
-        for _ in range(BALL_ITER):
+        if rule.seed and seed is not None:  # the last solution, shifted
+            add(ball_cuts(state, seed, self.ts, v_max, rtol=rule.seed_cuts_rtol))
+        for _ in range(MAX_ROUNDS):
             res = self._solve_qp(P, c, G, hu, x_l)
             iters += int(res.info.iter)
             if res.info.status != piqp.PIQP_SOLVED:
-                status = f"piqp: {res.info.status}"
-                z = None
+                status, z = f"piqp: {res.info.status}", None
                 break
             z = np.asarray(res.x).copy()
-            cut = ball_cuts(
-                state,
-                z[: 3 * m],
-                self.ts,
-                self.p.v_max_ms,
-                near=BALL_NEAR,
-                rtol_rest=BALL_RTOL_REST,
-            )
-            if cut.G.shape[0] == 0:
+            cut = ball_cuts(state, off + z[: 3 * m], self.ts, v_max, rtol=rule.rtol,
+                            near=rule.near, rtol_rest=rule.rtol_rest)  # fmt: skip
+            extra = more(z) if more is not None else None
+            if cut.G.shape[0] == 0 and (extra is None or extra.G.shape[0] == 0):
                 break
-            cuts += cut.G.shape[0]
-            G = np.vstack([G, np.hstack([cut.G, np.zeros((cut.G.shape[0], 3 * m))])])
-            hu = np.concatenate([hu, cut.h])
+            add(cut)
+            if extra is not None and extra.G.shape[0]:
+                add(extra, on_u=False)
         else:
-            status = "ball cuts did not converge"
-        ms = (time.perf_counter() - t0) * 1e3
-        if z is None or status != "solved":
+            status, z = "cuts did not converge", None
+        if z is None:
             self._seed_u = None
-            return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
-        u = z[: 3 * m].reshape(m, 3)
-        # cuts are tangent planes of the ball: valid anywhere, so seeding the next solve with
-        # those of this solution (shifted one step) changes no optimum, only saves re-solves
-        self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
-        return MPCResult(u, z[3 * m :].reshape(m, 3), status, ms, cuts, iters)
+        else:
+            u = (off + z[: 3 * m]).reshape(m, 3)
+            self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
+        return z, status, cuts, iters
 
     def _solve_qp(self, P: Array, c: Array, G: Array, hu: Array, x_l: Array):  # noqa: ANN202
         """piqp: the sparse solver for the component-wise rows (~9 % dense, ~1.6x faster than
-        the dense one), the dense solver for the 2-norm cuts (dense rows). Set up anew each
+        the dense one), the dense solver for the 2-norm program (dense rows). Set up anew each
         call: the pattern changes with the state (zero sines) and with the cuts."""
         hl = np.full(len(hu), -np.inf)
         if self.dense_qp:
             s = piqp.DenseSolver()
-            s.settings.verbose = False
-            s.settings.max_iter = PIQP_MAX_ITER
+            configure_piqp(s.settings, self.piqp_settings)
             s.setup(P=np.asfortranarray(P), c=c, G=np.asfortranarray(G), h_l=hl, h_u=hu, x_l=x_l)
         else:
             s = piqp.SparseSolver()
-            s.settings.verbose = False
-            s.settings.max_iter = PIQP_MAX_ITER
+            configure_piqp(s.settings, self.piqp_settings)
             s.setup(
                 P=sparse.csc_matrix(np.triu(P)),
                 c=c,
@@ -258,35 +411,37 @@ class TwoNormWeights:
     mu_hd: float = 0.64
     length_unit_m: float = 1000.0  # h in km^2 for mu_hc, as in the thesis
 
+    def bound_costs(self, m: int) -> Array:
+        """The cost of h_i in m^2 in (5.2): mu_hc mu_hd^(i-1) per length_unit^2, (M,)."""
+        return self.mu_hc * self.mu_hd ** np.arange(m) / self.length_unit_m**2
+
 
 SIM1_WEIGHTS = TwoNormWeights()
-CUT_RTOL = 1e-6  # stop when the cost of the certified bounds is within 1e-6 of the relaxation's
-CUT_ATOL_M = 1e-3  # ... or every scenario lies within 1 mm of its relaxed bound
-MAX_CUT_ROUNDS = 60
-BALL_RTOL = 1e-10  # the Vmax ball (3.34) to 1e-10: the closed loop must keep TAS <= Vmax (1 + 1e-9)
 
 
 class TwoNormMPC(ComponentwiseMPC):
     """The 2-norm scenario program (5.14): ||xi_i(w^(j))||^2 <= h_i for every scenario j,
-    h_i (i = 1..M) squared-distance bounds, cost (5.2).
+    h_i (i = 1..M) squared-distance bounds, cost (5.2); with a second scenario set for steps
+    2..M, the multi-chance (5.20).
 
-    Rz does not change a 2-norm, so xi_i(w) = p_i^0(u) - p_R,i + Ts sum_{l<i} w_l. The QP is
-    written in the distances r_i = sqrt(h_i) >= 0: cost (5.2) becomes
-    sum mu_ud^i u' R u + sum mu_hc mu_hd^(i-1) r_i^2 and the scenario constraints
-    ||xi_i(w^(j))|| <= r_i, the same program (h <-> r is a bijection on h >= 0) but with
-    supporting planes that do not degenerate: at the current u*, the most violated scenario
-    of every step gets the cut n' xi_i(u) <= r_i, n = xi_i(u*)/||xi_i(u*)|| (exact along n,
-    valid everywhere). The tangent cuts of the squared norm used before vanish as
-    xi_i(u*) -> 0 (gradient 2 xi_i), so the loop crawled and never met its stopping rule
-    when the errors were small (calm air: 60 rounds without convergence).
+    Rz does not change a 2-norm, so xi_i(w) = e_i(u) + cw_ij with e_i(u) = p_i^0(u) - p_R,i
+    the nominal error and cw_ij = Ts sum_{l<i} w_l^(j). The quadratic constraints have one
+    quadratic term in common, ||e_i||^2, so with h_i = ||e_i||^2 + s_i they are linear in
+    (e_i, s_i):
 
-    The loop stops when the cost with the certified bounds r_bar_i = max_j ||xi_i(w^(j))||
-    (feasible for every scenario at u*) exceeds the relaxation's (a lower bound) by at most
-    CUT_RTOL relative, or every r_bar_i <= r_i + 1 mm, and the Vmax ball (3.34) holds. It
-    returns u* and h_i = r_bar_i^2, so every scenario satisfies its bound exactly.
-    """
+        ||e_i + cw_ij||^2 <= h_i   <=>   2 cw_ij . e_i - s_i <= -|cw_ij|^2,
 
-    dense_qp = True  # the tangent cuts are dense rows: piqp's dense solver is faster here
+    and the cost c_i h_i becomes c_i ||e_i(u)||^2 + c_i s_i: (5.14) is exactly a QP with one
+    row per scenario and step (no relaxation). Only the few scenarios farthest from e_i bind,
+    so only their rows are written, found by the active-set loop of :class:`ScenarioOffsets`
+    (at termination every scenario of every step lies within its bound: the optimum is that
+    of all N M rows). The earlier form, tangent cuts of the distances, stopped at a cost gap
+    of 1e-6 relative, ~1e-3 relative in u: this program is flat near its optimum. h_i is
+    returned certified: max_j ||e_i(u) + cw_ij||^2 at the solution."""
+
+    dense_qp = True  # the condensed scenario rows are dense
+    piqp_settings = TWO_NORM_PIQP
+    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None)
 
     def __init__(
         self,
@@ -295,34 +450,24 @@ class TwoNormMPC(ComponentwiseMPC):
         ts: float,
         weights: TwoNormWeights = SIM1_WEIGHTS,
         path_angle: str = "3.44",
+        *,
+        hold: str = "linearized",
     ) -> None:
         super().__init__(
-            params, horizon, ts, MPCWeights(rc=weights.rc, mu_ud=weights.mu_ud), path_angle
+            params,
+            horizon,
+            ts,
+            MPCWeights(rc=weights.rc, mu_ud=weights.mu_ud),
+            path_angle,
+            hold=hold,
         )
         self.w2 = weights
-        # cost of h_i in m^2: mu_hc mu_hd^(i-1) per length_unit^2
-        self.c_h = weights.mu_hc * weights.mu_hd ** np.arange(self.m) / weights.length_unit_m**2
+        self.c_h = weights.bound_costs(self.m)
 
     def scenario_errors(self, state: Array, u: Array, ref_pos: Array, wind: Array) -> Array:
         """d_ij = p_i^0(u) - p_R,i + Ts sum w^(j): (N, M, 3)."""
         p = self.free_motion(state) + (self.phi @ u).reshape(self.m, 3)
         return (p - ref_pos)[None] + self.ts * np.cumsum(wind, axis=1)
-
-    def _worst(
-        self, state: Array, u: Array, ref_pos: Array, wind: Array, wind_rest: Array | None
-    ) -> tuple[Array, Array]:
-        """max_j ||d_ij(u)|| (M,) and the maximizing error vectors (M, 3); with ``wind_rest``
-        steps 2..M take their maximum over those scenarios instead, (5.20)."""
-        m = self.m
-        d = self.scenario_errors(state, u, ref_pos, wind)
-        f = np.einsum("nma,nma->nm", d, d)
-        j = np.argmax(f, axis=0)
-        dsel = d[j, np.arange(m)]
-        if wind_rest is not None:
-            d2 = self.scenario_errors(state, u, ref_pos, wind_rest)
-            j2 = np.argmax(np.einsum("nma,nma->nm", d2, d2), axis=0)
-            dsel[1:] = d2[j2, np.arange(m)][1:]
-        return np.linalg.norm(dsel, axis=1), dsel
 
     def solve(
         self,
@@ -333,67 +478,44 @@ class TwoNormMPC(ComponentwiseMPC):
         wind_rest: Array | None = None,
     ) -> MPCResult:
         """(5.14); with ``wind_rest`` the multi-chance (5.20): ``wind`` for the first step,
-        ``wind_rest`` for the others."""
+        ``wind_rest`` for the others. ``ref_psi`` is unused."""
         t0 = time.perf_counter()
         m, nu = self.m, 3 * self.m
         n = nu + m
-        lim = horizon_rows(state, self.p, m, self.ts, path_angle=self.path_angle)
-        rows_g = [np.hstack([lim.G, np.zeros((lim.G.shape[0], m))])]
-        rows_h = [lim.h]
-        P = np.zeros((n, n))
-        P[:nu, :nu] = self.cost_matrix(state[PSI])
-        P[nu:, nu:] = np.diag(2 * self.c_h)  # c_i r_i^2 = c_i h_i
-        c = np.zeros(n)
-        x_l = np.concatenate([np.full(nu, -np.inf), np.zeros(m)])
+        limits = step_limits(state, self.p, m, self.ts, self.path_angle, hold=self.hold)
+        lim = condensed_rows(limits, m, self.ts)
         phi = self.phi.reshape(m, 3, nu)
-        u = np.zeros(nu)
-        cuts, iters, status = 0, 0, "solved"
-        z = None
-        for _ in range(MAX_CUT_ROUNDS):
-            rbar, dsel = self._worst(state, u, ref_pos, wind, wind_rest)
-            ball = (
-                ball_cuts(state, u, self.ts, self.p.v_max_ms, rtol=BALL_RTOL)
-                if z is not None
-                else None
-            )
-            if z is not None:
-                r = z[nu:]
-                j_lb = 0.5 * z @ P @ z
-                j_ub = j_lb + self.c_h @ (rbar**2 - r**2)
-                gap_ok = j_ub - j_lb <= CUT_RTOL * j_ub
-                viol = rbar > r + CUT_ATOL_M
-                if ball.G.shape[0] == 0 and (gap_ok or not np.any(viol)):
-                    break
-                viol &= rbar > r * (1 + 1e-9)  # a cut that the solution already meets adds nothing
-            else:
-                viol = rbar > 0
-            new_g, new_h = [], []
-            for i in np.flatnonzero(viol):
-                nrm = dsel[i] / rbar[i]
-                g_u = nrm @ phi[i]
-                row = np.zeros(n)
-                row[:nu] = g_u
-                row[nu + i] = -1.0
-                scale = np.linalg.norm(row)  # unit-norm rows keep the IPM well conditioned
-                new_g.append(row / scale)
-                new_h.append((g_u @ u - rbar[i]) / scale)
-            if new_g:
-                rows_g.append(np.array(new_g))
-                rows_h.append(np.array(new_h))
-            cuts += len(new_g)
-            if ball is not None and ball.G.shape[0]:
-                rows_g.append(np.hstack([ball.G, np.zeros((ball.G.shape[0], m))]))
-                rows_h.append(ball.h)
-            res = self._solve_qp(P, c, np.vstack(rows_g), np.concatenate(rows_h), x_l)
-            iters += int(res.info.iter)
-            if res.info.status != piqp.PIQP_SOLVED:
-                status, z = f"piqp: {res.info.status}", None
-                break
-            z = np.asarray(res.x).copy()
-            u = z[:nu]
-        else:
-            status = "cutting planes did not converge"
+        e0 = self.free_motion(state) - ref_pos  # e_i(0)
+        sc = S_UNIT_M2  # s_i = sc t_i: t is the variable (rows and cost of unit size)
+        P = np.zeros((n, n))
+        P[:nu, :nu] = self.cost_matrix(state[PSI]) + 2 * np.einsum(
+            "i,iak,ial->kl", self.c_h, phi, phi
+        )  # + sum c_i ||e_i(u)||^2; t_i needs no regularization (linear cost, bounded below)
+        c = np.concatenate([2 * np.einsum("i,iak,ia->k", self.c_h, phi, e0), sc * self.c_h])
+        scen = ScenarioOffsets(self.ts, wind, wind_rest)
+
+        def rows(steps: NDArray[np.intp], j: NDArray[np.intp]) -> Rows:
+            g_e, g_s, rhs = norm_rows(scen.at(steps, j))  # rows on e_i = e0_i + phi_i u
+            g = np.zeros((len(steps), n))
+            g[:, :nu] = np.einsum("ka,kab->kb", g_e, phi[steps])
+            g[np.arange(len(steps)), nu + steps] = sc * g_s
+            return Rows(g, rhs - np.einsum("ka,ka->k", g_e, e0[steps]), ())
+
+        def errors(z: Array) -> Array:
+            return e0 + (self.phi @ z[:nu]).reshape(m, 3)
+
+        def more(z: Array) -> Rows:
+            e = errors(z)
+            return rows(*scen.violated(e, np.einsum("ma,ma->m", e, e) + sc * z[nu:]))
+
+        first = rows(*scen.seed())
+        g_lim = np.hstack([lim.G, np.zeros((lim.G.shape[0], m))])
+        z, status, cuts, iters = self._solve_rounds(
+            state, P, c, np.vstack([g_lim, first.G]), np.concatenate([lim.h, first.h]),
+            np.full(n, -np.inf), limits.v_max, more,
+        )  # fmt: skip
         ms = (time.perf_counter() - t0) * 1e3
-        if z is None or status != "solved":
+        if z is None:
             return MPCResult(np.zeros((m, 3)), np.full((m, 1), np.nan), status, ms, cuts, iters)
-        return MPCResult(u.reshape(m, 3), (rbar**2).reshape(m, 1), status, ms, cuts, iters)
+        h = scen.worst(errors(z))[0]
+        return MPCResult(z[:nu].reshape(m, 3), h[:, None], status, ms, cuts, iters)

@@ -1,0 +1,610 @@
+"""The scenario programs of Sec. 5.4 in state-space form on piqp, set up once per aircraft.
+
+The condensed programs of agents.mpc write the positions as affine maps of the stacked inputs:
+dense rows, set up anew every call. Here the states are variables, stage by stage
+(i = 0..M-1): u_i (3), then e_{i+1} = p_{i+1} - p_R,i+1 (the position error against the
+reference, 3), w_{i+1} = v_{i+1} - v_k (the change of the air velocity, 3) and the bounds
+h_{i+1} (3 component-wise; 1, the s of the 2-norm form below). The dynamics (3.32) are the
+equalities A x = b,
+
+    e_{i+1} - e_i - Ts w_i - Ts^2/2 u_i = Ts v_k - (p_R,i+1 - p_R,i),   w_{i+1} - w_i - Ts u_i = 0,
+
+with e_0 = p_k - p_R,k and w_0 = 0: A is constant, b changes in its position rows. (Absolute
+positions and velocities would leave only b's first six entries changing, but then every row
+compares numbers of 10^4 m and 250 m/s whose differences are the metres and mm/s the bounds
+are about: in error coordinates every row is of the size of what it bounds, which the
+solver's relative tolerances need.) Every inequality row has 1-4 non-zeros: the limits of
+Sec. 3.3 on u_i and w_i (agents.constraints.step_limits; two-sided rows as h_l <= G x <= h_u,
+plain bounds as x_l/x_u, thrust rows divided by the mass), the rows of (5.29) on e_i and h_i,
+and pre-allocated slots: for the tangent cuts of the Vmax ball (3.34), and for the scenario
+rows of the 2-norm program. The sparsity pattern never changes: values go through a
+precomputed index map into one piqp solver, set up once and updated every step and between
+cut rounds. An unused slot is a zero row with a finite slack bound; a step that needs more
+slots than it has grows them (and the solver is set up again).
+
+Both forms are the same program: on the same inputs they give the same u and h to solver
+tolerance (tests/test_statespace_mpc.py compares them over recorded Sim 1 and Sim 2 steps).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import piqp
+from numpy.typing import NDArray
+
+from agents.constraints import StepLimits, ball_cut_steps, step_limits
+from agents.discrete import predict
+from agents.models import PSI, linear_state
+from agents.mpc import (
+    BALL_RTOL,
+    MAX_ROUNDS,
+    S_UNIT_M2,
+    SCENARIO_SEED,
+    SIM1_WEIGHTS,
+    SIM2_WEIGHTS,
+    TWO_NORM_PIQP,
+    BallRule,
+    MPCResult,
+    MPCWeights,
+    ScenarioOffsets,
+    TwoNormWeights,
+    componentwise_bound_costs,
+    configure_piqp,
+    cost_block,
+    norm_rows,
+    rz,
+)
+from agents.params import AircraftParams
+from agents.sparse_pattern import SparsePattern
+
+Array = NDArray[np.float64]
+Index = NDArray[np.intp]
+
+KKT_SOLVERS = {
+    "sparse_ldlt": piqp.KKTSolver.sparse_ldlt,
+    "sparse_ldlt_ineq_cond": piqp.KKTSolver.sparse_ldlt_ineq_cond,
+    "sparse_ldlt_eq_cond": piqp.KKTSolver.sparse_ldlt_eq_cond,
+    "sparse_ldlt_cond": piqp.KKTSolver.sparse_ldlt_cond,
+    "sparse_multistage": piqp.KKTSolver.sparse_multistage,
+}
+DEFAULT_KKT = "sparse_ldlt_ineq_cond"  # by measurement: bench/bench_mpc.py
+# the fresh setup after a failed solve uses another backend
+RETRY_KKT = {"sparse_ldlt_ineq_cond": "sparse_ldlt", "sparse_ldlt": "sparse_ldlt_ineq_cond"}
+# The 2-norm program is flat near its optimum (Sim 1: a cost 2e-12 above it moves u_0 by
+# 1.6e-6 m/s^2, 6e-6 relative): the duality gap is closed to 1e-13 here, which the state-space
+# form reaches on every recorded step (the condensed one, whose objective carries the large
+# terms of the free-motion errors, stalls there on a quarter of them and keeps 1e-11).
+TWO_NORM_GAP: dict[str, object] = {"eps_duality_gap_abs": 1e-13, "eps_duality_gap_rel": 1e-14}
+UNUSED_SLOT_BOUND = 1.0  # 0 <= 1: an unused slot is a zero row that never binds
+H_REG = 1e-9  # the condensed program's regularization of h (strictly convex in h)
+
+
+def _solver(kkt: str, settings: dict[str, object]) -> piqp.SparseSolver:
+    s = piqp.SparseSolver()
+    configure_piqp(s.settings, {"compute_timings": True, "kkt_solver": KKT_SOLVERS[kkt],
+                                **settings})  # fmt: skip
+    return s
+
+
+class CutSlots:
+    """Pre-allocated rows on one 3-vector per step (w_i or e_i), ``k`` per step: normals
+    (M, k, 3), the coefficient of the step's bound s_i (M, k), right-hand sides (M, k), and how
+    many are used per step."""
+
+    def __init__(self, m: int, k: int) -> None:
+        self.k = int(k)
+        self.normals = np.zeros((m, self.k, 3))
+        self.bound = np.zeros((m, self.k))
+        self.rhs = np.zeros((m, self.k))
+        self.used = np.zeros(m, dtype=np.intp)
+
+    def clear(self) -> None:
+        self.normals[:] = 0.0
+        self.bound[:] = 0.0
+        self.used[:] = 0
+
+    def copy(self, k: int | None = None) -> CutSlots:
+        """A copy holding the same rows, with ``k`` slots per step (default: as many)."""
+        out = CutSlots(len(self.used), self.k if k is None else k)
+        out.normals[:, : self.k], out.rhs[:, : self.k] = self.normals, self.rhs
+        out.bound[:, : self.k] = self.bound
+        out.used[:] = self.used
+        return out
+
+    def needed(self, steps: Index) -> int:
+        """Slots per step needed to add one row at each of ``steps`` (repeats allowed)."""
+        if not steps.size:
+            return self.k
+        return int(np.max(self.used + np.bincount(steps, minlength=len(self.used))))
+
+    def add(self, steps: Index, normals: Array, rhs: Array, bound: Array | float = 0.0) -> None:
+        """Rows at ``steps`` (repeats fill the next slots of their step in order)."""
+        order = np.argsort(steps, kind="stable")
+        st = steps[order]
+        rank = np.arange(len(st)) - np.searchsorted(st, st)
+        slot = self.used[st] + rank
+        self.normals[st, slot] = normals[order]
+        self.bound[st, slot] = np.broadcast_to(bound, st.shape)[order]
+        self.rhs[st, slot] = np.broadcast_to(rhs, st.shape)[order]
+        self.used += np.bincount(steps, minlength=len(self.used))
+
+    def in_use(self) -> NDArray[np.bool_]:
+        return np.arange(self.k)[None, :] < self.used[:, None]
+
+
+class _StateSpaceProgram:
+    """Layout, limit rows, cut slots, the Vmax-ball loop and the piqp solver of both programs."""
+
+    n_h = 3
+    ball_rule = BallRule()
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        horizon: int,
+        ts: float,
+        *,
+        path_angle: str = "3.44",
+        hold: str = "linearized",
+        kkt_solver: str = DEFAULT_KKT,
+        ball_slots: int = 2,
+        scenario_slots: int = 0,
+    ) -> None:
+        if kkt_solver not in KKT_SOLVERS:
+            raise ValueError(f"kkt_solver must be one of {tuple(KKT_SOLVERS)}, got {kkt_solver!r}")
+        self.p, self.m, self.ts = params, int(horizon), float(ts)
+        self.path_angle, self.hold, self.kkt = path_angle, hold, kkt_solver
+        self.stage = 9 + self.n_h
+        self.n = self.stage * self.m
+        self.retries = 0  # fresh setups on the other backend after a failed solve
+        self.setups = 0
+        self.settings: dict[str, object] = {}  # further piqp settings (experiments, benches)
+        self.retry_reason = ""
+        self._seed_u: Array | None = None
+        self._solver: piqp.SparseSolver | None = None
+        self._inputs: tuple = ()
+        self.v_max = np.full(self.m, float(params.v_max_ms))
+        self.slots = {"ball": CutSlots(self.m, ball_slots)}
+        if scenario_slots:
+            self.slots["scenario"] = CutSlots(self.m, scenario_slots)
+        self._a_matrix = self._equalities()
+        self._b = np.zeros(6 * self.m)
+        self._build()
+
+    # --- layout --------------------------------------------------------------------------
+    def col_u(self, i: Array | int) -> Index:
+        """Columns of u_i, i = 0..M-1: (..., 3)."""
+        return self.stage * np.asarray(i)[..., None] + np.arange(3)
+
+    def col_e(self, i: Array | int) -> Index:
+        """Columns of e_i = p_i - p_R,i, i = 1..M."""
+        return self.stage * (np.asarray(i)[..., None] - 1) + 3 + np.arange(3)
+
+    def col_w(self, i: Array | int) -> Index:
+        """Columns of w_i = v_i - v_k, i = 1..M."""
+        return self.stage * (np.asarray(i)[..., None] - 1) + 6 + np.arange(3)
+
+    def col_h(self, i: Array | int) -> Index:
+        """Columns of h_i, i = 1..M: (..., n_h)."""
+        return self.stage * (np.asarray(i)[..., None] - 1) + 9 + np.arange(self.n_h)
+
+    def _equalities(self):  # noqa: ANN202
+        """A of (3.32) in error coordinates: constant."""
+        m, ts = self.m, self.ts
+        pat = SparsePattern(6 * m, self.n)
+        i = np.arange(m)
+        r_e, r_w = 6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)
+        blocks = [
+            (r_e, self.col_e(i + 1), 1.0),
+            (r_e, self.col_u(i), -0.5 * ts**2),
+            (r_w, self.col_w(i + 1), 1.0),
+            (r_w, self.col_u(i), -ts),
+            (r_e[1:], self.col_e(i[1:]), -1.0),
+            (r_e[1:], self.col_w(i[1:]), -ts),
+            (r_w[1:], self.col_w(i[1:]), -1.0),
+        ]
+        ids = [pat.add(r, c) for r, c, _ in blocks]
+        a = pat.build()
+        for k, (_, _, val) in zip(ids, blocks, strict=True):
+            pat.data[pat.index[k]] = val
+        return a
+
+    def _extra_rows(self, row0: int) -> int:
+        """Reserve the program's own rows from ``row0``; returns their count."""
+        return 0
+
+    def _register_extra(self, g: SparsePattern, pp: SparsePattern) -> None:
+        """Register the entries of the program's own rows (G) and cost (P)."""
+
+    def _build(self) -> None:
+        """The patterns of P and G with the current slot counts, the bound vectors, and the
+        values that never change; the solver is set up again at the next solve."""
+        m = self.m
+        i0, i1 = np.arange(m), np.arange(1, m + 1)
+        nb = 2 if self.p.model == "complex" else 1
+        cu, cw, ce, ch = self.col_u(i0), self.col_w(i1), self.col_e(i1), self.col_h(i1)
+        rows = 0
+
+        def block(*shape: int) -> Index:
+            nonlocal rows
+            r = rows + np.arange(int(np.prod(shape))).reshape(shape)
+            rows += r.size
+            return r
+
+        self._r_acc = block(m)
+        self._r_bank = block(nb, m)
+        self._r_thr = block(m)
+        self._r_vmin = block(m)
+        self._r_slot = {name: block(m, s.k) for name, s in self.slots.items()}
+        rows += self._extra_rows(rows)
+        g = SparsePattern(rows, self.n)
+        pp = SparsePattern(self.n, self.n)
+        self._tri = np.triu_indices(3)
+        self._p_u = pp.add(cu[:, self._tri[0]], cu[:, self._tri[1]])  # (M, 6) upper triangles
+        self._p_h = pp.add(ch, ch)  # (M, n_h)
+        self._g_acc = g.add(self._r_acc[:, None], cu)  # (M, 3)
+        self._g_bank = g.add(self._r_bank[:, :, None], cu[None])  # (nb, M, 3)
+        self._g_thr_u = g.add(self._r_thr[:, None], cu)  # (M, 3)
+        self._g_thr_w = g.add(self._r_thr[1:], cw[:-1, 2])  # (M-1,): x6_i, i = 1..M-1
+        self._g_vmin = g.add(self._r_vmin[:, None], cw)  # (M, 3)
+        on = {"ball": cw, "scenario": ce}
+        self._g_slot = {
+            name: (
+                g.add(r[:, :, None], on[name][:, None, :]),  # (M, K, 3)
+                g.add(r, ch[:, :1]) if name == "scenario" else None,  # (M, K): s_i
+            )
+            for name, r in self._r_slot.items()
+        }
+        self._register_extra(g, pp)
+        pp.build()
+        g.build()
+        self._pat_p, self._pat_g = pp, g
+        self.h_l = np.full(rows, -np.inf)
+        self.h_u = np.full(rows, UNUSED_SLOT_BOUND)
+        self.x_l = np.full(self.n, -np.inf)
+        self.x_u = np.full(self.n, np.inf)
+        self._c = np.zeros(self.n)
+        self._fill_constant()
+        self._solver = None
+
+    def _fill_constant(self) -> None:
+        """Values that never change with the state (after every build)."""
+
+    def _grow(self, name: str, k: int) -> None:
+        """``k`` slots per step for one family: rebuild, refill this step's values, keep the
+        rows already made."""
+        kept = {f: s.copy() for f, s in self.slots.items()}
+        kept[name] = kept[name].copy(k)
+        self.slots = {f: s.copy() for f, s in kept.items()}
+        self._build()
+        self._fill(*self._inputs)  # clears the slots
+        self.slots = kept
+        self._write_slots()
+
+    # --- values --------------------------------------------------------------------------
+    def _fill(self, *inputs: object) -> None:
+        """Every value that depends on this step's inputs (the slots cleared)."""
+        raise NotImplementedError
+
+    def _fill_limits(self, state: Array, ref_pos: Array, rc: tuple[float, float, float]) -> None:
+        """The rows of Sec. 3.3 at ``state``, the bounds, b and the input cost."""
+        lim: StepLimits = step_limits(state, self.p, self.m, self.ts, self.path_angle,
+                                      hold=self.hold)  # fmt: skip
+        d, m, ts = lim.d, self.m, self.ts
+        vk = lim.v_k
+        self.v_max = lim.v_max
+        self._v_k = vk
+        data, g = self._pat_g.data, self._pat_g.index
+        data[g[self._g_acc]] = d
+        self.h_l[self._r_acc], self.h_u[self._r_acc] = -lim.a_l, lim.a_l
+        data[g[self._g_bank]] = lim.bank_rows[:, None, :]
+        self.h_l[self._r_bank] = lim.bank_lo[:, None]
+        self.h_u[self._r_bank] = lim.bank_hi[:, None]
+        data[g[self._g_thr_u]] = d
+        data[g[self._g_thr_w]] = lim.thrust_v
+        x6k = np.r_[0.0, np.full(m - 1, lim.thrust_v * vk[2])]  # x6_i = x6_k + w_z,i, i >= 1
+        self.h_l[self._r_thr], self.h_u[self._r_thr] = lim.thrust_lo - x6k, lim.thrust_hi - x6k
+        data[g[self._g_vmin]] = d
+        self.h_l[self._r_vmin], self.h_u[self._r_vmin] = lim.v_min - d @ vk, np.inf
+        cu, cw = self.col_u(np.arange(m)), self.col_w(np.arange(1, m + 1))
+        self.x_l[cu[:, 2]], self.x_u[cu[:, 2]] = -lim.a_z, lim.a_z
+        self.x_l[cw[:, 2]], self.x_u[cw[:, 2]] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
+        b = self._b.reshape(m, 6)
+        b[:, 0:3] = ts * vk - np.diff(ref_pos, axis=0, prepend=state[None, 0:3])
+        b[0, 0:3] = state[0:3] + ts * vk - ref_pos[0]
+        b[:, 3:6] = 0.0
+        r = cost_block(self.p, rc, state[PSI])  # 2 mu_ud^i R(psi_k) (5.23), upper triangles
+        self._pat_p.data[self._pat_p.index[self._p_u]] = (
+            2 * self.mu_u[:, None] * r[self._tri][None, :]
+        )
+        for s in self.slots.values():
+            s.clear()
+        self._write_slots()
+
+    def _write_slots(self) -> None:
+        data, g = self._pat_g.data, self._pat_g.index
+        for name, s in self.slots.items():
+            g_n, g_b = self._g_slot[name]
+            data[g[g_n]] = s.normals
+            if g_b is not None:
+                data[g[g_b]] = s.bound
+            self.h_u[self._r_slot[name]] = np.where(s.in_use(), s.rhs, UNUSED_SLOT_BOUND)
+
+    def _add_rows(
+        self, name: str, steps: Index, normals: Array, rhs: Array, bound: Array | float = 0.0
+    ) -> None:
+        """Rows at 0-based ``steps`` (step i is e_{i+1}, w_{i+1}) into free slots; a family
+        without room grows to the next power of two per step (and is set up again)."""
+        need = self.slots[name].needed(steps)
+        if need > self.slots[name].k:
+            self._grow(name, int(2 ** np.ceil(np.log2(need))))
+        self.slots[name].add(steps, normals, rhs, bound)
+        self._write_slots()
+
+    def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
+        """n . (v_k + w_i) <= Vmax_i: the tangent cuts of (3.34)."""
+        self._add_rows("ball", steps, normals, self.v_max[steps] - normals @ self._v_k)
+
+    def velocities(self, state: Array, u: Array) -> Array:
+        """v_1..v_M (M, 3) of the linear model (3.32) from the stacked u (3M,)."""
+        return predict(linear_state(state), u.reshape(self.m, 3), self.ts)[1]
+
+    # --- piqp ----------------------------------------------------------------------------
+    def _run(self, cuts_only: bool = False) -> tuple[Array | None, int, float, str]:
+        """Update (or set up) and solve; after a non-solved status, one fresh setup on the
+        other backend. ``cuts_only``: only slot rows changed since the last solve (G, h_u).
+        Returns (x or None, iterations, piqp solve ms, status)."""
+        iters, piqp_ms, status = 0, 0.0, ""
+        for attempt in range(2):
+            if self._solver is None or attempt == 1:
+                kkt = self.kkt if attempt == 0 else RETRY_KKT.get(self.kkt, "sparse_ldlt")
+                self._solver = _solver(kkt, self.settings)
+                self._solver.setup(
+                    P=self._pat_p.matrix, c=self._c, A=self._a_matrix, b=self._b,
+                    G=self._pat_g.matrix, h_l=self.h_l, h_u=self.h_u, x_l=self.x_l,
+                    x_u=self.x_u,
+                )  # fmt: skip
+                self.setups += 1
+            elif cuts_only:  # a few rows more: keep this step's row scaling
+                self._solver.settings.preconditioner_reuse_on_update = True
+                self._solver.update(G=self._pat_g.matrix, h_u=self.h_u)
+            else:
+                self._solver.settings.preconditioner_reuse_on_update = False
+                self._solver.update(
+                    P=self._pat_p.matrix, b=self._b, G=self._pat_g.matrix,
+                    h_l=self.h_l, h_u=self.h_u, x_l=self.x_l, x_u=self.x_u,
+                )  # fmt: skip
+            st = self._solver.solve()
+            info = self._solver.result.info
+            iters += int(info.iter)
+            piqp_ms += 1e3 * float(info.solve_time)
+            if st == piqp.PIQP_SOLVED:
+                return np.array(self._solver.result.x), iters, piqp_ms, "solved"
+            status = f"piqp: {st}"
+            if attempt == 0:
+                self.retries += 1
+                self.retry_reason = f"{status} on {self.kkt}"
+        self._solver = None  # a fresh setup next time
+        return None, iters, piqp_ms, status
+
+    def _solve_rounds(
+        self, state: Array, more: Callable[[Array], int] | None = None
+    ) -> tuple[Array | None, str, dict[str, float]]:
+        """Solve, then add rows and solve again until none is needed: tangent cuts of (3.34)
+        where a predicted velocity leaves the ball (the rule of agents.mpc.BallRule, the same
+        in both forms), and what ``more(x)`` adds (it returns how many rows)."""
+        rule, m = self.ball_rule, self.m
+        cuts, iters, piqp_ms = 0, 0, 0.0
+        status, x = "solved", None
+        retries0 = self.retries
+        cu = self.col_u(np.arange(m)).ravel()
+        if rule.seed and self._seed_u is not None:  # the last solution, shifted
+            steps, nrm = ball_cut_steps(self.velocities(state, self._seed_u), self.v_max,
+                                        rtol=rule.seed_cuts_rtol)  # fmt: skip
+            if steps.size:
+                cuts += steps.size
+                self._add_ball_cuts(steps, nrm)
+        for r in range(MAX_ROUNDS):
+            x, it, ms, status = self._run(cuts_only=r > 0)
+            iters, piqp_ms = iters + it, piqp_ms + ms
+            if x is None:
+                break
+            steps, nrm = rule.cuts(self.velocities(state, x[cu]), self.v_max)
+            added = int(steps.size) + (more(x) if more is not None else 0)
+            if not added:
+                break
+            cuts += added
+            if steps.size:
+                self._add_ball_cuts(steps, nrm)
+        else:
+            status, x = "cuts did not converge", None
+        if x is None:
+            self._seed_u = None
+        else:
+            u = x[cu].reshape(m, 3)
+            self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
+        counts = {"cuts": float(cuts), "iterations": float(iters), "piqp_ms": piqp_ms,
+                  "retries": float(self.retries - retries0)}  # fmt: skip
+        return x, status, counts
+
+    def _result(
+        self, t0: float, x: Array | None, status: str, counts: dict[str, float], h: Array
+    ) -> MPCResult:
+        m = self.m
+        ms = (time.perf_counter() - t0) * 1e3
+        extra = {"piqp_ms": counts["piqp_ms"], "retries": counts["retries"]}
+        cuts, iters = int(counts["cuts"]), int(counts["iterations"])
+        if x is None:
+            return MPCResult(np.zeros((m, 3)), np.full((m, self.n_h), np.nan), status, ms, cuts,
+                             iters, extra)  # fmt: skip
+        u = x[self.col_u(np.arange(m))]
+        return MPCResult(u, h, status, ms, cuts, iters, extra)
+
+
+class StateSpaceComponentwiseMPC(_StateSpaceProgram):
+    """The component-wise program (5.25)/(5.29) (and the multi-chance (5.27)) in state-space
+    form; the same interface and results as agents.mpc.ComponentwiseMPC."""
+
+    n_h = 3
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        horizon: int,
+        ts: float,
+        weights: MPCWeights = SIM2_WEIGHTS,
+        path_angle: str = "3.44",
+        *,
+        hold: str = "linearized",
+        kkt_solver: str = DEFAULT_KKT,
+    ) -> None:
+        self.w = weights
+        m = int(horizon)
+        self.c_h = componentwise_bound_costs(weights, m)  # (M, 3)
+        self.mu_u = weights.mu_ud ** np.arange(m)
+        super().__init__(params, horizon, ts, path_angle=path_angle, hold=hold,
+                         kkt_solver=kkt_solver)  # fmt: skip
+
+    def _extra_rows(self, row0: int) -> int:
+        # (5.29): per step i and component c = L, l, v a +row and a -row
+        self._r_pos = row0 + np.arange(6 * self.m).reshape(self.m, 3, 2)
+        return 6 * self.m
+
+    def _register_extra(self, g: SparsePattern, pp: SparsePattern) -> None:
+        i1 = np.arange(1, self.m + 1)
+        ce, ch = self.col_e(i1), self.col_h(i1)
+        r = self._r_pos
+        # L and l rows on (e_x, e_y) (M, 2, 2 signs, 2 cols), v rows on e_z, -1 on h_c
+        self._g_pos_xy = g.add(r[:, 0:2, :, None], ce[:, None, None, 0:2])
+        self._g_pos_z = g.add(r[:, 2, :], ce[:, 2:3])
+        self._g_pos_h = g.add(r, ch[:, :, None])
+
+    def _fill_constant(self) -> None:
+        data, g = self._pat_g.data, self._pat_g.index
+        data[g[self._g_pos_z]] = np.array([1.0, -1.0])
+        data[g[self._g_pos_h]] = -1.0
+        self._pat_p.data[self._pat_p.index[self._p_h]] = H_REG
+        ch = self.col_h(np.arange(1, self.m + 1))
+        self._c[ch] = self.c_h
+        self.x_l[ch] = 0.0  # h >= 0
+
+    def _fill(
+        self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array, wind_rest: Array | None
+    ) -> None:
+        """Limits, cost and (5.29): +-Rz(psi_R,i) e_i - h_i <= -max_j W_i^(j) (and min_j),
+        W_i^(j) = Rz Ts sum_{l<i} w_l^(j)."""
+        self._fill_limits(state, ref_pos, self.w.rc)
+        ts = self.ts
+        R = rz(ref_psi)  # (M, 3, 3)
+        wr = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind, axis=1))
+        wmax, wmin = wr.max(axis=0), wr.min(axis=0)
+        if wind_rest is not None:
+            wr2 = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind_rest, axis=1))
+            wmax[1:], wmin[1:] = wr2.max(axis=0)[1:], wr2.min(axis=0)[1:]
+        rxy = R[:, 0:2, 0:2]
+        self._pat_g.data[self._pat_g.index[self._g_pos_xy]] = np.stack([rxy, -rxy], axis=2)
+        self.h_u[self._r_pos[:, :, 0]] = -wmax
+        self.h_u[self._r_pos[:, :, 1]] = wmin
+
+    def solve(
+        self,
+        state: Array,
+        ref_pos: Array,
+        ref_psi: Array,
+        wind: Array,
+        wind_rest: Array | None = None,
+    ) -> MPCResult:
+        t0 = time.perf_counter()
+        self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
+        self._fill(*self._inputs)
+        x, status, counts = self._solve_rounds(state)
+        h = None if x is None else x[self.col_h(np.arange(1, self.m + 1))]
+        return self._result(t0, x, status, counts, h)
+
+
+class StateSpaceTwoNormMPC(_StateSpaceProgram):
+    """The 2-norm program (5.14) (and the multi-chance (5.20)) in state-space form, exact (see
+    agents.mpc.TwoNormMPC for the reformulation): cost c_i (||e_i||^2 + s_i), and per step the
+    rows 2 cw_ij . e_i - s_i <= -|cw_ij|^2 of the scenarios that can bind, in slots."""
+
+    n_h = 1
+    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None)
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        horizon: int,
+        ts: float,
+        weights: TwoNormWeights = SIM1_WEIGHTS,
+        path_angle: str = "3.44",
+        *,
+        hold: str = "linearized",
+        kkt_solver: str = DEFAULT_KKT,
+        scenario_slots: int = 2 * SCENARIO_SEED,
+    ) -> None:
+        self.w2 = weights
+        m = int(horizon)
+        self.c_h = weights.bound_costs(m)
+        self.mu_u = weights.mu_ud ** np.arange(m)
+        super().__init__(params, horizon, ts, path_angle=path_angle, hold=hold,
+                         kkt_solver=kkt_solver, scenario_slots=scenario_slots)  # fmt: skip
+        self.settings = {**TWO_NORM_PIQP, **TWO_NORM_GAP}
+
+    def _register_extra(self, g: SparsePattern, pp: SparsePattern) -> None:
+        ce = self.col_e(np.arange(1, self.m + 1))
+        self._p_e = pp.add(ce, ce)  # (M, 3): c_i ||e_i||^2
+
+    def _fill_constant(self) -> None:
+        # s_i: linear cost and bounded below by its rows; a regularization of s, unlike that of
+        # the component-wise h, would move the optimum (s ~ 1e3 m^2 against c_i ~ 1e-5)
+        self._pat_p.data[self._pat_p.index[self._p_e]] = 2 * self.c_h[:, None]
+        self._c[self.col_h(np.arange(1, self.m + 1))[:, 0]] = S_UNIT_M2 * self.c_h
+
+    def _fill(
+        self, state: Array, ref_pos: Array, ref_psi: Array, wind: Array, wind_rest: Array | None
+    ) -> None:
+        self._fill_limits(state, ref_pos, self.w2.rc)
+        self._scen = ScenarioOffsets(self.ts, wind, wind_rest)
+        steps, j = self._scen.seed()
+        self._add_scenarios(steps, self._scen.at(steps, j))
+
+    def _add_scenarios(self, steps: Index, offsets: Array) -> None:
+        """The rows of the scenario offsets (k, 3) at 0-based ``steps`` (k,)."""
+        nrm, bound, rhs = norm_rows(offsets)
+        self._add_rows("scenario", steps, nrm, rhs, S_UNIT_M2 * bound)
+
+    def _errors(self, x: Array) -> Array:
+        """e_1..e_M (M, 3) of the solution's u by the linear model (3.32)."""
+        state, ref_pos = self._inputs[0], self._inputs[1]
+        u = x[self.col_u(np.arange(self.m))]
+        return predict(linear_state(state), u, self.ts)[0] - ref_pos
+
+    def _more_scenarios(self, x: Array) -> int:
+        """The rows of the scenarios the solution's bounds leave out (the worst per step)."""
+        e = self._errors(x)
+        h = np.einsum("ma,ma->m", e, e) + S_UNIT_M2 * x[self.col_h(np.arange(1, self.m + 1))[:, 0]]
+        steps, j = self._scen.violated(e, h)
+        if steps.size:
+            self._add_scenarios(steps, self._scen.at(steps, j))
+        return int(steps.size)
+
+    def solve(
+        self,
+        state: Array,
+        ref_pos: Array,
+        ref_psi: Array,
+        wind: Array,
+        wind_rest: Array | None = None,
+    ) -> MPCResult:
+        """(5.14); with ``wind_rest`` the multi-chance (5.20): ``wind`` for the first step,
+        ``wind_rest`` for the others. ``ref_psi`` is unused (a 2-norm is rotation-invariant).
+        h_i is the certified max_j ||xi_i(w^(j))||^2 of the returned u."""
+        t0 = time.perf_counter()
+        self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
+        self._fill(*self._inputs)
+        x, status, counts = self._solve_rounds(state, self._more_scenarios)
+        h = None if x is None else self._scen.worst(self._errors(x))[0][:, None]
+        return self._result(t0, x, status, counts, h)
