@@ -15,10 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import linearization as fl
-from agents.constraints import horizon_rows
+from agents.constraints import condensed_rows, step_limits
+from agents.discrete import predict
 from agents.models import GAMMA, MASS, PSI, V, linear_state
 from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights, TwoNormMPC
 from agents.params import AircraftParams
+from agents.statespace_mpc import StateSpaceComponentwiseMPC, StateSpaceTwoNormMPC
 from agents.trajectory.planner import Trajectory
 from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
@@ -28,6 +30,9 @@ WIND_MODELS = ("ar-rls", "field", "ar1", "none")
 PROGRAMS = ("componentwise", "two-norm", "multi-chance", "componentwise-multi-chance", "no-wind")
 TWO_NORM = ("two-norm", "multi-chance")
 MULTI_CHANCE = ("multi-chance", "componentwise-multi-chance")
+# how the scenario programs are written for piqp: states as variables (the default) or
+# condensed on the inputs (the reference the tests compare against)
+FORMULATIONS = ("state-space", "condensed")
 
 Array = NDArray[np.float64]
 # (positions (K, 3), times (T,)) -> wind (T, K, 3) [m/s]
@@ -68,7 +73,8 @@ class AgentStep:
     fallback: str | None  # reason, when u = 0 (or the previous tail) replaced the MPC's u
     n_scenarios: int
     wind_scenarios: Array  # (N, M, 3)
-    events: list[str] = field(default_factory=list)
+    predicted: Array  # (M, 3) positions at k+1..k+M: (3.32) with u and the mean scenario wind
+    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), fallback aside
 
 
 class Agent:
@@ -90,19 +96,25 @@ class Agent:
         n_rest: int = 0,
         weights: MPCWeights = SIM2_WEIGHTS,
         field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
+        hold: str = "inputs",
+        formulation: str = "state-space",
     ) -> None:
         if program not in PROGRAMS:
             raise ValueError(f"unknown program {program!r} (known: {', '.join(PROGRAMS)})")
         if wind_model not in WIND_MODELS:
             raise ValueError(f"unknown wind model {wind_model!r} (known: {', '.join(WIND_MODELS)})")
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
         self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
         self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
-        self.program, self.wind_model = program, wind_model
-        self.mpc = (
-            TwoNormMPC(params, horizon, ts)
-            if program in TWO_NORM
-            else ComponentwiseMPC(params, horizon, ts, weights)
-        )
+        self.program, self.wind_model, self.hold = program, wind_model, hold
+        space = formulation == "state-space"
+        if program in TWO_NORM:
+            cls = StateSpaceTwoNormMPC if space else TwoNormMPC
+            self.mpc = cls(params, horizon, ts, hold=hold)
+        else:
+            cls = StateSpaceComponentwiseMPC if space else ComponentwiseMPC
+            self.mpc = cls(params, horizon, ts, weights, hold=hold)
         self.n_rest = int(n_rest) if program in MULTI_CHANCE else 0
         self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
         if not mass_error > 0:
@@ -123,9 +135,10 @@ class Agent:
         if self._last is None or k >= self.m:
             return np.zeros(3)
         u = self._last.u[k]
-        rows = horizon_rows(state, self.p, 1, self.ts)
+        lim = step_limits(state, self.p, 1, self.ts, hold=self.hold)
+        rows = condensed_rows(lim, 1, self.ts)
         speed = np.linalg.norm(linear_state(state)[3:6] + self.ts * u)
-        ok = np.all(rows.G @ u <= rows.h + 1e-9) and speed <= self.p.v_max_ms
+        ok = np.all(rows.G @ u <= rows.h + 1e-9) and speed <= lim.v_max[0]
         return u if ok else np.zeros(3)
 
     def _forecast_model(self, state: Array, t: float) -> Array:
@@ -139,15 +152,10 @@ class Agent:
     def _future_positions(self, state: Array) -> Array:
         """Positions at k..k+M-1 under the previous solution (shifted by one step), the
         approximation of Sec. 5.2.2.2; straight flight before the first solution."""
-        m, ts = self.m, self.ts
-        x = linear_state(state)
-        u = np.zeros((m, 3))
+        u = np.zeros((self.m, 3))
         if self._last is not None:
-            u[: m - 1] = self._last.u[1:]
-        i = np.arange(m)
-        p = x[None, 0:3] + (i * ts)[:, None] * x[None, 3:6]
-        p[1:] += (self.mpc.phi @ u.ravel()).reshape(m, 3)[:-1]
-        return p
+            u[: self.m - 1] = self._last.u[1:]
+        return np.vstack([state[None, 0:3], predict(linear_state(state), u, self.ts)[0][:-1]])
 
     def _winds(self, wf: Array, state: Array, t: float) -> Array:
         m, n = self.m, self.n_scenarios + self.n_rest
@@ -181,7 +189,7 @@ class Agent:
             state = state.copy()
             state[MASS] = state[MASS] / self.mass_error
         x = linear_state(state)
-        events: list[str] = []
+        events: list[tuple[str, str]] = []
         if self._prev is not None:
             # (5.6), minus the deterministic model that was used for that step, so that the
             # stochastic model identifies exactly what the deterministic one left out
@@ -199,6 +207,10 @@ class Agent:
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
         psi_r = np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0])
         res = self.mpc.solve(state, ref["position"], psi_r, winds, rest)
+        if res.extra.get("retries", 0) > 0:  # solved (or not) after a fresh setup
+            why = getattr(self.mpc, "retry_reason", "")
+            events.append(("solver_retry", f"{why}; fresh setup on another KKT backend: "
+                                           f"{res.status}"))  # fmt: skip
         fallback = None
         u = res.u[0] if res.status == "solved" else None
         if u is None:
@@ -211,9 +223,9 @@ class Agent:
             u = np.zeros(3)
             inv = fl.inverse(state[None], u[None], self.p)
         if fallback is not None:
-            events.append(fallback)
             self._age += 1
         else:
             self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
-        return AgentStep(inv.inputs[0], u, res, fallback, len(winds), winds, events)
+        pred = predict(x, res.u, self.ts)[0] + self.ts * np.cumsum(winds.mean(axis=0), axis=0)
+        return AgentStep(inv.inputs[0], u, res, fallback, len(winds), winds, pred, events)

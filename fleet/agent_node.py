@@ -183,12 +183,7 @@ class AgentNode:
             h.fallbacks.append((k, st.fallback))
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL
         if self.telemetry is not None:
-            pred = (
-                ag.mpc.free_motion(state)
-                + (ag.mpc.phi @ st.mpc.u.ravel()).reshape(ag.m, 3)
-                + ag.ts * np.cumsum(st.wind_scenarios.mean(axis=0), axis=0)
-            )
-            self._pub("horizon", t, k, self.id, st.mpc.h, pred)
+            self._pub("horizon", t, k, self.id, st.mpc.h, st.predicted)
             self._pub(
                 "control",
                 t,
@@ -206,6 +201,8 @@ class AgentNode:
             )
             self._pub("wind", t, k, self.id, st.wind_scenarios)
             self._log_traffic(t, k, state)
+            for kind, detail in st.events:
+                self._pub("event", t, k, self.id, kind, detail)
             if st.fallback:
                 self._pub("event", t, k, self.id, event_kind(st.fallback), st.fallback)
         b1 = (

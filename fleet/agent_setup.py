@@ -107,6 +107,7 @@ def make_agent(
         noise_variance=ac.controller.noise_variance,
         mass_error=delta_m,
         n_rest=scenario_count_rest(ac),
+        hold=scenario.world.hold,
     )
 
 
