@@ -119,18 +119,22 @@ def two_norm_problem(seed=3, n=120):
     return p, mpc, st, ref, wind
 
 
-def test_two_norm_cutting_planes_match_a_conic_solver():
-    """(5.14) by piqp cutting planes against the same QCQP solved by Clarabel (via cvxpy)."""
+@pytest.mark.parametrize("form", ["condensed", "state-space"])
+def test_two_norm_program_matches_a_conic_solver(form):
+    """(5.14) as the exact QP (common ||e_i||^2 term, active scenario rows) against the same
+    QCQP solved by Clarabel (via cvxpy), in both forms."""
     cp = pytest.importorskip("cvxpy")
     from agents.constraints import horizon_rows, velocity_map
     from agents.models import linear_state
+    from agents.statespace_mpc import StateSpaceTwoNormMPC
 
     p, mpc, st, ref, wind = two_norm_problem()
-    res = mpc.solve(st, ref, np.zeros(12), wind)
-    assert res.status == "solved" and res.cuts > 0
+    solver = mpc if form == "condensed" else StateSpaceTwoNormMPC(p, 12, 5.0)
+    res = solver.solve(st, ref, np.zeros(12), wind)
+    assert res.status == "solved"
     d = mpc.scenario_errors(st, res.u.ravel(), ref, wind)
     f = np.einsum("nma,nma->nm", d, d)
-    assert np.all(f.max(axis=0) <= res.h[:, 0] * (1 + 1e-6) + 1e-9)  # every scenario holds
+    np.testing.assert_allclose(f.max(axis=0), res.h[:, 0], rtol=1e-12)  # certified, tight
     # the conic reference
     m, ts = 12, 5.0
     lim = horizon_rows(st, p, m, ts)
@@ -152,12 +156,12 @@ def test_two_norm_cutting_planes_match_a_conic_solver():
     prob.solve(solver=cp.CLARABEL)
     assert prob.status == "optimal"
     ours = res.u.ravel() @ q @ res.u.ravel() + mpc.c_h @ res.h[:, 0]
-    # same optimum: the objective to 1e-5 (the cuts stop at 1e-6 relative); the cost is flat
-    # near the optimum (the last bounds weigh mu_hd^11 ~ 0.007 of the first), so the bounds
-    # agree to 0.1 m in distance (sqrt h ~ 70-120 m) and u to 1 % of |u|
-    assert ours == pytest.approx(prob.value, rel=1e-5)
-    np.testing.assert_allclose(np.sqrt(res.h[:, 0]), np.sqrt(h.value), atol=0.1)
-    np.testing.assert_allclose(res.u.ravel(), u.value, atol=0.01 * np.abs(u.value).max())
+    # the same optimum to Clarabel's accuracy (its default tolerances, 1e-8): the cost is flat
+    # near it (the last bounds weigh mu_hd^11 ~ 0.007 of the first), so u agrees to 1e-3 |u|
+    assert ours == pytest.approx(prob.value, rel=1e-7)
+    assert ours <= prob.value * (1 + 1e-8)  # never worse than the conic solver's optimum
+    np.testing.assert_allclose(np.sqrt(res.h[:, 0]), np.sqrt(h.value), atol=0.01)
+    np.testing.assert_allclose(res.u.ravel(), u.value, atol=1e-3 * np.abs(u.value).max())
 
 
 @pytest.mark.slow
@@ -276,22 +280,23 @@ def test_sim2_figures_hold_for_other_seeds(seed):
     assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9
 
 
-def test_two_norm_converges_when_the_errors_vanish():
+@pytest.mark.parametrize("form", ["condensed", "state-space"])
+def test_two_norm_bounds_vanish_with_the_errors(form):
     """Calm air, one scenario, the aircraft 20 m off a straight reference: the bounds go to
-    ~0 along the horizon. The distance cuts of (5.14) converge; tangent cuts of the squared
-    norm (gradient 2 xi -> 0) used to crawl for 60 rounds and give up."""
-    from agents.mpc import MAX_CUT_ROUNDS, TwoNormMPC
+    ~0 along the horizon and are the exact squared errors of the returned u (the tangent cuts
+    of the distances used before crawled for 60 rounds here and gave up)."""
+    from agents.mpc import TwoNormMPC
+    from agents.statespace_mpc import StateSpaceTwoNormMPC
 
     p = preset("thesis-sim1")
     m, ts = 12, 5.0
-    mpc = TwoNormMPC(p, m, ts)
+    mpc = (TwoNormMPC if form == "condensed" else StateSpaceTwoNormMPC)(p, m, ts)
     st = np.array([0.0, 20.0, 3000.0, 236.0, 0.0, 0.0, 150e3])
     t = ts * np.arange(1, m + 1)
     ref = np.column_stack([236.0 * t, 0 * t, 3000 + 0 * t])
     res = mpc.solve(st, ref, np.zeros(m), np.zeros((1, m, 3)))
-    assert res.status == "solved"
-    assert res.cuts < MAX_CUT_ROUNDS * m
-    d = mpc.scenario_errors(st, res.u.ravel(), ref, np.zeros((1, m, 3)))[0]
+    assert res.status == "solved" and res.cuts == 0
+    d = TwoNormMPC(p, m, ts).scenario_errors(st, res.u.ravel(), ref, np.zeros((1, m, 3)))[0]
     np.testing.assert_allclose(res.h[:, 0], np.einsum("ma,ma->m", d, d))  # certified bounds
     assert np.sqrt(res.h[0, 0]) < 20.0 and np.sqrt(res.h[-1, 0]) < 1.0
 

@@ -180,9 +180,9 @@ def test_recording_does_not_change_the_run(sim2: Recorded) -> None:
 
 
 def test_fallbacks_reach_the_events_channel(tmp_path: Path, monkeypatch) -> None:
-    from agents import mpc as mpc_mod
+    from agents import statespace_mpc as mpc_mod
 
-    real = mpc_mod.ComponentwiseMPC.solve
+    real = mpc_mod.StateSpaceComponentwiseMPC.solve
     calls = {"n": 0}
 
     def failing(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
@@ -192,7 +192,7 @@ def test_fallbacks_reach_the_events_channel(tmp_path: Path, monkeypatch) -> None
             return dataclasses.replace(res, status="piqp: Status.PIQP_PRIMAL_INFEASIBLE")
         return res
 
-    monkeypatch.setattr(mpc_mod.ComponentwiseMPC, "solve", failing)
+    monkeypatch.setattr(mpc_mod.StateSpaceComponentwiseMPC, "solve", failing)
     r = record(tmp_path, "thesis-sim2", 10, run_id="fb")
     log = read_run(r.path)
     assert [(e["step"], e["kind"], e["aircraft_id"]) for e in log.events] == [
