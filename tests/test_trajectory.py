@@ -8,11 +8,15 @@ import pytest
 from agents.atmosphere import G0
 from agents.params import preset
 from agents.trajectory import TW, PlanError, Trajectory, design_limits, plan
+from agents.trajectory import leg as leg_mod
 from agents.trajectory.export import trajectory_document
+from agents.trajectory.leg import LegEnds, PathLimits
 from agents.trajectory.primitives import PATH_ANGLE, PrimitiveArrays, evaluate
 from agents.trajectory.random_tws import random_tws
+from agents.trajectory.roots import find_root
 from fleet.planning import plan_aircraft
-from fleet.scenario import load_scenario, resolve_scenario_path
+from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
+from fleet.traffic_gen import TrafficSpec, generate
 
 TABLES = ["table41a", "table41b", "table41c", "table41c-shortest"]
 DISC = 1e-6  # relative discretization tolerance of sampled limits
@@ -250,3 +254,78 @@ def test_random_feasible_sequences_all_plan_and_hold_every_property():
         f"random TW sequences: {len(results) - len(failures)}/{len(results)} planned ({rate:.0%})"
     )
     assert not failures, failures
+
+
+# --- the fast search (issue 12): the same outcome as the whole-grid, SciPy-solved search ---
+
+
+@pytest.fixture(scope="module")
+def sample_legs(tables) -> list[tuple[LegEnds, PathLimits, float]]:
+    """Every leg of Table 4.1 and of a small generated scenario (mostly legs with no exact
+    path: their TW times are the straight-line distance at V)."""
+    legs = []
+    gen = parse_scenario(generate(TrafficSpec(4, 3)), "<generated>")
+    trajs = [tables[name][0] for name in TABLES] + [plan_aircraft(ac) for ac in gen.aircraft]
+    for traj in trajs:
+        legs += [(leg.ends, traj.limits.path, leg.path.dref_m) for leg in traj.legs]
+    return legs
+
+
+def _grid(ends: LegEnds, lim: PathLimits, lr1: float, rows: int = 25):
+    d1 = np.arange(0.0, 2 * np.pi, leg_mod.DPSI1_STEP)[None, :]
+    g7 = leg_mod._grid7(leg_mod.DPSI7_STEP)[:rows]  # noqa: SLF001
+    lr7 = np.array([g[0] for g in g7])[:, None]
+    d7 = np.array([g[1] for g in g7])[:, None]
+    return d1, lr7, d7
+
+
+def test_root_finder_takes_scipys_steps():
+    from scipy.optimize import elementwise
+
+    rng = np.random.default_rng(0)
+    c, k = rng.uniform(-3, 3, 500), rng.uniform(0.1, 5, 500)
+
+    def f(x, c, k):  # NaN beyond x = c, as the inadmissible candidates of the length roots
+        return np.where(x > c, np.nan, np.sin(k * x) + 0.3 * x**3 - c)
+
+    a, b = np.full(500, -2.0), np.full(500, 2.5)
+    tol = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9}
+    ref = elementwise.find_root(f, (a, b), args=(c, k), tolerances={**tol, "frtol": 0.0})
+    got = find_root(f, a, b, (c, k), **tol)
+    np.testing.assert_array_equal(got.success, ref.success)
+    np.testing.assert_array_equal(got.x, ref.x)
+    np.testing.assert_array_equal(got.f_x, ref.f_x)
+
+
+def test_closed_form_gamma2_is_the_root_of_4_31(sample_legs):
+    for ends, lim, _ in sample_legs:
+        lr1 = leg_mod.turn_direction_1(ends)
+        d1, lr7, d7 = (x.ravel() for x in np.broadcast_arrays(*_grid(ends, lim, lr1, rows=9)))
+        hz = leg_mod._horizontal(ends, lim, lr1, d1, lr7, d7)  # noqa: SLF001
+        got = leg_mod._solve_gamma2(ends, lim, hz)  # noqa: SLF001
+        # the whole bracket by Chandrupatla's method, as before the closed form
+        ref = find_root(
+            lambda g, e, m, ends=ends, lim=lim: leg_mod._ez(g, e, m, ends, lim),  # noqa: SLF001
+            np.full(d1.size, lim.gamma_min_rad),
+            np.full(d1.size, lim.gamma_max_rad),
+            (hz.e0, hz.m),
+            **leg_mod.Z_TOL,
+        )
+        want = np.where(ref.success, ref.x, np.nan)
+        np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
+        # the same root (the bracketed one stops at |eps_Z| <= 1e-9 m, a few 1e-12 rad off),
+        # except where the bracket holds several and neither gives an admissible path
+        adm = [
+            leg_mod._admissible(lim, *leg_mod._straights(ends, lim, hz, g))  # noqa: SLF001
+            for g in (got, want)
+        ]
+        same = np.isclose(got, want, rtol=0, atol=1e-10, equal_nan=True)
+        assert np.all(same | ~(adm[0] | adm[1]))
+        assert np.mean(same) > 0.95
+        # and a root to rounding: |eps_Z| within 1e-9 m, or gamma2 within 1e-15 rad where
+        # R3 + Cxy4 + R5 is thousands of km long (inadmissible there, h3 and h5 < 0)
+        ez = np.abs(leg_mod._ez(got, hz.e0, hz.m, ends, lim))  # noqa: SLF001
+        assert np.all(
+            ez[np.isfinite(got)]
+            <= (leg_mod.Z_TOL["fatol"] + 1e-15 * np.abs(hz.m))[np.isfinite(got)]
+        )

@@ -13,10 +13,11 @@ and the length D = Dref (4.39).
 
 Departures from the thesis' procedure (same primitives, same feasibility, same outputs):
 
-- (4.31) is solved for gamma2 by a bracketed root finder (Chandrupatla, scipy) on
-  [gamma_min, gamma_max] instead of a MATLAB minimization of |eps_Z| over S2; the thesis'
-  choice of lu1 (Sec. 4.2.3: the sign of eps_Z with Cz2 skipped) is exactly which half of that
-  bracket holds the root.
+- (4.31) is solved for gamma2 on [gamma_min, gamma_max] instead of by a MATLAB minimization
+  of |eps_Z| over S2: in closed form (cos(gamma2) eps_Z is a cos + b sin - c on each interval
+  between gamma_i and gamma_F), and by a bracketed root finder (Chandrupatla) where the bracket
+  holds several roots; the thesis' choice of lu1 (Sec. 4.2.3: the sign of eps_Z with Cz2
+  skipped) is exactly which half of that bracket holds the root.
 - The bounds of Sec. 4.2.5 on s1 (s3, s5 >= 0), which the thesis derives analytically for a
   guessed lr4 and then checks (the guess-and-check on lr4, Sec. 4.2.5), are found here by
   evaluating the closed-form solution on a 1 deg grid of dpsi1 over a whole turn with lr4 taken
@@ -37,9 +38,9 @@ directions up to a whole circle, and the first grid value giving an exact soluti
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import elementwise
 
 from agents.trajectory.primitives import (
     HEADING,
@@ -47,8 +48,8 @@ from agents.trajectory.primitives import (
     STRAIGHT,
     Array,
     Primitive,
-    heading_arc_displacement,
 )
+from agents.trajectory.roots import find_root
 
 DPSI1_STEP = np.radians(1.0)  # grid of the root search on (4.39)
 DPSI1_STEP_MIN = np.radians(3.0)  # grid of the minimization when Dref = 0 (no root exists)
@@ -58,9 +59,10 @@ CHUNK7 = 24  # sVII grid values evaluated at once
 EDGE_SUB = 32  # sub-cells of a grid cell at an admissibility edge
 DET_MIN = 1e-9  # |sin| of the R3-R5 angle below which (4.60) is singular
 LENGTH_TOL_M = 1e-6  # |D - Dref| below this is an exact solution
-Z_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9, "frtol": 0.0}  # (4.31) to 1 nm
-D_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-7, "frtol": 0.0}
+Z_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9}  # (4.31) to 1 nm
+D_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-7}
 MIN_LENGTH_M = 1e-9
+ROOT_DEDUP = 1e-12  # closed-form roots of (4.31) closer than this [rad] are one root
 CLOSE_TOL_M = 1e-3  # the assembled path must end within this of the final TW centre
 
 
@@ -104,120 +106,179 @@ def _wrap(a: Array) -> Array:
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
-def _horizontal(
-    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
-) -> tuple[Array, ...]:
-    """The gamma2-independent part of the resolution (Sec. 4.2.4): headings of R3 and R5, the
-    turn of Cxy4 (4.55), the heading arcs' displacements and the matrix of (4.60)."""
-    r = lim.turn_radius_m
-    psi3 = ends.psi_i + lr1 * dpsi1
-    psi5 = ends.psi_f - lr7 * dpsi7
-    d4 = _wrap(psi5 - psi3)  # (4.55): the shortest turn from R3 to R5
-    dx1, dy1 = heading_arc_displacement(np.full_like(psi3, ends.psi_i), lr1 * dpsi1, r)
-    dx4, dy4 = heading_arc_displacement(psi3, d4, r)
-    dx7, dy7 = heading_arc_displacement(psi5, lr7 * dpsi7, r)
-    c3, s3, c5, s5 = np.cos(psi3), np.sin(psi3), np.cos(psi5), np.sin(psi5)
-    bx0 = ends.p_f[0] - ends.p_i[0] - dx1 - dx4 - dx7
-    by0 = ends.p_f[1] - ends.p_i[1] - dy1 - dy4 - dy7
-    det = c3 * s5 - s3 * c5  # (4.60); zero when R3 and R5 are parallel
-    return c3, s3, c5, s5, det, bx0, by0, d4, dpsi1, dpsi7
+class _Horizontal(NamedTuple):
+    """The gamma2-independent part of the resolution (Sec. 4.2.4), elementwise."""
+
+    d4: Array  # turn of Cxy4 (4.55)
+    h30: Array  # horizontal lengths of R3, R5 from (4.60) with Cz2, Cz6 skipped (h2 = h6 = 0)
+    h50: Array
+    par: Array  # R3 and R5 on one line with the same direction: one straight, all in R3
+    m: Array  # eps_Z = e0 + m tan(gamma2) + the Cz terms (_ez)
+    e0: Array
 
 
-def _vertical(
-    ends: LegEnds,
-    lim: PathLimits,
-    gam2: Array,
-    c3: Array,
-    s3: Array,
-    c5: Array,
-    s5: Array,
-    det: Array,
-    bx0: Array,
-    by0: Array,
-    d4: Array,
-    dpsi1: Array,
-    dpsi7: Array,
-) -> tuple[Array, Array, Array, Array, Array]:
-    """(eps_Z of (4.31)/(4.63), h3, h5, D of (4.39), gamma_F) for path angles gamma2."""
-    r, rg = lim.turn_radius_m, lim.vertical_radius_m
-    gam_i = ends.gamma_i
-    sg2, cg2 = np.sin(gam2), np.cos(gam2)
-    si, ci = np.sin(gam_i), np.cos(gam_i)
-    # Cz2: gamma_i -> gamma2; sin is increasing on the path-angle range, so the horizontal
-    # length is R_gamma |sin g2 - sin gi|, the rise R_gamma |cos gi - cos g2| (cf. (4.10))
-    h2 = rg * np.abs(sg2 - si)
-    dz2 = np.sign(gam2 - gam_i) * rg * (ci - cg2)
-    l2 = rg * np.abs(gam2 - gam_i)
-    if ends.gamma_f is None:  # vzF not defined: Cz6 skipped, gamma_F = gamma2
-        gam_f, sgf, cgf = gam2, sg2, cg2
-        h6 = dz6 = l6 = 0.0
-    else:
-        gam_f = np.full_like(gam2, ends.gamma_f)
-        sgf, cgf = np.sin(ends.gamma_f), np.cos(ends.gamma_f)
-        h6 = rg * np.abs(sgf - sg2)
-        dz6 = np.sign(ends.gamma_f - gam2) * rg * (cg2 - cgf)
-        l6 = rg * np.abs(ends.gamma_f - gam2)
-    bx = bx0 - h2 * c3 - h6 * c5
-    by = by0 - h2 * s3 - h6 * s5
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h3 = np.where(np.abs(det) < DET_MIN, np.nan, (bx * s5 - by * c5) / det)
-        h5 = np.where(np.abs(det) < DET_MIN, np.nan, (c3 * by - s3 * bx) / det)
-    # R3 and R5 on one line with the same direction: one straight, all of it in R3
-    par = (np.abs(det) < DET_MIN) & (np.cos(d4) > 0)
-    if np.any(par):
-        along = bx * c3 + by * s3
-        ok = np.abs(-bx * s3 + by * c3) < 1e-6
-        h3 = np.where(par, np.where(ok, along, np.nan), h3)
-        h5 = np.where(par, np.where(ok, 0.0, np.nan), h5)
-    mid = h3 + r * np.abs(d4) + h5  # horizontal length of R3 + Cxy4 + R5, all at gamma2
-    with np.errstate(invalid="ignore"):  # NaN h3/h5 (no straight solution) stay NaN
-        ez = (
-            ends.p_i[2]
-            + r * dpsi1 * np.tan(gam_i)
-            + dz2
-            + mid * np.tan(gam2)
-            + dz6
-            + r * dpsi7 * np.tan(gam_f)
-            - ends.p_f[2]
-        )
-        length = (
-            r * dpsi1 / np.cos(gam_i) + l2 + mid / np.cos(gam2) + l6 + r * dpsi7 / np.cos(gam_f)
-        )
-    return ez, h3, h5, length, gam_f
-
-
-def _solve_gamma2(
+def _chord(
     ends: LegEnds,
     lim: PathLimits,
     lr1: float,
     dpsi1: Array,
+    c3: Array,
+    s3: Array,
     lr7: Array,
     dpsi7: Array,
-    where: Array | None = None,
-) -> tuple[Array, tuple[Array, ...]]:
-    """gamma2 satisfying (4.31) for each candidate (Chandrupatla's bracketed method on
-    [gamma_min, gamma_max]); NaN where the bracket holds no root or ``where`` is False.
-    Also returns the gamma2-independent part of the resolution, for reuse."""
-    shape = np.broadcast_shapes(np.shape(dpsi1), np.shape(lr7), np.shape(dpsi7))
-    dpsi1, lr7, dpsi7 = (np.broadcast_to(x, shape) for x in (dpsi1, lr7, dpsi7))
-    hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
-    lo = np.full(shape, lim.gamma_min_rad)
-    hi = np.full(shape, lim.gamma_max_rad)
+    c5: Array,
+    s5: Array,
+) -> tuple[Array, Array]:
+    """Horizontal vector from the end of Cxy1 to the start of Cxy7 (heading_arc_displacement
+    with the sines and cosines of the headings of R3 and R5 given)."""
+    r = lim.turn_radius_m
+    t1, t7 = np.sign(lr1 * dpsi1) * r, np.sign(lr7 * dpsi7) * r
+    dx = ends.p_f[0] - t7 * (np.sin(ends.psi_f) - s5) - ends.p_i[0] - t1 * (s3 - np.sin(ends.psi_i))
+    dy = ends.p_f[1] + t7 * (np.cos(ends.psi_f) - c5) - ends.p_i[1] + t1 * (c3 - np.cos(ends.psi_i))
+    return dx, dy
 
-    def ez(g, *h):  # noqa: ANN001, ANN002, ANN202
-        return _vertical(ends, lim, g, *h)[0]
 
-    f_lo, f_hi = ez(lo, *hz), ez(hi, *hz)
-    ok = np.isfinite(f_lo) & np.isfinite(f_hi) & (np.sign(f_lo) * np.sign(f_hi) <= 0)
-    if where is not None:
-        ok &= where
-    gam2 = np.full(shape, np.nan)
-    if np.any(ok):
-        res = elementwise.find_root(
-            ez, (lo[ok], hi[ok]), args=tuple(h[ok] for h in hz), tolerances=Z_TOL
+def _horizontal(
+    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
+) -> _Horizontal:
+    """Headings of R3 and R5, the turn of Cxy4 (4.55), the heading arcs' displacements and the
+    solution of (4.60) at h2 = h6 = 0.
+
+    Cz2 lies along R3 and Cz6 along R5, so with them (4.60) gives h3 = h30 - h2 and
+    h5 = h50 - h6: the horizontal length of R3 + Cxy4 + R5 is m0 - h2 - h6 with
+    m0 = h30 + R |dpsi4| + h50, and the altitude error (4.31)/(4.63) is
+    eps_Z = e0 + m tan(gamma2) + (dz2 - h2 tan(gamma2)) + (dz6 - h6 tan(gamma2)), where
+    m = m0 (+ R dpsi7 when Cxy7 flies at gamma2) and e0 holds the rest of (4.31)."""
+    r = lim.turn_radius_m
+    psi3 = ends.psi_i + lr1 * dpsi1
+    psi5 = ends.psi_f - lr7 * dpsi7
+    d4 = _wrap(psi5 - psi3)  # (4.55): the shortest turn from R3 to R5
+    c3, s3, c5, s5 = np.cos(psi3), np.sin(psi3), np.cos(psi5), np.sin(psi5)
+    t4 = np.sign(d4) * r  # Cxy4's displacement as in heading_arc_displacement
+    cx, cy = _chord(ends, lim, lr1, dpsi1, c3, s3, lr7, dpsi7, c5, s5)
+    bx0 = cx - t4 * (s5 - s3)
+    by0 = cy + t4 * (c5 - c3)
+    det = c3 * s5 - s3 * c5  # (4.60); zero when R3 and R5 are parallel
+    sing = np.abs(det) < DET_MIN
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h30 = (bx0 * s5 - by0 * c5) / det
+        h50 = (c3 * by0 - s3 * bx0) / det
+    par = sing & (np.cos(d4) > 0)
+    h30[sing] = np.nan
+    h50[sing] = np.nan
+    if np.any(par):
+        ok = np.abs(-bx0 * s3 + by0 * c3) < 1e-6
+        h30 = np.where(par & ok, bx0 * c3 + by0 * s3, h30)
+        h50 = np.where(par & ok, 0.0, h50)
+    m = h30 + r * np.abs(d4) + h50
+    e0 = ends.p_i[2] + r * dpsi1 * np.tan(ends.gamma_i) - ends.p_f[2]
+    if ends.gamma_f is None:  # Cxy7 at gamma2: its rise joins the middle's
+        m = m + r * dpsi7
+    else:
+        e0 = e0 + r * dpsi7 * np.tan(ends.gamma_f)
+    return _Horizontal(d4, h30, h50, par, m, e0)
+
+
+def _ez(gam2: Array, e0: Array, m: Array, ends: LegEnds, lim: PathLimits) -> Array:
+    """eps_Z of (4.31)/(4.63) as a function of gamma2: with (4.10) for Cz2 and Cz6,
+    dz2 - h2 tan(gamma2) = -sign(gamma2 - gamma_i) R_gamma (1 - cos(gamma2 - gamma_i)) / cos(gamma2)
+    and likewise for Cz6 (to the final path angle)."""
+    rg = lim.vertical_radius_m
+    cg = np.cos(gam2)
+    di = gam2 - ends.gamma_i
+    z = e0 + m * np.tan(gam2) - np.sign(di) * (2 * rg) * np.sin(0.5 * di) ** 2 / cg
+    if ends.gamma_f is not None:
+        df = ends.gamma_f - gam2
+        z = z + np.sign(df) * (2 * rg) * np.sin(0.5 * df) ** 2 / cg
+    return z
+
+
+def _straights(
+    ends: LegEnds, lim: PathLimits, hz: _Horizontal, gam2: Array
+) -> tuple[Array, Array, Array]:
+    """h3, h5 of (4.60) and gamma_F at the path angle gamma2 (h2, h6 of Cz2, Cz6 by (4.10))."""
+    rg = lim.vertical_radius_m
+    sg = np.sin(gam2)
+    # Cz2: gamma_i -> gamma2; sin is increasing on the path-angle range, so the horizontal
+    # length is R_gamma |sin g2 - sin gi| (cf. (4.10))
+    h2 = rg * np.abs(sg - np.sin(ends.gamma_i))
+    if ends.gamma_f is None:  # vzF not defined: Cz6 skipped, gamma_F = gamma2
+        gam_f, h6 = gam2, 0.0
+    else:
+        gam_f = np.full_like(gam2, ends.gamma_f)
+        h6 = rg * np.abs(np.sin(ends.gamma_f) - sg)
+    h3 = np.where(hz.par, hz.h30 - h2 - h6, hz.h30 - h2)  # one straight: Cz2 and Cz6 on it
+    h5 = np.where(hz.par, 0.0, hz.h50 - h6)
+    return h3, h5, gam_f
+
+
+def _admissible(lim: PathLimits, h3: Array, h5: Array, gam_f: Array) -> Array:
+    """s3, s5 >= 0 and gamma_F within the path-angle bounds (4.13)."""
+    with np.errstate(invalid="ignore"):  # NaN h3/h5 (no straight solution) are not admissible
+        return (
+            (h3 >= -1e-6)
+            & (h5 >= -1e-6)
+            & (gam_f >= lim.gamma_min_rad - 1e-12)
+            & (gam_f <= lim.gamma_max_rad + 1e-12)
         )
-        gam2[ok] = np.where(res.success, res.x, np.nan)
-    return gam2, hz
+
+
+def _solve_gamma2(ends: LegEnds, lim: PathLimits, hz: _Horizontal) -> Array:
+    """gamma2 in [gamma_min, gamma_max] satisfying (4.31); NaN where the bracket holds no root.
+
+    cos(gamma2) eps_Z is a cos(gamma2) + b sin(gamma2) - c on each interval between gamma_i and
+    gamma_F (see _ez), so its roots there are closed-form. Where the bracket holds exactly one,
+    that is the root. Where it holds several and one of them gives an admissible path, or
+    rounding hid the root, the bracket is solved by Chandrupatla's method, which picks among
+    them as the whole-bracket search always did; where none is admissible, the smallest is
+    returned (the candidate is discarded whichever root it has)."""
+    gmin, gmax = lim.gamma_min_rad, lim.gamma_max_rad
+    e0, m = hz.e0, hz.m
+    f_lo = _ez(np.full_like(e0, gmin), e0, m, ends, lim)
+    f_hi = _ez(np.full_like(e0, gmax), e0, m, ends, lim)
+    ok = np.isfinite(f_lo) & np.isfinite(f_hi) & (np.sign(f_lo) * np.sign(f_hi) <= 0)
+    gam2 = np.full_like(e0, np.nan)
+    if not np.any(ok):
+        return gam2
+    e0, m = e0[ok], m[ok]
+    rg, gi, gf = lim.vertical_radius_m, ends.gamma_i, ends.gamma_f
+    cuts = sorted({gmin, gmax} | {g for g in (gi, gf) if g is not None and gmin < g < gmax})
+    cgf, sgf = (0.0, 0.0) if gf is None else (np.cos(gf), np.sin(gf))
+    roots = []  # per interval and sign: the root there, NaN if none
+    for u, v in zip(cuts[:-1], cuts[1:], strict=True):
+        s1 = float(np.sign(0.5 * (u + v) - gi))  # the signs of _ez's Cz terms on (u, v)
+        s6 = 0.0 if gf is None else float(np.sign(gf - 0.5 * (u + v)))
+        a = e0 + rg * (s1 * np.cos(gi) - s6 * cgf)
+        b = m + rg * (s1 * np.sin(gi) - s6 * sgf)
+        phi = np.arctan2(b, a)
+        with np.errstate(invalid="ignore"):
+            w = np.arccos(rg * (s1 - s6) / np.hypot(a, b))  # NaN: no root on this interval
+        for g in (phi - w, phi + w):
+            g = _wrap(g)
+            # a root on a cut (e.g. gamma2 = gamma_i on a level leg) is found on both sides
+            with np.errstate(invalid="ignore"):
+                roots.append(np.where((g >= u - ROOT_DEDUP) & (g <= v + ROOT_DEDUP), g, np.nan))
+    found = np.array(roots)
+    lo = np.min(np.where(np.isnan(found), np.inf, found), axis=0)
+    hi = np.max(np.where(np.isnan(found), -np.inf, found), axis=0)
+    sol = lo  # the root if it is the only one (lo = hi); inf if none was found
+    several = hi - lo > ROOT_DEDUP
+    if np.any(several):
+        sub = _Horizontal(*(f[ok][several] for f in hz))
+        adm = [_admissible(lim, *_straights(ends, lim, sub, g)) for g in found[:, several]]
+        several[several] = np.any(adm, axis=0)
+    redo = several | np.isinf(lo)
+    if np.any(redo):
+        res = find_root(
+            lambda g, e, mm: _ez(g, e, mm, ends, lim),
+            np.full(int(redo.sum()), gmin),
+            np.full(int(redo.sum()), gmax),
+            (e0[redo], m[redo]),
+            **Z_TOL,
+        )
+        sol[redo] = np.where(res.success, res.x, np.nan)
+    gam2[ok] = sol
+    return gam2
 
 
 def _candidates(
@@ -227,22 +288,36 @@ def _candidates(
     dpsi1: Array,
     lr7: Array,
     dpsi7: Array,
-    where: Array | None = None,
 ) -> dict[str, Array]:
-    gam2, hz = _solve_gamma2(ends, lim, lr1, dpsi1, lr7, dpsi7, where)
+    """The resolution of Sec. 4.2.4, elementwise in (dpsi1, lr7, dpsi7): gamma2 from (4.31),
+    h3, h5 from (4.60), the length D (4.39), gamma_F, and admissibility (s3, s5 >= 0 and the
+    path-angle bounds)."""
+    dpsi1, lr7, dpsi7 = np.broadcast_arrays(dpsi1, lr7, dpsi7)
+    hz = _horizontal(ends, lim, lr1, dpsi1, lr7, dpsi7)
+    gam2 = _solve_gamma2(ends, lim, hz)
     ok = np.isfinite(gam2)
-    ez, h3, h5, length, gf = _vertical(ends, lim, np.where(ok, gam2, 0.0), *hz)
-    c = {"h3": h3, "h5": h5, "d4": hz[7], "ez": ez, "length": length, "gamma_f": gf}
-    admissible = (
-        ok
-        & (c["h3"] >= -1e-6)
-        & (c["h5"] >= -1e-6)
-        & (gf >= lim.gamma_min_rad - 1e-12)
-        & (gf <= lim.gamma_max_rad + 1e-12)
+    g = np.where(ok, gam2, 0.0)
+    r, rg, gi = lim.turn_radius_m, lim.vertical_radius_m, ends.gamma_i
+    h3, h5, gam_f = _straights(ends, lim, hz, g)
+    l6 = 0.0 if ends.gamma_f is None else rg * np.abs(ends.gamma_f - g)
+    mid = h3 + r * np.abs(hz.d4) + h5  # horizontal length of R3 + Cxy4 + R5, all at gamma2
+    length = (
+        r * dpsi1 / np.cos(gi)
+        + rg * np.abs(g - gi)
+        + mid / np.cos(g)
+        + l6
+        + r * dpsi7 / np.cos(gam_f)
     )
-    c["gamma2"] = gam2
-    c["admissible"] = admissible
-    return c
+    admissible = ok & _admissible(lim, h3, h5, gam_f)
+    return {
+        "h3": h3,
+        "h5": h5,
+        "d4": hz.d4,
+        "length": length,
+        "gamma_f": gam_f,
+        "gamma2": gam2,
+        "admissible": admissible,
+    }
 
 
 def turn_direction_1(ends: LegEnds) -> float:
@@ -346,7 +421,7 @@ def _length_roots(
         c = _candidates(ends, lim, lr1, d1, l7, d7)
         return np.where(c["admissible"], c["length"] - dref, np.nan)
 
-    res = elementwise.find_root(err, (a, b), args=(lr7, dpsi7), tolerances=D_TOL)
+    res = find_root(err, a, b, (lr7, dpsi7), **D_TOL)
     ok = res.success & (np.abs(res.f_x) <= LENGTH_TOL_M / 2)
     return np.where(ok, res.x, np.nan), ok
 

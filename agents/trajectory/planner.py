@@ -108,6 +108,7 @@ class Leg:
     t1: float
     path: LegPath
     profile: SpeedProfile
+    ends: LegEnds  # what Algorithm 1 designed the path for (Algorithm 2's boundary directions)
 
 
 def boundary_direction(tws: list[TW], j: int, speed: float) -> tuple[float, float | None]:
@@ -246,6 +247,7 @@ def plan(
     if not limits.path.gamma_min_rad <= gamma0 <= limits.path.gamma_max_rad:
         raise PlanError(1, 2, f"initial path angle {np.degrees(gamma0):.2f} deg outside the limits")
     paths: list[LegPath] = []
+    leg_ends: list[LegEnds] = []
     psi_i, gam_i = psi0, gamma0
     for j in range(len(tws) - 1):
         psi_f, gam_rule = boundary_direction(tws, j, v)
@@ -256,6 +258,7 @@ def plan(
         except LegInfeasible as exc:
             raise PlanError(j + 1, j + 2, str(exc)) from None
         paths.append(path)
+        leg_ends.append(ends)
         psi_i, gam_i = psi_f, path.gamma_f  # Algorithm 2 lines 24-27
     durations = [tws[j + 1].t_s - tws[j].t_s for j in range(len(tws) - 1)]
     caps = [leg_speed_cap(p, limits) for p in paths]
@@ -276,5 +279,5 @@ def plan(
                     reason = str(exc)
             if prof is None:
                 raise PlanError(j + 1, j + 2, reason)
-        legs.append(Leg(j + 1, j + 2, tws[j].t_s, tws[j + 1].t_s, path, prof))
+        legs.append(Leg(j + 1, j + 2, tws[j].t_s, tws[j + 1].t_s, path, prof, leg_ends[j]))
     return Trajectory(tws, legs, limits)
