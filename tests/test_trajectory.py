@@ -329,3 +329,33 @@ def test_closed_form_gamma2_is_the_root_of_4_31(sample_legs):
             ez[np.isfinite(got)]
             <= (leg_mod.Z_TOL["fatol"] + 1e-15 * np.abs(hz.m))[np.isfinite(got)]
         )
+
+
+def test_length_bound_is_below_every_admissible_length(sample_legs):
+    for ends, lim, _ in sample_legs:
+        for lr1 in (1.0, -1.0):
+            d1, lr7, d7 = _grid(ends, lim, lr1)
+            c = leg_mod._candidates(ends, lim, lr1, d1, lr7, d7)  # noqa: SLF001
+            bound = leg_mod._length_bound(ends, lim, lr1, d1, lr7, d7)  # noqa: SLF001
+            adm = c["admissible"]
+            assert np.all(c["length"][adm] >= bound[adm] - 1e-6)
+            assert np.all(np.diff(bound, axis=1) >= -1e-9)  # grows with dpsi1
+
+
+def test_pruned_search_finds_what_the_whole_grid_finds(sample_legs):
+    exact = closest = 0
+    for ends, lim, dref in sample_legs:
+        for lr1 in (1.0, -1.0):
+            fast = leg_mod._search(ends, lim, lr1, dref)  # noqa: SLF001
+            full = leg_mod._search(ends, lim, lr1, dref, prune=False)  # noqa: SLF001
+            assert (fast.exact is None) == (full.exact is None)
+            if full.exact is not None:
+                exact += 1
+                assert fast.exact.detail == pytest.approx(full.exact.detail, rel=0, abs=1e-9)
+                kinds = [[p.kind for p in s.exact.primitives] for s in (fast, full)]
+                assert kinds[0] == kinds[1]
+            else:
+                closest += 1
+                assert fast.best == pytest.approx(full.best, rel=0, abs=1e-9)
+                assert fast.best_length == pytest.approx(full.best_length, rel=0, abs=1e-9)
+    assert exact > 5 and closest > 5  # both kinds of outcome were compared

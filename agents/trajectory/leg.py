@@ -26,6 +26,9 @@ Departures from the thesis' procedure (same primitives, same feasibility, same o
   excluded). (4.39) is then solved by a bracketed root finder inside each sign change of
   D - Dref (cells at an admissibility edge are first resolved on a finer sub-grid), and the
   smallest admissible dpsi1 is kept (the least initial turning).
+- Grid points whose length bound (_length_bound, no gamma2 needed) already exceeds Dref by
+  more than the best |D - Dref| found are not evaluated: they could be neither the closest
+  candidate nor the end of a bracket of D = Dref, so the outcome is that of the whole grid.
 - lr1 follows Sec. 4.2.3; when that gives no exact path and every path found is too short,
   the opposite first turn is tried too (it lengthens the path where the rule cannot).
 - When no exact solution exists, the admissible candidate with the smallest |D - Dref| is
@@ -55,7 +58,7 @@ DPSI1_STEP = np.radians(1.0)  # grid of the root search on (4.39)
 DPSI1_STEP_MIN = np.radians(3.0)  # grid of the minimization when Dref = 0 (no root exists)
 DPSI7_STEP = np.radians(5.0)
 DPSI7_STEP_MIN = np.radians(10.0)  # sVII grid when Dref = 0 (the minimum is then refined)
-CHUNK7 = 24  # sVII grid values evaluated at once
+CHUNK7 = 12  # sVII grid values evaluated at once (a cost trade-off only: see _search)
 EDGE_SUB = 32  # sub-cells of a grid cell at an admissibility edge
 DET_MIN = 1e-9  # |sin| of the R3-R5 angle below which (4.60) is singular
 LENGTH_TOL_M = 1e-6  # |D - Dref| below this is an exact solution
@@ -63,6 +66,7 @@ Z_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-9}  # (4.31) to 1 nm
 D_TOL = {"xatol": 1e-15, "xrtol": 1e-15, "fatol": 1e-7}
 MIN_LENGTH_M = 1e-9
 ROOT_DEDUP = 1e-12  # closed-form roots of (4.31) closer than this [rad] are one root
+PRUNE_MARGIN_M = 1.0  # slack on the length bound of the pruned search (_search)
 CLOSE_TOL_M = 1e-3  # the assembled path must end within this of the final TW centre
 
 
@@ -440,18 +444,75 @@ def _grid7(step: float) -> list[tuple[float, float]]:
     return [(1.0, 0.0)] + [(lr7, k * step) for k in range(1, n) for lr7 in (1.0, -1.0)]
 
 
-def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float) -> _Search:
-    """Algorithm 1 for one first-turn direction lr1 (see design_leg)."""
+def _length_bound(
+    ends: LegEnds, lim: PathLimits, lr1: float, dpsi1: Array, lr7: Array, dpsi7: Array
+) -> Array:
+    """A lower bound of the path length D (4.39) that needs no gamma2: with P1 the end of Cxy1
+    and P7 the start of Cxy7, the horizontal projection is at least R dpsi1 + R dpsi7 + |P7 - P1|
+    and, by the triangle inequality applied piece by piece to (horizontal, vertical) steps,
+    D >= sqrt(H^2 + (zF - zI)^2). Non-decreasing in dpsi1 (P1 moves at speed R)."""
+    r = lim.turn_radius_m
+    psi3, psi5 = ends.psi_i + lr1 * dpsi1, ends.psi_f - lr7 * dpsi7
+    c3, s3, c5, s5 = np.cos(psi3), np.sin(psi3), np.cos(psi5), np.sin(psi5)
+    dx, dy = _chord(ends, lim, lr1, dpsi1, c3, s3, lr7, dpsi7, c5, s5)
+    h = r * dpsi1 + r * dpsi7 + np.hypot(dx, dy)
+    return np.hypot(h, ends.p_f[2] - ends.p_i[2])
+
+
+def _evaluate(
+    ends: LegEnds, lim: PathLimits, lr1: float, d1: Array, lr7: Array, d7: Array, need: Array
+) -> dict[str, Array]:
+    """_candidates on the grid (rows: sVII values, columns: dpsi1) where ``need`` holds;
+    elsewhere not admissible, gamma2 and the length NaN."""
+    shape = need.shape
+    if need.all():
+        return _candidates(ends, lim, lr1, *np.broadcast_arrays(d1, lr7, d7))
+    ri, ci = np.nonzero(need)
+    d1b, l7b, d7b = np.broadcast_arrays(d1, lr7, d7)
+    c = _candidates(ends, lim, lr1, d1b[ri, ci], l7b[ri, ci], d7b[ri, ci])
+    out: dict[str, Array] = {}
+    for k in ("gamma2", "length"):
+        out[k] = np.full(shape, np.nan)
+        out[k][ri, ci] = c[k]
+    out["admissible"] = np.zeros(shape, dtype=bool)
+    out["admissible"][ri, ci] = c["admissible"]
+    return out
+
+
+def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float, prune: bool = True) -> _Search:
+    """Algorithm 1 for one first-turn direction lr1 (see design_leg).
+
+    Once a best candidate is known, grid points whose length bound (_length_bound) exceeds
+    Dref by more than the best |D - Dref| can neither be the closest candidate nor bound a root
+    of D = Dref, and since the bound grows with dpsi1 neither can the fine sub-grid of a cell
+    whose left end is such a point: only the others and their neighbours are evaluated. The
+    outcome is the same as evaluating the whole grid (``prune=False``); z_solvable, which may
+    then miss pruned points, is only read when no candidate was admissible, i.e. when nothing
+    was pruned. Rows are scanned in Algorithm 1's order within a chunk and chunks in order, so
+    CHUNK7 changes the cost only."""
     step = DPSI1_STEP if dref > 0 else DPSI1_STEP_MIN
     dpsi1 = np.arange(0.0, 2 * np.pi, step)
     grid7 = _grid7(DPSI7_STEP if dref > 0 else DPSI7_STEP_MIN)
     chunks = [grid7[:1]] + [grid7[i : i + CHUNK7] for i in range(1, len(grid7), CHUNK7)]
     out = _Search()
     for chunk in chunks:
-        lr7 = np.array([c[0] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
-        d7 = np.array([c[1] for c in chunk])[:, None] * np.ones_like(dpsi1)[None, :]
-        d1 = np.broadcast_to(dpsi1, lr7.shape)
-        c = _candidates(ends, lim, lr1, d1, lr7, d7)
+        lr7 = np.array([c[0] for c in chunk])[:, None]
+        d7 = np.array([c[1] for c in chunk])[:, None]
+        if out.best is None or not prune:
+            keep = np.ones((len(chunk), dpsi1.size), dtype=bool)
+        else:
+            # the bound's row minimum is at dpsi1 = 0: whole rows go first
+            live = _length_bound(ends, lim, lr1, 0.0, lr7[:, 0], d7[:, 0]) - dref
+            live = live <= out.best[0] + PRUNE_MARGIN_M
+            if not live.any():
+                continue
+            keep = np.zeros((len(chunk), dpsi1.size), dtype=bool)
+            bound = _length_bound(ends, lim, lr1, dpsi1[None, :], lr7[live], d7[live])
+            keep[live] = bound - dref <= out.best[0] + PRUNE_MARGIN_M
+        need = keep.copy()
+        need[:, 1:] |= keep[:, :-1]
+        need[:, :-1] |= keep[:, 1:]
+        c = _evaluate(ends, lim, lr1, dpsi1[None, :], lr7, d7, need)
         out.z_solvable |= bool(np.any(np.isfinite(c["gamma2"])))
         adm = c["admissible"]
         if not np.any(adm):
@@ -462,12 +523,11 @@ def _search(ends: LegEnds, lim: PathLimits, lr1: float, dref: float) -> _Search:
         change = adm[:, :-1] & adm[:, 1:] & (np.sign(err[:, :-1]) * np.sign(err[:, 1:]) <= 0)
         rows, cols = np.nonzero(change)
         lo, hi = dpsi1[cols], dpsi1[cols + 1]
-        er, ec = np.nonzero(adm[:, :-1] ^ adm[:, 1:])
+        er, ec = np.nonzero((adm[:, :-1] ^ adm[:, 1:]) & keep[:, :-1])
         if er.size:
             frac = np.linspace(0.0, 1.0, EDGE_SUB + 1)
             fd1 = dpsi1[ec][:, None] + step * frac[None, :]
-            fl7, fd7 = lr7[er, 0][:, None] + 0 * fd1, d7[er, 0][:, None] + 0 * fd1
-            fc = _candidates(ends, lim, lr1, fd1, fl7, fd7)
+            fc = _candidates(ends, lim, lr1, *np.broadcast_arrays(fd1, lr7[er], d7[er]))
             fadm, ferr = fc["admissible"], fc["length"] - dref
             fchange = (
                 fadm[:, :-1] & fadm[:, 1:] & (np.sign(ferr[:, :-1]) * np.sign(ferr[:, 1:]) <= 0)
@@ -510,7 +570,7 @@ def _closest(ends: LegEnds, lim: PathLimits, lr1: float, found: _Search, dref: f
     return leg
 
 
-def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
+def design_leg(ends: LegEnds, lim: PathLimits, dref: float, prune: bool = True) -> LegPath:
     """Algorithm 1: the path between two TW centres with length Dref if one exists, else the
     admissible path closest to Dref. Raises LegInfeasible when no admissible path exists.
 
@@ -518,17 +578,20 @@ def design_leg(ends: LegEnds, lim: PathLimits, dref: float) -> LegPath:
     both directions -- in chunks evaluated at once; the first with an exact solution wins.
     The first turn lr1 follows Sec. 4.2.3; only when that gives no exact path and every path
     found is too short is the opposite first turn tried as well (an extension: a turn away
-    from the final point lengthens the path where the thesis' rule cannot)."""
+    from the final point lengthens the path where the thesis' rule cannot).
+
+    ``prune=False`` evaluates the whole grid (the reference the pruned search is checked and
+    benchmarked against; same outcome, see _search)."""
     if not np.all(np.isfinite(ends.p_i)) or not np.all(np.isfinite(ends.p_f)):
         raise LegInfeasible("TW centre is not finite")
     if np.linalg.norm(ends.p_f - ends.p_i) < 1.0:
         raise LegInfeasible("the two TW centres are at the same position")
     lr1 = turn_direction_1(ends)
-    found = _search(ends, lim, lr1, dref)
+    found = _search(ends, lim, lr1, dref, prune)
     if found.exact is not None:
         return found.exact
     if dref > 0 and (found.best is None or found.best_length < dref):
-        other = _search(ends, lim, -lr1, dref)
+        other = _search(ends, lim, -lr1, dref, prune)
         if other.exact is not None:
             return other.exact
         if other.best is not None and (found.best is None or other.best[0] < found.best[0]):
