@@ -40,7 +40,7 @@ directions up to a whole circle, and the first grid value giving an exact soluti
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -51,6 +51,8 @@ from agents.trajectory.primitives import (
     STRAIGHT,
     Array,
     Primitive,
+    PrimitiveArrays,
+    evaluate,
 )
 from agents.trajectory.roots import find_root
 
@@ -370,22 +372,20 @@ def _assemble(
         (PATH_ANGLE, psi5, gam2, rg * abs(gam_f - gam2), rg, int(np.sign(gam_f - gam2))),
         (HEADING, psi5, gam_f, r * dpsi7 / np.cos(gam_f), r, int(lr7)),
     ]
-    prims: list[Primitive] = []
-    p = np.asarray(ends.p_i, dtype=float)
-    for kind, psi0, gam0, length, rad, turn in specs:
-        if length <= MIN_LENGTH_M:
-            continue
-        prim = Primitive(
-            kind,
-            (float(p[0]), float(p[1]), float(p[2])),
-            float(psi0),
-            float(gam0),
-            float(length),
-            float(rad),
-            int(turn),
-        )
-        prims.append(prim)
-        p, _, _ = prim.end()
+    kept = [
+        Primitive(kind, (0.0, 0.0, 0.0), float(psi0), float(gam0), float(length), float(rad), turn)
+        for kind, psi0, gam0, length, rad, turn in specs
+        if length > MIN_LENGTH_M
+    ]
+    # each primitive's displacement from its start, all at once; the starts follow in order
+    arr = PrimitiveArrays.of(kept)
+    disp = evaluate(arr, np.arange(len(kept)), arr.length).position
+    starts = np.cumsum(np.vstack([np.asarray(ends.p_i, dtype=float), disp]), axis=0)
+    prims = [
+        replace(prim, p0=(float(q[0]), float(q[1]), float(q[2])))
+        for prim, q in zip(kept, starts[:-1], strict=True)
+    ]
+    p = starts[-1]
     length = float(sum(pr.length for pr in prims))
     if np.linalg.norm(p - ends.p_f) > CLOSE_TOL_M:
         return None

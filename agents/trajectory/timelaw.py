@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from agents.trajectory.primitives import Array
+
 
 class TimeLawInfeasible(ValueError):
     """No admissible speed profile covers the leg in its time."""
@@ -43,19 +45,21 @@ def constant_profile(v: float, dt: float) -> SpeedProfile:
     return SpeedProfile("constant", (dt,), (v,), (0.0,), v)
 
 
-def _pieces(d: float, dt: float, v1: float, v2: float, vc: float, acc: float):  # noqa: ANN202
-    """t1..t5 of (4.66)-(4.70) for a given plateau speed Vc, rederived (the extraction garbles
-    t1): with t2 = |Vc - V1|/a, t4 = |V2 - Vc|/a and t1 = t5 (4.70), (4.68)-(4.69) give
+def _pieces(d: float, dt: float, v1: float, v2: float, vc: Array, acc: float) -> Array:
+    """t1..t5 of (4.66)-(4.70) for plateau speeds Vc (shape (5,) + Vc's), NaN where there is
+    none; rederived (the extraction garbles t1): with t2 = |Vc - V1|/a, t4 = |V2 - Vc|/a and
+    t1 = t5 (4.70), (4.68)-(4.69) give
     t1 (V1 + V2 - 2 Vc) = D - (V1 + Vc) t2/2 - (Vc + V2) t4/2 - Vc (dT - t2 - t4)."""
-    t2 = abs(vc - v1) / acc
-    t4 = abs(v2 - vc) / acc
+    vc = np.asarray(vc, dtype=float)
+    t2 = np.abs(vc - v1) / acc
+    t4 = np.abs(v2 - vc) / acc
     den = v1 + v2 - 2.0 * vc
     num = d - 0.5 * (v1 + vc) * t2 - 0.5 * (vc + v2) * t4 - vc * (dt - t2 - t4)
-    if abs(den) < 1e-12:
-        return None if abs(num) > 1e-9 else (0.0, t2, dt - t2 - t4, t4, 0.0)
-    t1 = num / den
-    t3 = dt - 2.0 * t1 - t2 - t4
-    return t1, t2, t3, t4, t1
+    flat = np.abs(den) < 1e-12  # Vc = (V1 + V2)/2: any t1 if D fits, none otherwise
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = np.where(flat, np.where(np.abs(num) > 1e-9, np.nan, 0.0), num / den)
+    t3 = np.where(flat, dt - t2 - t4, dt - 2.0 * t1 - t2 - t4)
+    return np.stack([t1, t2, t3, t4, t1])
 
 
 def pwa_profile(
@@ -69,20 +73,19 @@ def pwa_profile(
     d_avg = mean * dt
     lo, hi = (v_min, mean) if d_avg > d else (mean, v_max)
 
-    def feasible(vc: float):  # noqa: ANN202
+    def cost(vc: Array) -> Array:
+        """(2 t1 - t3)^2, infinite where a t_i < 0 (or none exists)."""
         t = _pieces(d, dt, v1, v2, vc, accel)
-        return t if t is not None and min(t) >= -1e-9 else None
-
-    def cost(vc: float) -> float:
-        t = feasible(vc)
-        return (2 * t[0] - t[2]) ** 2 if t is not None else np.inf
+        with np.errstate(invalid="ignore"):
+            feasible = np.all(t >= -1e-9, axis=0)
+        return np.where(feasible, (2 * t[0] - t[2]) ** 2, np.inf)
 
     # a uniform grid plus points clustered geometrically at the mean speed, where the feasible
     # window is tiny when D is within centimetres of the average-speed distance
     side = 1.0 if hi > mean else -1.0
     near = mean + side * np.geomspace(1e-9, max(hi - lo, 2e-9), 120)
     grid = np.unique(np.concatenate([np.linspace(lo, hi, 401), np.clip(near, lo, hi)]))
-    costs = np.array([cost(v) for v in grid])
+    costs = cost(grid)
     if not np.any(np.isfinite(costs)):
         need = d / dt
         raise TimeLawInfeasible(
@@ -92,9 +95,11 @@ def pwa_profile(
         )
     i = int(np.argmin(costs))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-10})
+    res = minimize_scalar(
+        lambda v: float(cost(v)), bounds=(a, b), method="bounded", options={"xatol": 1e-10}
+    )
     vc = float(res.x) if np.isfinite(res.fun) and res.fun <= costs[i] else float(grid[i])
-    t1, t2, t3, t4, t5 = (max(x, 0.0) for x in feasible(vc))
+    t1, t2, t3, t4, t5 = (max(float(x), 0.0) for x in _pieces(d, dt, v1, v2, vc, accel))
     a1 = np.sign(vc - v1) * accel
     a2 = np.sign(v2 - vc) * accel
     return SpeedProfile(
