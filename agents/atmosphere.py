@@ -5,6 +5,8 @@ All quantities SI: z in m (geometric = geopotential, flat earth), p in Pa, T in 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -61,6 +63,22 @@ def isa_pressure(z: ArrayLike) -> NDArray[np.float64]:
 def isa_density(z: ArrayLike) -> NDArray[np.float64]:
     """Air density rho(z) [kg/m^3] of the ISA (SPEC: 'ISA troposphere')."""
     return isa_pressure(z) * M_AIR / (R_UNIVERSAL * isa_temperature(z))
+
+
+_P_EXP = G0 * M_AIR / (R_UNIVERSAL * LAPSE_ISA)
+_T_TROP = T0 - LAPSE_ISA * Z_TROPOPAUSE
+
+
+def isa_density_at(z: float) -> float:
+    """:func:`isa_density` at one altitude, in scalar arithmetic (the hot path of one
+    aircraft's control step): rho = p M / (R T), p = p0 (T/T0)^(g M / (R L)) below 11 km and
+    decaying as exp(-g M (z - 11 km) / (R T_11)) above."""
+    zt = min(z, Z_TROPOPAUSE)
+    t = T0 - LAPSE_ISA * zt
+    p = P0 * (t / T0) ** _P_EXP
+    if z > Z_TROPOPAUSE:
+        p *= math.exp(-G0 * M_AIR * (z - Z_TROPOPAUSE) / (R_UNIVERSAL * _T_TROP))
+    return p * M_AIR / (R_UNIVERSAL * t)
 
 
 def density_from_pressure_temperature(p: ArrayLike, temp: ArrayLike) -> NDArray[np.float64]:

@@ -19,15 +19,16 @@ stricter than (2.6) for every admissible bank.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.atmosphere import G0, isa_density
+from agents.atmosphere import G0, isa_density_at
 from agents.hold_margin import hold_margin
-from agents.linearization import alpha_newton, inverse_complex
-from agents.models import GAMMA, MASS, PSI, V, Z, complex_drag_lift, linear_state, simple_kd
+from agents.linearization import alpha_root, inverse_complex
+from agents.models import GAMMA, MASS, PSI, V, Z, linear_state, simple_kd
 from agents.params import AircraftParams
 
 Array = NDArray[np.float64]
@@ -55,11 +56,14 @@ def velocity_map(m: int, ts: float) -> Array:
     return ts * np.kron(low, np.eye(3))
 
 
+_NO_LOWER_2 = np.full(2, -np.inf)
+_NO_LOWER_2.flags.writeable = False
+
+
 def _frame(psi: float, gam: float) -> tuple[Array, Array]:
     """d_k (first row of Ry Rz, (3.36)) and the lateral horizontal unit vector."""
-    d = np.array([np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), np.sin(gam)])
-    lat = np.array([-np.sin(psi), np.cos(psi), 0.0])
-    return d, lat
+    cp, sp, cg = math.cos(psi), math.sin(psi), math.cos(gam)
+    return np.array([cg * cp, cg * sp, math.sin(gam)]), np.array([-sp, cp, 0.0])
 
 
 def worst_case_speeds(v_k: float, m: int, ts: float, p: AircraftParams) -> tuple[Array, Array]:
@@ -78,23 +82,28 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
 
     In the local frame u = tau d + a_lat lat + c up with u_z = u3, so (3.23)-(3.24) give
     tau, nu2 = a_lat and nu1 = u3 - tau sin(gamma) + g cos^2(gamma) directly: the 27 points
-    need no rotation, and nu2 enters (3.26) squared, so 18 of them are distinct. (3.27) is
-    solved by Newton's method from its linearization at alpha = 0 (converged to 1e-15 rad in
-    a few steps; where it is not, the bracketed inverse of agents.linearization decides)."""
-    gam, v, z, mass = state[GAMMA], state[V], state[Z], state[MASS]
-    cg, sg = np.cos(gam), np.sin(gam)
-    g_lat = G0 * cg * np.tan(p.phi_max_rad) * 1.2
-    tau = np.array([-p.a_l_ms2, 0.0, p.a_l_ms2])[:, None, None]
-    nu2 = np.array([0.0, g_lat])[None, :, None]
-    u3 = np.array([-p.a_z_ms2, 0.0, p.a_z_ms2])[None, None, :]
-    nu1 = u3 - tau * sg + G0 * cg**2
-    lhs = (mass * np.sqrt(nu1**2 / cg**2 + nu2**2) * np.sign(nu1)).ravel()
-    m_tau_g = np.broadcast_to(mass * (tau + G0 * sg), (3, 2, 3)).ravel()
-    qs = 0.5 * isa_density(z) * p.wing_area_m2 * v**2
-    alpha, ok = alpha_newton(lhs, qs, m_tau_g, p)
-    if not np.all(ok):
-        return _alpha_range_bracketed(state, p)
-    lo, hi = float(alpha.min()), float(alpha.max())
+    need no rotation. For a given tau, (3.27) makes alpha increase with its left-hand side
+    (3.26), which grows with u3 (nu1 > 0) and with |nu2|: of the 9 points of each tau only
+    (u3, |nu2|) = (aZ, max) and (-aZ, 0) can hold the extremes, 6 points in all, solved in
+    scalar arithmetic by Newton's method from the linearization of (3.27) at alpha = 0 (three
+    steps to 1e-15 rad); where it does not converge, the bracketed inverse decides."""
+    gam, v, z, mass = float(state[GAMMA]), float(state[V]), float(state[Z]), float(state[MASS])
+    cg, sg = math.cos(gam), math.sin(gam)
+    g_lat = G0 * cg * math.tan(p.phi_max_rad) * 1.2
+    qs = 0.5 * isa_density_at(z) * p.wing_area_m2 * v * v
+    alphas = []
+    for tau in (-p.a_l_ms2, 0.0, p.a_l_ms2):
+        hi_nu1 = p.a_z_ms2 - tau * sg + G0 * cg * cg
+        lo_nu1 = -p.a_z_ms2 - tau * sg + G0 * cg * cg
+        if lo_nu1 <= 0:
+            return _alpha_range_bracketed(state, p)
+        m_tau_g = mass * (tau + G0 * sg)
+        for lhs in (mass * math.sqrt(hi_nu1**2 / (cg * cg) + g_lat**2), mass * lo_nu1 / cg):
+            a = alpha_root(lhs, qs, m_tau_g, p)
+            if a is None:
+                return _alpha_range_bracketed(state, p)
+            alphas.append(a)
+    lo, hi = min(alphas), max(alphas)
     pad = 0.02 * (hi - lo)
     return lo - pad, hi + pad
 
@@ -123,6 +132,33 @@ def _alpha_range_bracketed(state: Array, p: AircraftParams) -> tuple[float, floa
     lo, hi = float(a.min()), float(a.max())
     pad = 0.02 * (hi - lo)
     return lo - pad, hi + pad
+
+
+def thrust_bounds_354(
+    z: float, v: float, a_lo: float, a_hi: float, p: AircraftParams
+) -> tuple[float, float]:
+    """The alpha-robust bounds of (3.54) over [a_lo, a_hi]: T cos(alpha) - D(alpha) must lie
+    in [max_alpha (Tmin cos(alpha) - D), min_alpha (Tmax cos(alpha) - D)] for every alpha of
+    the range. Both functions are concave in alpha (second derivative -T cos(alpha) - 2 q S Cd
+    b2 < 0), so the minimum is at an end of the range and the maximum at the stationary point
+    -Tmin sin(alpha) = q S Cd (b1 + 2 b2 alpha) clipped to it (Newton from -b1 / (2 b2), where
+    it lies with Tmin = 0): exact, where sampling the range could miss the maximum."""
+    qsc = 0.5 * isa_density_at(float(z)) * p.wing_area_m2 * float(v) ** 2 * p.cd
+
+    def tcos_minus_drag(t: float, a: float) -> float:
+        return t * math.cos(a) - qsc * (1.0 + p.b1 * a + p.b2 * a * a)
+
+    t_max = min(tcos_minus_drag(p.thrust_max_n, a_lo), tcos_minus_drag(p.thrust_max_n, a_hi))
+    a = -p.b1 / (2.0 * p.b2)
+    for _ in range(8):
+        step = (-p.thrust_min_n * math.sin(a) - qsc * (p.b1 + 2 * p.b2 * a)) / (
+            -p.thrust_min_n * math.cos(a) - 2 * qsc * p.b2
+        )
+        a -= step
+        if abs(step) < 1e-15:
+            break
+    t_min = tcos_minus_drag(p.thrust_min_n, min(max(a, a_lo), a_hi))
+    return t_min, t_max
 
 
 @dataclass(frozen=True)
@@ -179,23 +215,24 @@ def step_limits(
         raise ValueError(f"thrust_simple must be one of {THRUST_RULES_SIMPLE}")
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    v_k, psi, gam, z, mass = state[V], state[PSI], state[GAMMA], state[Z], state[MASS]
-    vk = linear_state(state)[3:6]
+    v_k, psi, gam, z, mass = (float(state[i]) for i in (V, PSI, GAMMA, Z, MASS))
     d, lat = _frame(psi, gam)
-    wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
+    vk = v_k * d  # x4..x6 of (3.3)/(3.15)
     if path_angle == "3.44":
-        vb = np.full(m, wc_minus[1])
+        vb = np.full(m, max(v_k - ts * p.a_l_ms2, p.v_min_ms))  # V^{wc-}_{k+1} (3.41)
     elif path_angle == "3.40":
         vb = np.full(m, v_k)
     else:
-        vb = wc_minus[1:]
+        vb = worst_case_speeds(v_k, m, ts, p)[0][1:]
     thrust_v = G0 / v_k
     x6_0 = thrust_v * vk[2]  # (g / V_k) x6_k: the thrust rows' constant at i = 0
     first = np.zeros(m)
     first[0] = x6_0
+    cg, sg = math.cos(gam), math.sin(gam)
     if p.model == "simple":
+        wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
         # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
-        b = G0 * np.cos(gam) * np.tan(p.phi_max_rad)
+        b = G0 * cg * math.tan(p.phi_max_rad)
         bank_rows, bank_lo, bank_hi, bank_name = lat[None], np.array([-b]), np.array([b]), "3.46"
         # (3.50)/(3.51): Tmin <= m d.u_i + (m g / V_k) x6_i + K_D V^2 <= Tmax, K_D robust in phi
         if thrust_simple == "3.50":
@@ -210,17 +247,15 @@ def step_limits(
     else:
         # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
         # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step
-        cot = np.cos(p.phi_max_rad) / np.sin(p.phi_max_rad)
-        rhs_u = np.array([0.0, 0.0, 1.0]) - np.sin(gam) * d  # u3 - sin(g) (d . u)
-        bank_rows = np.array([sgn * cot * np.cos(gam) * lat - rhs_u for sgn in (1.0, -1.0)])
-        bank_hi = np.full(2, G0 * np.cos(gam) ** 2)
-        bank_lo, bank_name = np.full(2, -np.inf), "3.48"
+        cot = math.cos(p.phi_max_rad) / math.sin(p.phi_max_rad)
+        rhs_u = np.array([0.0, 0.0, 1.0]) - sg * d  # u3 - sin(g) (d . u)
+        side = cot * cg * lat
+        bank_rows = np.stack([side - rhs_u, -side - rhs_u])
+        bank_hi = np.full(2, G0 * cg * cg)
+        bank_lo, bank_name = _NO_LOWER_2, "3.48"
         # (3.54): alpha-robust thrust bounds
         a_lo, a_hi = alpha_range(state, p)
-        alphas = np.linspace(a_lo, a_hi, 64)
-        drag, _ = complex_drag_lift(z, v_k, alphas, p)
-        t_min = float(np.max(p.thrust_min_n * np.cos(alphas) - drag))
-        t_max = float(np.min(p.thrust_max_n * np.cos(alphas) - drag))
+        t_min, t_max = thrust_bounds_354(z, v_k, a_lo, a_hi, p)
         t_hi, t_lo = t_max / mass - first, t_min / mass - first
         thrust_name = "3.54"
     v_min, v_max = np.full(m, float(p.v_min_ms)), np.full(m, float(p.v_max_ms))
@@ -331,9 +366,9 @@ def ball_cut_steps(
     too (fewer rounds of the cutting-plane loop). Returns (steps (k,), normals (k, 3)), steps
     0-based (step 0 is v_1)."""
     speed = np.sqrt(np.einsum("ma,ma->m", v, v))
-    tol = np.full(len(v), rtol if rtol_rest is None else rtol_rest)
-    tol[0] = rtol
-    bad = np.flatnonzero(speed > v_max * (1 + tol))
+    factor = np.full(len(v), 1.0 + (rtol if rtol_rest is None else rtol_rest))
+    factor[0] = 1.0 + rtol
+    bad = np.flatnonzero(speed > v_max * factor)
     if near is not None and bad.size:
         bad = np.flatnonzero(speed > near * v_max)
     return bad, v[bad] / speed[bad, None]

@@ -7,13 +7,14 @@ derivatives of x4, x5, x6 in (3.3)/(3.15); with them both models become the doub
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import elementwise
 
-from agents.atmosphere import G0, isa_density
+from agents.atmosphere import G0, isa_density, isa_density_at
 from agents.models import GAMMA, MASS, PSI, V, Z, complex_drag_lift, rates, simple_kd
 from agents.params import AircraftParams
 
@@ -145,33 +146,6 @@ def _newton_in_bracket(lo: Array, hi: Array, args: tuple, iters: int = 40) -> tu
 NEWTON_ITERS = 12
 
 
-def alpha_newton(lhs: Array, qs: float, m_tau_g: Array, p: AircraftParams) -> tuple[Array, Array]:
-    """alpha solving (3.27) by plain Newton steps with the slope (3.29), started from the
-    linearization of (3.27) at alpha = 0, for points well inside the flight envelope (the
-    convexified rows' acceleration box). With t = tan(alpha), (3.27) reads
-    A + B alpha + (C + E alpha + F alpha^2) t = lhs, A = qs Cl, B = qs Cl a, C = m tau +
-    m g sin(gamma) + qs Cd, E = qs Cd b1, F = qs Cd b2. Returns (alpha, converged): converged
-    where the last step was below 1e-15 rad and alpha lies in the bracket of
-    :func:`inverse_complex` (callers use that inverse wherever it is False)."""
-    a0, b0 = qs * p.cl, qs * p.cl * p.a
-    c0 = m_tau_g + qs * p.cd
-    e0, f0 = qs * p.cd * p.b1, qs * p.cd * p.b2
-    rhs = lhs - a0
-    alpha = rhs / (b0 + c0)
-    step = np.full(np.shape(alpha), np.inf)
-    for _ in range(NEWTON_ITERS):
-        t = np.tan(alpha)
-        quad = c0 + alpha * (e0 + f0 * alpha)
-        f = b0 * alpha + quad * t - rhs
-        df = b0 + quad * (1.0 + t * t) + (e0 + 2.0 * f0 * alpha) * t
-        step = f / df
-        alpha = alpha - step
-        if np.max(np.abs(step)) < 1e-15:
-            break
-    ok = (np.abs(step) < 1e-15) & (np.abs(alpha) < ALPHA_BRACKET_RAD)
-    return alpha, ok
-
-
 def inverse_complex(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     """u -> (T, phi, alpha) for the complex model: tau (3.23), phi (3.25), alpha (3.27), T (3.13).
 
@@ -229,3 +203,64 @@ def inverse(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     if p.model == "simple":
         return inverse_simple(state, u, p)
     return inverse_complex(state, u, p)
+
+
+def alpha_root(
+    lhs: float, qs: float, m_tau_g: float, p: AircraftParams, start: float | None = None
+) -> float | None:
+    """alpha solving (3.27) by plain Newton steps with the slope (3.29), in scalar arithmetic,
+    from ``start`` or the linearization of (3.27) at alpha = 0, for points well inside the
+    flight envelope (the convexified rows' acceleration box). With t = tan(alpha), (3.27)
+    reads A + B alpha + (C + E alpha + F alpha^2) t = lhs, A = qs Cl, B = qs Cl a, C = m tau +
+    m g sin(gamma) + qs Cd, E = qs Cd b1, F = qs Cd b2. None where the step does not fall
+    below 1e-15 rad inside the bracket of :func:`inverse_complex` (which then decides)."""
+    a0, b0 = qs * p.cl, qs * p.cl * p.a
+    c0, e0, f0 = m_tau_g + qs * p.cd, qs * p.cd * p.b1, qs * p.cd * p.b2
+    rhs = lhs - a0
+    alpha = rhs / (b0 + c0) if start is None else start
+    for _ in range(NEWTON_ITERS):
+        t = math.tan(alpha)
+        quad = c0 + alpha * (e0 + f0 * alpha)
+        slope = b0 + quad * (1.0 + t * t) + (e0 + 2 * f0 * alpha) * t
+        step = (b0 * alpha + quad * t - rhs) / slope
+        alpha -= step
+        if abs(step) < 1e-15:
+            return alpha if abs(alpha) < ALPHA_BRACKET_RAD else None
+    return None
+
+
+def inverse_one(state: Array, u: Array, p: AircraftParams) -> tuple[Array, bool]:
+    """:func:`inverse` for one aircraft in scalar arithmetic (the agent's every step): the
+    original inputs (4,) realizing u (3,) at ``state`` (7,) and whether they are valid
+    (InverseResult.valid). The same formulas, (3.6)-(3.10) and (3.23)-(3.27), with alpha by
+    Newton's method from the linearization of (3.27) at alpha = 0; where that does not converge
+    inside the bracket, the vectorized inverse decides."""
+    z, v, psi, gam, m = (float(state[i]) for i in (2, 3, 4, 5, 6))
+    u1, u2, u3 = float(u[0]), float(u[1]), float(u[2])
+    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
+    tau = cg * (u1 * cp + u2 * sp) + u3 * sg  # (3.7) / (3.23)
+    nu2 = -u1 * sp + u2 * cp  # (3.24)
+    rho = isa_density_at(z)
+    if p.model == "simple":
+        phi = math.atan(nu2 / (G0 * cg))  # (3.6), (3.9)
+        gamdot = (u3 - tau * sg) / (v * cg)  # (3.4c)
+        cl = 2.0 * m * G0 / (rho * p.wing_area_m2 * v * v * math.cos(phi))
+        kd = (p.cd0 + p.cd2 * cl * cl) * rho * p.wing_area_m2 / 2.0
+        thrust = kd * v * v + m * G0 * sg + m * tau  # (3.8)
+        return np.array([thrust, phi, gam, gamdot]), thrust > 0
+    nu1 = u3 - tau * sg + G0 * cg * cg  # (3.24)
+    if nu1 == 0.0:
+        res = inverse_complex(np.asarray(state)[None], np.asarray(u)[None], p)
+        return res.inputs[0], bool(res.valid[0])
+    phi = math.atan(nu2 * cg / nu1)  # (3.25)
+    lhs = m * math.sqrt(nu1 * nu1 / (cg * cg) + nu2 * nu2) * math.copysign(1.0, nu1)  # (3.26)
+    qs = 0.5 * rho * p.wing_area_m2 * v * v
+    alpha = alpha_root(lhs, qs, m * tau + G0 * m * sg, p)
+    if alpha is None:
+        res = inverse_complex(np.asarray(state)[None], np.asarray(u)[None], p)
+        return res.inputs[0], bool(res.valid[0])
+    drag = qs * p.cd * (1.0 + p.b1 * alpha + p.b2 * alpha * alpha)
+    thrust = (drag + m * G0 * sg + tau * m) / math.cos(alpha)  # (3.13)
+    half = math.pi / 2  # (3.28)
+    posed = m * (tau + G0 * sg) > (-(half**2) * p.b2 + half * p.b1 - 1.0) * qs * p.cd
+    return np.array([thrust, phi, alpha, 0.0]), bool(posed and thrust > 0)

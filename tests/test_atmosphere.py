@@ -72,3 +72,10 @@ def test_omega_to_wz_known_values():
         np.array([1.0, 0.0, -3.0]) * 0.147527,
         rtol=1e-5,
     )
+
+
+def test_scalar_density_equals_the_array_one():
+    from agents.atmosphere import isa_density, isa_density_at
+
+    z = np.linspace(-100.0, 20000.0, 2021)
+    np.testing.assert_allclose([isa_density_at(float(a)) for a in z], isa_density(z), rtol=1e-14)

@@ -125,3 +125,33 @@ def test_unknown_rule_names_are_rejected():
     st = np.array([0.0, 0.0, 6000.0, 230.0, 0.0, 0.0, 150e3])
     with pytest.raises(ValueError, match="path_angle"):
         horizon_rows(st, p, M, TS, path_angle="3.99")
+
+
+def test_alpha_range_on_six_points_equals_the_27_point_inverse():
+    """alpha_range solves (3.27) at the 6 points that can hold its extremes (alpha grows with
+    (3.26) for each tau); the general bracketed inverse on all 27 points gives the same range."""
+    from agents.constraints import _alpha_range_bracketed, alpha_range
+
+    p = preset("thesis-sim2")
+    rng = np.random.default_rng(1)
+    for st in states(p, rng, 300):
+        np.testing.assert_allclose(alpha_range(st, p), _alpha_range_bracketed(st, p), atol=1e-15)
+
+
+def test_thrust_bounds_are_the_exact_extremes_over_the_alpha_range():
+    """(3.54)'s bounds: the minimum of Tmax cos(alpha) - D at an end of the range, the maximum
+    of Tmin cos(alpha) - D at its stationary point; checked against 20001 samples."""
+    from agents.constraints import alpha_range, thrust_bounds_354
+    from agents.models import complex_drag_lift
+
+    p = preset("thesis-sim2")
+    rng = np.random.default_rng(0)
+    for st in states(p, rng, 200):
+        lo, hi = alpha_range(st, p)
+        t_min, t_max = thrust_bounds_354(st[2], st[3], lo, hi, p)
+        al = np.linspace(lo, hi, 20001)
+        drag, _ = complex_drag_lift(st[2], st[3], al, p)
+        s_min = np.max(p.thrust_min_n * np.cos(al) - drag)
+        s_max = np.min(p.thrust_max_n * np.cos(al) - drag)
+        assert s_min - 1e-6 <= t_min <= s_min + 1e-3  # exact max >= sampled, barely
+        assert s_max - 1e-6 <= t_max <= s_max + 1e-6

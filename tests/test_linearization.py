@@ -157,3 +157,26 @@ def test_nu1_zero_with_lateral_acceleration_is_not_well_posed():
     u = np.array([[0.0, 1.0, -9.80665]])  # u3 = -g cos^2(gamma) at gamma = 0: nu1 = 0
     inv = fl.inverse(st, u, p)
     assert not inv.well_posed[0]
+
+
+@pytest.mark.parametrize("name", ["thesis-sim1", "thesis-sim2"])
+def test_scalar_inverse_equals_the_vectorized_one(name):
+    """inverse_one (the agent's per-step path, scalar arithmetic) against the vectorized
+    inverse over the envelope: the same inputs to 1e-11 relative and the same validity."""
+    from agents.linearization import inverse_one
+
+    p = preset(name)
+    rng = np.random.default_rng(2)
+    n = 600
+    st = np.column_stack([
+        np.zeros(n), np.zeros(n), rng.uniform(500, 12000, n),
+        rng.uniform(p.v_min_ms, p.v_max_ms, n), rng.uniform(0, 6.3, n),
+        rng.uniform(p.gamma_min_rad, p.gamma_max_rad, n), rng.uniform(1.2e5, 1.6e5, n),
+    ])  # fmt: skip
+    u = rng.uniform(-1, 1, (n, 3)) * [3.0, 3.0, 1.5]
+    ref = fl.inverse(st, u, p)
+    for i in range(n):
+        x, ok = inverse_one(st[i], u[i], p)
+        scale = np.maximum(np.abs(ref.inputs[i]), 1e-6)
+        assert np.all(np.abs(x - ref.inputs[i]) <= 1e-11 * scale), (i, x, ref.inputs[i])
+        assert ok == bool(ref.valid[i])
