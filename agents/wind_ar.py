@@ -6,6 +6,8 @@ handled together as arrays.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,6 +18,16 @@ def reconstruct_wind(x_prev: Array, x_next: Array, u_prev: Array, ts: float) -> 
     """(5.6): w_l = [p_{l+1} - p_l - Ts v_l - Ts^2/2 u_l] / Ts from the linear states (..., 6)
     at l and l+1 and the applied u_l (..., 3)."""
     return (x_next[..., 0:3] - x_prev[..., 0:3] - ts * x_prev[..., 3:6] - 0.5 * ts**2 * u_prev) / ts
+
+
+@functools.lru_cache(maxsize=8)
+def _toeplitz_index(m: int) -> NDArray[np.intp]:
+    """(M, M) indices i - l into a coefficient vector of length M + 1 (M: zero above the
+    diagonal) that lay it out as a lower-triangular Toeplitz matrix."""
+    lags = np.subtract.outer(np.arange(m), np.arange(m))
+    out = np.where(lags >= 0, lags, m)
+    out.flags.writeable = False
+    return out
 
 
 class ARRLS:
@@ -60,17 +72,17 @@ class ARRLS:
         """Add one reconstructed stochastic wind sample w (3,) [m/s]."""
         w = np.asarray(w, dtype=float)
         if len(self.history) >= self.order:
-            phi = self.regressor(self.history)
+            phi = self.regressor(self.history)  # (3, n)
             mu = self.mu
-            sphi = np.einsum("cij,cj->ci", self.S, phi)
-            denom = mu + np.einsum("ci,ci->c", phi, sphi)
-            self.S = (self.S - np.einsum("ci,cj->cij", sphi, sphi) / denom[:, None, None]) / mu
-            err = w - np.einsum("ci,ci->c", phi, self.theta)  # a-priori (innovation)
+            sphi = np.matmul(self.S, phi[:, :, None])[:, :, 0]  # S phi per component
+            denom = mu + np.sum(phi * sphi, axis=1)
+            self.S = (self.S - sphi[:, :, None] * sphi[:, None, :] / denom[:, None, None]) / mu
+            err = w - np.sum(phi * self.theta, axis=1)  # a-priori (innovation)
             self._se2 = mu * self._se2 + err**2
-            self.theta = self.theta + np.einsum("cij,cj->ci", self.S, phi) * err[:, None]
+            self.theta = self.theta + np.matmul(self.S, phi[:, :, None])[:, :, 0] * err[:, None]
             self._sw2 = mu * self._sw2 + w**2
             self._sphiw = mu * self._sphiw + phi * w[:, None]
-            self._sphiphi = mu * self._sphiphi + np.einsum("ci,cj->cij", phi, phi)
+            self._sphiphi = mu * self._sphiphi + phi[:, :, None] * phi[:, None, :]
             self._sweight = mu * self._sweight + 1.0
             self.n_updates += 1
         self.history.append(w)
@@ -102,19 +114,26 @@ class ARRLS:
     def scenarios(self, n: int, horizon: int, rng: np.random.Generator) -> Array:
         """n realizations (n, horizon, 3) of the stochastic wind at k, ..., k + horizon - 1,
         started from the last reconstructed winds (the model "initialized with the last
-        available data")."""
+        available data").
+
+        The recursion w_i = sum_j a_j w_{i-1-j} + c + lambda e_i of each component is linear:
+        T w = r + lambda e, with T the unit lower-triangular Toeplitz matrix of (1, -a_1, ...,
+        -a_ma) and r_i = c plus the terms of the past winds. So w = Psi r + lambda Psi e with
+        Psi = T^-1, the lower-triangular Toeplitz matrix of the impulse response: all n
+        scenarios in one product, instead of a loop over the horizon."""
         lam = np.sqrt(self.noise_variance())
-        past = [np.broadcast_to(h, (n, 3)).copy() for h in self.history]
-        while len(past) < self.order:
-            past.insert(0, np.zeros((n, 3)))
-        out = np.empty((n, horizon, 3))
-        e = rng.standard_normal((horizon, n, 3))
-        a = self.theta[:, : self.order]  # (3, ma)
-        c = self.theta[:, self.order]
-        for i in range(horizon):
-            lags = np.stack([past[-1 - j] for j in range(self.order)], axis=-1)  # (n, 3, ma)
-            w = np.einsum("ncj,cj->nc", lags, a) + c + lam * e[i]
-            out[:, i] = w
-            past.append(w)
-            past.pop(0)
-        return out
+        e = rng.standard_normal((horizon, n, 3))  # the same draws, in the same order
+        ma = self.order
+        a, c = self.theta[:, :ma], self.theta[:, ma]
+        g = np.zeros((3, horizon + 1))  # g[:, horizon] stays 0: the upper triangle
+        g[:, 0] = 1.0
+        g[:, 1 : min(ma, horizon) + 1] = -a[:, :horizon]
+        psi = np.linalg.inv(g[:, _toeplitz_index(horizon)])  # (3, M, M)
+        r = np.repeat(c[:, None], horizon, axis=1)
+        past = self.history[::-1]  # w_{k-1}, w_{k-2}, ...; missing ones are 0
+        for i in range(min(ma, horizon)):  # w_{k+i-1-j} is a past wind for j >= i
+            for j in range(i, min(ma, i + len(past))):
+                r[:, i] += a[:, j] * past[j - i]
+        free = np.matmul(psi, r[:, :, None])[:, :, 0]  # (3, M)
+        noise = np.matmul(psi * lam[:, None, None], e.transpose(2, 0, 1))  # (3, M, n)
+        return (noise + free[:, :, None]).transpose(2, 1, 0)

@@ -84,7 +84,7 @@ def run(
     world = world_from_scenario(scenario, wind)
     plans = [plan_aircraft(ac) for ac in acs]
     fc = wind.forecast
-    forecast = fc.sample_times if fc is not None else None
+    forecast = fc.mean_times if fc is not None else None
     agents = [make_agent(scenario, ac, pl, forecast) for ac, pl in zip(acs, plans, strict=True)]
     own_bus = bus is None
     bus = bus if bus is not None else (telemetry.bus if telemetry is not None else InProcessBus())

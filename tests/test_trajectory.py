@@ -359,3 +359,18 @@ def test_pruned_search_finds_what_the_whole_grid_finds(sample_legs):
                 assert fast.best == pytest.approx(full.best, rel=0, abs=1e-9)
                 assert fast.best_length == pytest.approx(full.best_length, rel=0, abs=1e-9)
     assert exact > 5 and closest > 5  # both kinds of outcome were compared
+
+
+def test_track_is_the_position_and_heading_of_the_reference():
+    """Trajectory.track (what the MPC reads every step) equals reference()'s position and, as a
+    direction, its heading, inside the plan and beyond its ends."""
+    from fleet.planning import plan_aircraft
+    from fleet.scenario import load_scenario, resolve_scenario_path
+
+    traj = plan_aircraft(load_scenario(resolve_scenario_path("table41c")).aircraft[0])
+    t = np.linspace(traj.t_start - 100, traj.t_end + 100, 997)
+    pos, psi = traj.track(t)
+    ref = traj.reference(t)
+    np.testing.assert_array_equal(pos, ref["position"])
+    np.testing.assert_allclose(np.cos(psi), np.cos(ref["psi"]), atol=1e-12)
+    np.testing.assert_allclose(np.sin(psi), np.sin(ref["psi"]), atol=1e-12)

@@ -284,3 +284,16 @@ def test_the_forecast_spans_the_run_from_its_start_time():
     np.testing.assert_array_equal(agent_forecast(late).times_s, fc.times_s)
     p = np.array([[0.0, 0.0, 5000.0]])
     assert not np.allclose(fc.sample(p, 5000.0 + 1500.0), fc.sample(p, 5000.0 + 1790.0))
+
+
+def test_box_mean_of_the_forecast_equals_the_mean_of_its_samples():
+    """Forecast.mean_times (one mean per forecast field, interpolated in time) against the mean
+    of sample_times over the points, before, across and after the forecast times."""
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    fc = build_truth_wind(sc).forecast
+    pts = np.random.default_rng(0).uniform(-1, 1, (64, 3)) * [20e3, 10e3, 500] + [-5e4, -4e4, 6e3]
+    for t0 in (-50.0, 0.0, 1234.5, 3599.0, 1e6):
+        t = t0 + 2.0 * np.arange(20)
+        np.testing.assert_allclose(
+            fc.mean_times(pts, t), fc.sample_times(pts, t).mean(axis=1), atol=1e-12
+        )

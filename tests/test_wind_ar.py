@@ -113,3 +113,29 @@ def test_agent_draws_scenarios_before_rls_is_ready():
     st = np.array([0.0, 0.0, 3000.0, 236.0, 0.0, 0.0, 150e3])
     w = agent._winds(np.zeros((12, 3)), st, 0.0)
     assert w.shape == (50, 12, 3) and np.all(w.std(axis=0) > 0)
+
+
+def test_scenarios_by_impulse_response_equal_the_recursion():
+    """ARRLS.scenarios (free response + Toeplitz impulse response) against the AR recursion
+    w_i = sum_j a_j w_{i-1-j} + c + lambda e_i run step by step on the same draws."""
+    rng = np.random.default_rng(0)
+    for order in (1, 2, 3, 5):
+        ar = ARRLS(order, 0.99)
+        x = np.zeros(3)
+        for k in range(40):
+            x = 0.8 * x + rng.normal(0, 1, 3) + 0.1
+            ar.update(x)
+            if k not in (0, 1, order, 39):
+                continue
+            got = ar.scenarios(7, 12, np.random.default_rng(5))
+            e = np.random.default_rng(5).standard_normal((12, 7, 3))
+            lam = np.sqrt(ar.noise_variance())
+            a, c = ar.theta[:, :order], ar.theta[:, order]
+            past = [np.broadcast_to(h, (7, 3)) for h in ar.history]
+            past = [np.zeros((7, 3))] * (order - len(past)) + past
+            want = np.empty((7, 12, 3))
+            for i in range(12):
+                w = sum(past[-1 - j] * a[:, j] for j in range(order)) + c + lam * e[i]
+                want[:, i] = w
+                past = past[1:] + [w]
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)

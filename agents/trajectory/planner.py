@@ -8,11 +8,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from agents.atmosphere import G0
 from agents.params import AircraftParams
 from agents.trajectory.leg import LegEnds, LegInfeasible, LegPath, PathLimits, design_leg
-from agents.trajectory.primitives import PATH_ANGLE, Array, PrimitiveArrays, evaluate
+from agents.trajectory.primitives import (
+    PATH_ANGLE,
+    Array,
+    Evaluation,
+    PrimitiveArrays,
+    evaluate,
+)
 from agents.trajectory.timelaw import (
     SpeedProfile,
     TimeLawInfeasible,
@@ -170,8 +177,9 @@ class Trajectory:
     def distance(self, t: Array) -> tuple[Array, Array, Array]:
         """(arc length, speed, acceleration) at times t, by (4.71); held beyond the ends."""
         t = np.asarray(t, dtype=float)
-        tc = np.clip(t, self.t_start, self.t_end)
-        k = np.clip(np.searchsorted(self._t, tc, side="right") - 1, 0, len(self._t) - 1)
+        mn, mx = np.minimum, np.maximum  # ufuncs: np.clip's wrapper dominated small calls
+        tc = mn(mx(t, self.t_start), self.t_end)
+        k = mn(mx(np.searchsorted(self._t, tc, side="right") - 1, 0), len(self._t) - 1)
         tau = tc - self._t[k]
         v = self._v[k] + self._a[k] * tau
         d = self._d[k] + self._v[k] * tau + 0.5 * self._a[k] * tau**2
@@ -181,6 +189,21 @@ class Trajectory:
         d = d + np.where(t < self.t_start, (t - self.t_start) * v, 0.0)
         return d, v, acc
 
+    def _at(self, t: Array) -> tuple[Array, Array, Array, Evaluation, NDArray[np.intp], Array]:
+        """At times t: arc length, speed, acceleration (4.71), the primitives evaluated at the
+        arc length clipped to the path (4.72), their indices, and the length past either end
+        (flown straight)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        d, v, acc = self.distance(t)
+        mn, mx = np.minimum, np.maximum
+        dc = mn(mx(d, 0.0), self.total_length)
+        idx = mn(
+            mx(np.searchsorted(self._prim_start, dc, side="right") - 1, 0),
+            len(self._prims.length) - 1,
+        )
+        sigma = mn(mx(dc - self._prim_start[idx], 0.0), self._prims.length[idx])
+        return d, v, acc, evaluate(self._prims, idx, sigma), idx, d - dc
+
     def reference(self, t: Array) -> dict[str, Array]:
         """Position, velocity, acceleration (n, 3), heading, path angle and speed (n,) at t [s].
 
@@ -188,16 +211,8 @@ class Trajectory:
         parameter (4.72), primitive evaluated in closed form. Outside [t_first, t_last] the
         reference continues straight at its boundary velocity.
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        d, v, acc = self.distance(t)
-        dc = np.clip(d, 0.0, self.total_length)
-        idx = np.clip(
-            np.searchsorted(self._prim_start, dc, side="right") - 1, 0, len(self._prims.length) - 1
-        )
-        sigma = np.clip(dc - self._prim_start[idx], 0.0, self._prims.length[idx])
-        ev = evaluate(self._prims, idx, sigma)
-        extra = (d - dc)[:, None]
-        pos = ev.position + extra * ev.tangent
+        d, v, acc, ev, idx, beyond = self._at(t)
+        pos = ev.position + beyond[:, None] * ev.tangent
         vel = v[:, None] * ev.tangent
         inside = ((d >= 0) & (d <= self.total_length))[:, None]
         accel = acc[:, None] * ev.tangent + np.where(inside, (v**2)[:, None] * ev.curvature, 0.0)
@@ -210,6 +225,12 @@ class Trajectory:
             "speed": v,
             "primitive": idx,
         }
+
+    def track(self, t: Array) -> tuple[Array, Array]:
+        """The position (n, 3) and heading (n,) of :meth:`reference` alone (what the MPC
+        tracks, every step)."""
+        _, _, _, ev, _, beyond = self._at(t)
+        return ev.position + beyond[:, None] * ev.tangent, ev.psi
 
 
 def plan(

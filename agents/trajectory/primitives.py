@@ -95,32 +95,35 @@ def evaluate(prims: PrimitiveArrays, index: NDArray[np.intp], sigma: Array) -> E
     pos = np.empty((n, 3))
     curv = np.zeros((n, 3))
 
-    s = kind == STRAIGHT
-    cg, sg = np.cos(gam0[s]), np.sin(gam0[s])
-    pos[s, 0] = p0[s, 0] + sigma[s] * cg * np.cos(psi0[s])
-    pos[s, 1] = p0[s, 1] + sigma[s] * cg * np.sin(psi0[s])
-    pos[s, 2] = p0[s, 2] + sigma[s] * sg
+    s = kind == STRAIGHT  # each kind only where present: most calls hold one or two
+    if s.any():
+        cg, sg = np.cos(gam0[s]), np.sin(gam0[s])
+        pos[s, 0] = p0[s, 0] + sigma[s] * cg * np.cos(psi0[s])
+        pos[s, 1] = p0[s, 1] + sigma[s] * cg * np.sin(psi0[s])
+        pos[s, 2] = p0[s, 2] + sigma[s] * sg
 
     h = kind == HEADING  # helix: horizontal circle of radius R at constant gamma
-    cg = np.cos(gam0[h])
-    dpsi_ds = turn[h] * cg / rad[h]
-    psi[h] = psi0[h] + dpsi_ds * sigma[h]
-    pos[h, 0] = p0[h, 0] + turn[h] * rad[h] * (np.sin(psi[h]) - np.sin(psi0[h]))
-    pos[h, 1] = p0[h, 1] - turn[h] * rad[h] * (np.cos(psi[h]) - np.cos(psi0[h]))
-    pos[h, 2] = p0[h, 2] + sigma[h] * np.sin(gam0[h])
-    curv[h, 0] = -dpsi_ds * cg * np.sin(psi[h])
-    curv[h, 1] = dpsi_ds * cg * np.cos(psi[h])
+    if h.any():
+        cg = np.cos(gam0[h])
+        dpsi_ds = turn[h] * cg / rad[h]
+        psi[h] = psi0[h] + dpsi_ds * sigma[h]
+        pos[h, 0] = p0[h, 0] + turn[h] * rad[h] * (np.sin(psi[h]) - np.sin(psi0[h]))
+        pos[h, 1] = p0[h, 1] - turn[h] * rad[h] * (np.cos(psi[h]) - np.cos(psi0[h]))
+        pos[h, 2] = p0[h, 2] + sigma[h] * np.sin(gam0[h])
+        curv[h, 0] = -dpsi_ds * cg * np.sin(psi[h])
+        curv[h, 1] = dpsi_ds * cg * np.cos(psi[h])
 
     v = kind == PATH_ANGLE  # vertical arc of radius R_gamma at constant heading
-    dg_ds = turn[v] / rad[v]
-    gam[v] = gam0[v] + dg_ds * sigma[v]
-    horiz = turn[v] * rad[v] * (np.sin(gam[v]) - np.sin(gam0[v]))
-    pos[v, 0] = p0[v, 0] + horiz * np.cos(psi0[v])
-    pos[v, 1] = p0[v, 1] + horiz * np.sin(psi0[v])
-    pos[v, 2] = p0[v, 2] + turn[v] * rad[v] * (np.cos(gam0[v]) - np.cos(gam[v]))
-    curv[v, 0] = -dg_ds * np.sin(gam[v]) * np.cos(psi0[v])
-    curv[v, 1] = -dg_ds * np.sin(gam[v]) * np.sin(psi0[v])
-    curv[v, 2] = dg_ds * np.cos(gam[v])
+    if v.any():
+        dg_ds = turn[v] / rad[v]
+        gam[v] = gam0[v] + dg_ds * sigma[v]
+        horiz = turn[v] * rad[v] * (np.sin(gam[v]) - np.sin(gam0[v]))
+        pos[v, 0] = p0[v, 0] + horiz * np.cos(psi0[v])
+        pos[v, 1] = p0[v, 1] + horiz * np.sin(psi0[v])
+        pos[v, 2] = p0[v, 2] + turn[v] * rad[v] * (np.cos(gam0[v]) - np.cos(gam[v]))
+        curv[v, 0] = -dg_ds * np.sin(gam[v]) * np.cos(psi0[v])
+        curv[v, 1] = -dg_ds * np.sin(gam[v]) * np.sin(psi0[v])
+        curv[v, 2] = dg_ds * np.cos(gam[v])
 
     tangent = np.column_stack([np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), np.sin(gam)])
     return Evaluation(pos, psi, gam, tangent, curv)

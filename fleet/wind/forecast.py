@@ -96,6 +96,25 @@ class Forecast:
             out[j] = field(i0) if f <= 0.0 else (1.0 - f) * field(i0) + f * field(i1)
         return out
 
+    def mean_times(self, pos: Array, times: Array) -> Array:
+        """The forecast averaged over the points ``pos`` (K, 3) at each of the times (T,):
+        (T, 3), equal to ``sample_times(pos, times).mean(axis=1)``. Interpolation in time and
+        the mean over the points are both linear: each forecast field's mean over the points
+        is computed once and the times interpolate between those means."""
+        idx, w = self.grid.weights(pos)
+        w = w / len(pos)
+        ts = self.times_s
+        t = np.minimum(np.maximum(np.asarray(times, dtype=float), ts[0]), ts[-1])
+        if len(ts) == 1:
+            return np.broadcast_to(np.einsum("kj,kjc->c", w, self.wind[0][idx]), (len(t), 3))
+        i0 = np.minimum(np.maximum(np.searchsorted(ts, t, side="right") - 1, 0), len(ts) - 2)
+        f = ((t - ts[i0]) / (ts[i0 + 1] - ts[i0]))[:, None]
+        first, last = int(i0.min()), int(i0.max()) + 1
+        means = np.array(
+            [np.einsum("kj,kjc->c", w, self.wind[i][idx]) for i in range(first, last + 1)]
+        )
+        return (1.0 - f) * means[i0 - first] + f * means[i0 - first + 1]
+
 
 @dataclass(frozen=True)
 class JetParams:
