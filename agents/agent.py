@@ -8,6 +8,8 @@ the forecast (public information, like the RAP) is reached through a callable.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -35,8 +37,20 @@ MULTI_CHANCE = ("multi-chance", "componentwise-multi-chance")
 FORMULATIONS = ("state-space", "condensed")
 
 Array = NDArray[np.float64]
-# (positions (K, 3), times (T,)) -> wind (T, K, 3) [m/s]
+# (positions (K, 3), times (T,)) -> the forecast wind averaged over the positions at each time,
+# (T, 3) [m/s] (fleet.wind.forecast.Forecast.mean_times)
 ForecastFn = Callable[[Array, Array], Array]
+
+
+@functools.lru_cache(maxsize=32)
+def _unit_box(m: int, ts: float, gamma_min: float, gamma_max: float, n: int) -> Array:
+    """The points of the box of (5.4) for V = 1 m/s in the aircraft's frame, (n^3, 3)."""
+    a = np.linspace(-ts, m * ts, n)
+    b = np.linspace(-ts * m / 2, ts * m / 2, n)
+    c = np.linspace(ts * m * np.sin(gamma_min), ts * m * np.sin(gamma_max), n)
+    box = np.stack(np.meshgrid(a, b, c, indexing="ij"), axis=-1).reshape(-1, 3)
+    box.flags.writeable = False
+    return box
 
 
 def box_average_forecast(
@@ -52,17 +66,11 @@ def box_average_forecast(
     """(5.4): the forecast averaged over the box [-V Ts, V M Ts] x [-V Ts M/2, V Ts M/2] x
     [V Ts M sin(gamma_min), V Ts M sin(gamma_max)] around the aircraft, oriented by psi_k and
     gamma_k, at each time k+i, i = 0..M-1 (a grid of n^3 points). Returns (M, 3)."""
-    v, psi, gam = state[V], state[PSI], state[GAMMA]
-    a = np.linspace(-v * ts, v * m * ts, n)
-    b = np.linspace(-v * ts * m / 2, v * ts * m / 2, n)
-    c = np.linspace(v * ts * m * np.sin(gamma_min), v * ts * m * np.sin(gamma_max), n)
-    box = np.stack(np.meshgrid(a, b, c, indexing="ij"), axis=-1).reshape(-1, 3)
-    cp, sp, cg, sg = np.cos(psi), np.sin(psi), np.cos(gam), np.sin(gam)
-    rot = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]]) @ np.array(
-        [[cg, 0.0, -sg], [0.0, 1.0, 0.0], [sg, 0.0, cg]]
-    )
-    pts = state[0:3] + box @ rot.T
-    return forecast(pts, t + ts * np.arange(m)).mean(axis=1)
+    v, psi, gam = float(state[V]), float(state[PSI]), float(state[GAMMA])
+    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
+    rot = np.array([[cp * cg, -sp, -cp * sg], [sp * cg, cp, -sp * sg], [sg, 0.0, cg]])  # Rz Ry
+    pts = state[0:3] + (v * _unit_box(m, ts, gamma_min, gamma_max, n)) @ rot.T
+    return forecast(pts, t + ts * np.arange(m))
 
 
 @dataclass
@@ -200,13 +208,11 @@ class Agent:
             self._ws_last = ws
         wf = self._forecast_model(state, t)
         winds = self._winds(wf, state, t)
-        ts_ref = t + self.ts * np.arange(1, self.m + 1)
-        ref = self.plan.reference(ts_ref)
+        ref_pos, psi_r = self.plan.track(t + self.ts * np.arange(1, self.m + 1))
         rest = None
         if self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
-        psi_r = np.arctan2(ref["velocity"][:, 1], ref["velocity"][:, 0])
-        res = self.mpc.solve(state, ref["position"], psi_r, winds, rest)
+        res = self.mpc.solve(state, ref_pos, psi_r, winds, rest)
         if res.extra.get("retries", 0) > 0:  # solved (or not) after a fresh setup
             why = getattr(self.mpc, "retry_reason", "")
             events.append(("solver_retry", f"{why}; fresh setup on another KKT backend: "
@@ -216,16 +222,16 @@ class Agent:
         if u is None:
             fallback = f"mpc {res.status}"
             u = self._tail(state)
-        inv = fl.inverse(state[None], u[None], self.p)
-        if not inv.valid[0]:
+        inputs, valid = fl.inverse_one(state, u, self.p)
+        if not valid:
             if fallback is None:
                 fallback = "inverse FL invalid"
             u = np.zeros(3)
-            inv = fl.inverse(state[None], u[None], self.p)
+            inputs, _ = fl.inverse_one(state, u, self.p)
         if fallback is not None:
             self._age += 1
         else:
             self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
         pred = predict(x, res.u, self.ts)[0] + self.ts * np.cumsum(winds.mean(axis=0), axis=0)
-        return AgentStep(inv.inputs[0], u, res, fallback, len(winds), winds, pred, events)
+        return AgentStep(inputs, u, res, fallback, len(winds), winds, pred, events)

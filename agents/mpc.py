@@ -20,6 +20,7 @@ parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -205,12 +206,52 @@ def rz(psi: Array) -> Array:
 SIM2_WEIGHTS = MPCWeights()
 
 
+def rotated_extremes(cum: Array, c: Array, s: Array) -> tuple[Array, Array]:
+    """max_j and min_j of W_i^(j) = Rz(psi_R,i) cum_ij over the scenarios, (M, 3) each, for
+    cum (N, M, 3) and cos/sin of psi_R,i (M,)."""
+    r = np.empty_like(cum)
+    np.multiply(cum[:, :, 0], c, out=r[:, :, 0])
+    r[:, :, 0] += cum[:, :, 1] * s
+    np.multiply(cum[:, :, 1], c, out=r[:, :, 1])
+    r[:, :, 1] -= cum[:, :, 0] * s
+    r[:, :, 2] = cum[:, :, 2]
+    return r.max(axis=0), r.min(axis=0)
+
+
+def wind_extremes(
+    ts: float, wind: Array, wind_rest: Array | None, c: Array, s: Array
+) -> tuple[Array, Array]:
+    """The right-hand sides of (5.29): max_j and min_j of W_i^(j) = Rz(psi_R,i) Ts sum_{l<i}
+    w_l^(j), (M, 3) each; with ``wind_rest`` steps 2..M take those scenarios, (5.27)."""
+    wmax, wmin = rotated_extremes(ts * np.cumsum(wind, axis=1), c, s)
+    if wind_rest is not None:
+        rmax, rmin = rotated_extremes(ts * np.cumsum(wind_rest, axis=1), c, s)
+        wmax[1:], wmin[1:] = rmax[1:], rmin[1:]
+    return wmax, wmin
+
+
+def certified_bounds(e: Array, c: Array, s: Array, wmax: Array, wmin: Array) -> Array:
+    """The bounds (5.25) that the returned plan meets exactly: h_i = max_j |Rz(psi_R,i)
+    (e_i + Ts sum_{l<i} w_l^(j))| per component, for the nominal errors e (M, 3) of its u.
+    The solver's own h equals this to its tolerance; at the far steps, whose bounds weigh
+    mu_d^(M-1) ~ 2e-3 of the first, that tolerance leaves ~1e-6 relative."""
+    er = np.column_stack([e[:, 0] * c + e[:, 1] * s, e[:, 1] * c - e[:, 0] * s, e[:, 2]])
+    return np.maximum(er + wmax, -(er + wmin))
+
+
 def cost_block(p: AircraftParams, rc: tuple[float, float, float], psi: float) -> Array:
     """R = Rrot' Rnor' Rc Rnor Rrot of (5.23), Sec. 5.1: the input weight of one step (3, 3),
     Rc in the aircraft's frame at heading psi_k, normalized by the acceleration limits."""
-    rrot = rz(np.asarray(psi))
-    rnor = np.diag([1 / p.a_l_ms2, 1 / (G0 * np.tan(p.phi_max_rad)), 1 / p.a_n_ms2])
-    return rrot.T @ rnor.T @ np.diag(rc) @ rnor @ rrot
+    # Rnor' Rc Rnor = diag(w) with w_c = rc_c / nor_c^2, nor = (aL, g tan(phi_max), aN); its
+    # rotation about z by Rrot = Rz(psi) in closed form
+    w1 = rc[0] / p.a_l_ms2**2
+    w2 = rc[1] / (G0 * math.tan(p.phi_max_rad)) ** 2
+    w3 = rc[2] / p.a_n_ms2**2
+    c, s = math.cos(psi), math.sin(psi)
+    cs = c * s * (w1 - w2)
+    return np.array(
+        [[c * c * w1 + s * s * w2, cs, 0.0], [cs, s * s * w1 + c * c * w2, 0.0], [0.0, 0.0, w3]]
+    )
 
 
 class ComponentwiseMPC:
@@ -264,15 +305,10 @@ class ComponentwiseMPC:
         ``ref_pos`` (M, 3) and ``ref_psi`` (M,) at k+1..k+M; ``wind`` (N, M, 3) scenario winds
         at k..k+M-1 (forecast average included). With ``wind_rest`` (N', M, 3) the program is
         the multi-chance (5.27): ``wind`` bounds the first step only, ``wind_rest`` the others."""
-        m, ts = self.m, self.ts
+        m = self.m
         p0 = self.free_motion(state)  # (M, 3)
         R = rz(ref_psi)  # (M, 3, 3)
-        cum = ts * np.cumsum(wind, axis=1)  # (N, M, 3): Ts sum_{l<i} w_l at i = 1..M
-        wr = np.einsum("mab,nmb->nma", R, cum)
-        wmax, wmin = wr.max(axis=0), wr.min(axis=0)  # (M, 3)
-        if wind_rest is not None:
-            wr2 = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind_rest, axis=1))
-            wmax[1:], wmin[1:] = wr2.max(axis=0)[1:], wr2.min(axis=0)[1:]
+        wmax, wmin = wind_extremes(self.ts, wind, wind_rest, R[:, 0, 0], R[:, 0, 1])
         e0 = np.einsum("mab,mb->ma", R, p0 - ref_pos)  # (M, 3)
         rphi = np.einsum("mab,mbk->mak", R, self.phi.reshape(m, 3, 3 * m)).reshape(3 * m, 3 * m)
         eye = np.eye(3 * m)
@@ -306,8 +342,11 @@ class ComponentwiseMPC:
         ms = (time.perf_counter() - t0) * 1e3
         if z is None:
             return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
-        return MPCResult(z[: 3 * m].reshape(m, 3), z[3 * m :].reshape(m, 3), status, ms, cuts,
-                         iters)  # fmt: skip
+        u = z[: 3 * m]
+        c, s = np.cos(ref_psi), np.sin(ref_psi)
+        e = self.free_motion(state) + (self.phi @ u).reshape(m, 3) - ref_pos
+        h = certified_bounds(e, c, s, *wind_extremes(self.ts, wind, wind_rest, c, s))
+        return MPCResult(u.reshape(m, 3), h, status, ms, cuts, iters)
 
     ball_rule = BallRule()
 

@@ -51,11 +51,12 @@ from agents.mpc import (
     MPCWeights,
     ScenarioOffsets,
     TwoNormWeights,
+    certified_bounds,
     componentwise_bound_costs,
     configure_piqp,
     cost_block,
     norm_rows,
-    rz,
+    wind_extremes,
 )
 from agents.params import AircraftParams
 from agents.sparse_pattern import SparsePattern
@@ -71,6 +72,9 @@ KKT_SOLVERS = {
     "sparse_multistage": piqp.KKTSolver.sparse_multistage,
 }
 DEFAULT_KKT = "sparse_ldlt_ineq_cond"  # by measurement: bench/bench_mpc.py
+# 3 Ruiz equilibration passes instead of piqp's 10 at each step's update: the same iteration
+# count on 200 recorded Sim 2 steps (18), 0.1-0.15 ms less per step
+STATE_SPACE_PIQP: dict[str, object] = {"preconditioner_iter": 3}
 # the fresh setup after a failed solve uses another backend
 RETRY_KKT = {"sparse_ldlt_ineq_cond": "sparse_ldlt", "sparse_ldlt": "sparse_ldlt_ineq_cond"}
 # The 2-norm program is flat near its optimum (Sim 1: a cost 2e-12 above it moves u_0 by
@@ -78,6 +82,7 @@ RETRY_KKT = {"sparse_ldlt_ineq_cond": "sparse_ldlt", "sparse_ldlt": "sparse_ldlt
 # form reaches on every recorded step (the condensed one, whose objective carries the large
 # terms of the free-motion errors, stalls there on a quarter of them and keeps 1e-11).
 TWO_NORM_GAP: dict[str, object] = {"eps_duality_gap_abs": 1e-13, "eps_duality_gap_rel": 1e-14}
+SHRINK_AFTER = 50  # solves without use before a family's idle slots are given back
 UNUSED_SLOT_BOUND = 1.0  # 0 <= 1: an unused slot is a zero row that never binds
 H_REG = 1e-9  # the condensed program's regularization of h (strictly convex in h)
 
@@ -94,12 +99,14 @@ class CutSlots:
     (M, k, 3), the coefficient of the step's bound s_i (M, k), right-hand sides (M, k), and how
     many are used per step."""
 
-    def __init__(self, m: int, k: int) -> None:
+    def __init__(self, m: int, k: int, k_min: int | None = None) -> None:
         self.k = int(k)
+        self.k_min = self.k if k_min is None else int(k_min)  # shrinks no further
         self.normals = np.zeros((m, self.k, 3))
         self.bound = np.zeros((m, self.k))
         self.rhs = np.zeros((m, self.k))
         self.used = np.zeros(m, dtype=np.intp)
+        self.peaks: list[int] = []  # the most slots a step used, per solve (recent ones)
 
     def clear(self) -> None:
         self.normals[:] = 0.0
@@ -108,7 +115,8 @@ class CutSlots:
 
     def copy(self, k: int | None = None) -> CutSlots:
         """A copy holding the same rows, with ``k`` slots per step (default: as many)."""
-        out = CutSlots(len(self.used), self.k if k is None else k)
+        out = CutSlots(len(self.used), self.k if k is None else k, self.k_min)
+        out.peaks = list(self.peaks)
         out.normals[:, : self.k], out.rhs[:, : self.k] = self.normals, self.rhs
         out.bound[:, : self.k] = self.bound
         out.used[:] = self.used
@@ -120,16 +128,23 @@ class CutSlots:
             return self.k
         return int(np.max(self.used + np.bincount(steps, minlength=len(self.used))))
 
-    def add(self, steps: Index, normals: Array, rhs: Array, bound: Array | float = 0.0) -> None:
-        """Rows at ``steps`` (repeats fill the next slots of their step in order)."""
-        order = np.argsort(steps, kind="stable")
-        st = steps[order]
-        rank = np.arange(len(st)) - np.searchsorted(st, st)
-        slot = self.used[st] + rank
+    def add(
+        self, steps: Index, normals: Array, rhs: Array, bound: Array | float = 0.0
+    ) -> tuple[Index, Index]:
+        """Rows at ``steps`` (repeats fill the next slots of their step in order); returns the
+        (step, slot) of each row written."""
+        if steps.size < 2 or np.all(np.diff(steps) > 0):  # unique and sorted: the usual case
+            st, order = steps, slice(None)
+            slot = self.used[st].copy()
+        else:
+            order = np.argsort(steps, kind="stable")
+            st = steps[order]
+            slot = self.used[st] + np.arange(len(st)) - np.searchsorted(st, st)
         self.normals[st, slot] = normals[order]
         self.bound[st, slot] = np.broadcast_to(bound, st.shape)[order]
         self.rhs[st, slot] = np.broadcast_to(rhs, st.shape)[order]
         self.used += np.bincount(steps, minlength=len(self.used))
+        return st, slot
 
     def in_use(self) -> NDArray[np.bool_]:
         return np.arange(self.k)[None, :] < self.used[:, None]
@@ -150,7 +165,7 @@ class _StateSpaceProgram:
         path_angle: str = "3.44",
         hold: str = "linearized",
         kkt_solver: str = DEFAULT_KKT,
-        ball_slots: int = 2,
+        ball_slots: int = 1,
         scenario_slots: int = 0,
     ) -> None:
         if kkt_solver not in KKT_SOLVERS:
@@ -161,11 +176,12 @@ class _StateSpaceProgram:
         self.n = self.stage * self.m
         self.retries = 0  # fresh setups on the other backend after a failed solve
         self.setups = 0
-        self.settings: dict[str, object] = {}  # further piqp settings (experiments, benches)
+        self.settings: dict[str, object] = dict(STATE_SPACE_PIQP)  # further piqp settings
         self.retry_reason = ""
         self._seed_u: Array | None = None
         self._solver: piqp.SparseSolver | None = None
         self._inputs: tuple = ()
+        self._solver_s = 0.0  # wall time in piqp's update/setup and solve, this solve
         self.v_max = np.full(self.m, float(params.v_max_ms))
         self.slots = {"ball": CutSlots(self.m, ball_slots)}
         if scenario_slots:
@@ -262,6 +278,25 @@ class _StateSpaceProgram:
         pp.build()
         g.build()
         self._pat_p, self._pat_g = pp, g
+        # the limit entries of G take their values from a compact vector (d, bank rows, g/V_k)
+        # through one index map; the limit rows are the first n_lim rows
+        idx = g.index
+        n_vals = 3 + 3 * nb + 1
+        src_d = np.broadcast_to(np.arange(3), (m, 3))
+        src_bank = np.broadcast_to(3 + np.arange(3 * nb).reshape(nb, 1, 3), (nb, m, 3))
+        self._lim_pos = np.concatenate([
+            idx[self._g_acc].ravel(), idx[self._g_bank].ravel(), idx[self._g_thr_u].ravel(),
+            idx[self._g_thr_w].ravel(), idx[self._g_vmin].ravel(),
+        ])  # fmt: skip
+        self._lim_src = np.concatenate([
+            src_d.ravel(), src_bank.ravel(), src_d.ravel(), np.full(m - 1, n_vals - 1),
+            src_d.ravel(),
+        ])  # fmt: skip
+        self._n_lim = int(self._r_vmin[-1]) + 1
+        assert self._r_acc[0] == 0 and self._n_lim == (3 + nb) * m  # contiguous, in order
+        self._cu_z, self._cw_z = cu[:, 2].copy(), cw[:, 2].copy()
+        self._cu_flat = cu.ravel()
+        self._after_first = np.r_[0.0, np.ones(m - 1)]
         self.h_l = np.full(rows, -np.inf)
         self.h_u = np.full(rows, UNUSED_SLOT_BOUND)
         self.x_l = np.full(self.n, -np.inf)
@@ -284,6 +319,17 @@ class _StateSpaceProgram:
         self.slots = kept
         self._write_slots()
 
+    def _shrink_idle_slots(self) -> None:
+        """Halve a family's slots once no step has used more than a quarter of them for
+        SHRINK_AFTER solves: unused slots are zero rows, yet each costs the solver (Sim 2, 20
+        steps: 8 slots per step take 50 us per iteration, 2 take 43). Set up again after."""
+        for name, s in self.slots.items():
+            s.peaks.append(int(s.used.max()))
+            del s.peaks[:-SHRINK_AFTER]
+            if s.k > s.k_min and len(s.peaks) == SHRINK_AFTER and max(s.peaks) <= s.k // 4:
+                self.slots[name] = CutSlots(self.m, max(s.k // 2, s.k_min), s.k_min)
+                self._build()
+
     # --- values --------------------------------------------------------------------------
     def _fill(self, *inputs: object) -> None:
         """Every value that depends on this step's inputs (the slots cleared)."""
@@ -297,21 +343,18 @@ class _StateSpaceProgram:
         vk = lim.v_k
         self.v_max = lim.v_max
         self._v_k = vk
-        data, g = self._pat_g.data, self._pat_g.index
-        data[g[self._g_acc]] = d
-        self.h_l[self._r_acc], self.h_u[self._r_acc] = -lim.a_l, lim.a_l
-        data[g[self._g_bank]] = lim.bank_rows[:, None, :]
-        self.h_l[self._r_bank] = lim.bank_lo[:, None]
-        self.h_u[self._r_bank] = lim.bank_hi[:, None]
-        data[g[self._g_thr_u]] = d
-        data[g[self._g_thr_w]] = lim.thrust_v
-        x6k = np.r_[0.0, np.full(m - 1, lim.thrust_v * vk[2])]  # x6_i = x6_k + w_z,i, i >= 1
-        self.h_l[self._r_thr], self.h_u[self._r_thr] = lim.thrust_lo - x6k, lim.thrust_hi - x6k
-        data[g[self._g_vmin]] = d
-        self.h_l[self._r_vmin], self.h_u[self._r_vmin] = lim.v_min - d @ vk, np.inf
-        cu, cw = self.col_u(np.arange(m)), self.col_w(np.arange(1, m + 1))
-        self.x_l[cu[:, 2]], self.x_u[cu[:, 2]] = -lim.a_z, lim.a_z
-        self.x_l[cw[:, 2]], self.x_u[cw[:, 2]] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
+        vals = np.concatenate([d, lim.bank_rows.ravel(), [lim.thrust_v]])
+        self._pat_g.data[self._lim_pos] = vals[self._lim_src]
+        x6k = self._after_first * (lim.thrust_v * vk[2])  # x6_i = x6_k + w_z,i, i >= 1
+        n_lim, a_l = self._n_lim, lim.a_l
+        self.h_l[:n_lim] = np.concatenate([
+            np.full(m, -a_l), np.repeat(lim.bank_lo, m), lim.thrust_lo - x6k, lim.v_min - d @ vk,
+        ])  # fmt: skip
+        self.h_u[:n_lim] = np.concatenate([
+            np.full(m, a_l), np.repeat(lim.bank_hi, m), lim.thrust_hi - x6k, np.full(m, np.inf),
+        ])  # fmt: skip
+        self.x_l[self._cu_z], self.x_u[self._cu_z] = -lim.a_z, lim.a_z
+        self.x_l[self._cw_z], self.x_u[self._cw_z] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
         b = self._b.reshape(m, 6)
         b[:, 0:3] = ts * vk - np.diff(ref_pos, axis=0, prepend=state[None, 0:3])
         b[0, 0:3] = state[0:3] + ts * vk - ref_pos[0]
@@ -320,9 +363,21 @@ class _StateSpaceProgram:
         self._pat_p.data[self._pat_p.index[self._p_u]] = (
             2 * self.mu_u[:, None] * r[self._tri][None, :]
         )
-        for s in self.slots.values():
+        self._clear_slots()
+
+    def _clear_slots(self) -> None:
+        """Empty every slot: the rows used last step become zero rows with slack bounds."""
+        data, index = self._pat_g.data, self._pat_g.index
+        for name, s in self.slots.items():
+            used = s.in_use()
+            if not used.any():
+                continue
+            g_n, g_b = self._g_slot[name]
+            data[index[g_n][used]] = 0.0
+            if g_b is not None:
+                data[index[g_b][used]] = 0.0
+            self.h_u[self._r_slot[name][used]] = UNUSED_SLOT_BOUND
             s.clear()
-        self._write_slots()
 
     def _write_slots(self) -> None:
         data, g = self._pat_g.data, self._pat_g.index
@@ -337,26 +392,57 @@ class _StateSpaceProgram:
         self, name: str, steps: Index, normals: Array, rhs: Array, bound: Array | float = 0.0
     ) -> None:
         """Rows at 0-based ``steps`` (step i is e_{i+1}, w_{i+1}) into free slots; a family
-        without room grows to the next power of two per step (and is set up again)."""
-        need = self.slots[name].needed(steps)
-        if need > self.slots[name].k:
+        without room grows to the next power of two per step (and is set up again). Only the
+        new rows' values are written."""
+        s = self.slots[name]
+        need = s.needed(steps)
+        if need > s.k:
             self._grow(name, int(2 ** np.ceil(np.log2(need))))
-        self.slots[name].add(steps, normals, rhs, bound)
-        self._write_slots()
+            s = self.slots[name]
+        step_, slot = s.add(steps, normals, rhs, bound)
+        self._write_rows(name, step_, slot)
+
+    def _write_rows(self, name: str, step_: Index, slot: Index) -> None:
+        """Write the values of the given slots of one family into G and h_u."""
+        s = self.slots[name]
+        g_n, g_b = self._g_slot[name]
+        data, index = self._pat_g.data, self._pat_g.index
+        data[index[g_n][step_, slot]] = s.normals[step_, slot]
+        if g_b is not None:
+            data[index[g_b][step_, slot]] = s.bound[step_, slot]
+        self.h_u[self._r_slot[name][step_, slot]] = s.rhs[step_, slot]
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
-        """n . (v_k + w_i) <= Vmax_i: the tangent cuts of (3.34)."""
-        self._add_rows("ball", steps, normals, self.v_max[steps] - normals @ self._v_k)
+        """n . (v_k + w_i) <= Vmax_i: the tangent cuts of (3.34). The steps are unique and
+        sorted: where they fit, the slots are filled directly."""
+        rhs = self.v_max[steps] - normals @ self._v_k
+        s = self.slots["ball"]
+        slot = s.used[steps]
+        if slot.max() >= s.k:
+            self._add_rows("ball", steps, normals, rhs)
+            return
+        s.normals[steps, slot], s.rhs[steps, slot] = normals, rhs
+        s.used[steps] += 1
+        self._write_rows("ball", steps, slot)
 
     def velocities(self, state: Array, u: Array) -> Array:
-        """v_1..v_M (M, 3) of the linear model (3.32) from the stacked u (3M,)."""
-        return predict(linear_state(state), u.reshape(self.m, 3), self.ts)[1]
+        """v_1..v_M (M, 3) of the linear model (3.32) from the stacked u (3M,) (the velocity
+        part of agents.discrete.predict; v_k of this step's fill)."""
+        return self._v_k + self.ts * np.cumsum(u.reshape(self.m, 3), axis=0)
 
     # --- piqp ----------------------------------------------------------------------------
     def _run(self, cuts_only: bool = False) -> tuple[Array | None, int, float, str]:
         """Update (or set up) and solve; after a non-solved status, one fresh setup on the
         other backend. ``cuts_only``: only slot rows changed since the last solve (G, h_u).
         Returns (x or None, iterations, piqp solve ms, status)."""
+        t_call = time.perf_counter()
+        try:
+            return self._attempts(cuts_only)
+        finally:
+            self._solver_s += time.perf_counter() - t_call
+
+    def _attempts(self, cuts_only: bool) -> tuple[Array | None, int, float, str]:
+        """The body of :meth:`_run`."""
         iters, piqp_ms, status = 0, 0.0, ""
         for attempt in range(2):
             if self._solver is None or attempt == 1:
@@ -400,6 +486,7 @@ class _StateSpaceProgram:
         cuts, iters, piqp_ms = 0, 0, 0.0
         status, x = "solved", None
         retries0 = self.retries
+        self._solver_s = 0.0
         cu = self.col_u(np.arange(m)).ravel()
         if rule.seed and self._seed_u is not None:  # the last solution, shifted
             steps, nrm = ball_cut_steps(self.velocities(state, self._seed_u), self.v_max,
@@ -426,7 +513,9 @@ class _StateSpaceProgram:
         else:
             u = x[cu].reshape(m, 3)
             self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
+        self._shrink_idle_slots()
         counts = {"cuts": float(cuts), "iterations": float(iters), "piqp_ms": piqp_ms,
+                  "solver_ms": 1e3 * self._solver_s,
                   "retries": float(self.retries - retries0)}  # fmt: skip
         return x, status, counts
 
@@ -435,12 +524,12 @@ class _StateSpaceProgram:
     ) -> MPCResult:
         m = self.m
         ms = (time.perf_counter() - t0) * 1e3
-        extra = {"piqp_ms": counts["piqp_ms"], "retries": counts["retries"]}
+        extra = {k: counts[k] for k in ("piqp_ms", "solver_ms", "retries")}
         cuts, iters = int(counts["cuts"]), int(counts["iterations"])
         if x is None:
             return MPCResult(np.zeros((m, 3)), np.full((m, self.n_h), np.nan), status, ms, cuts,
                              iters, extra)  # fmt: skip
-        u = x[self.col_u(np.arange(m))]
+        u = x[self._cu_flat].reshape(m, 3)
         return MPCResult(u, h, status, ms, cuts, iters, extra)
 
 
@@ -497,15 +586,13 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         """Limits, cost and (5.29): +-Rz(psi_R,i) e_i - h_i <= -max_j W_i^(j) (and min_j),
         W_i^(j) = Rz Ts sum_{l<i} w_l^(j)."""
         self._fill_limits(state, ref_pos, self.w.rc)
-        ts = self.ts
-        R = rz(ref_psi)  # (M, 3, 3)
-        wr = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind, axis=1))
-        wmax, wmin = wr.max(axis=0), wr.min(axis=0)
-        if wind_rest is not None:
-            wr2 = np.einsum("mab,nmb->nma", R, ts * np.cumsum(wind_rest, axis=1))
-            wmax[1:], wmin[1:] = wr2.max(axis=0)[1:], wr2.min(axis=0)[1:]
-        rxy = R[:, 0:2, 0:2]
-        self._pat_g.data[self._pat_g.index[self._g_pos_xy]] = np.stack([rxy, -rxy], axis=2)
+        c, s = np.cos(ref_psi), np.sin(ref_psi)
+        wmax, wmin = wind_extremes(self.ts, wind, wind_rest, c, s)
+        self._pos_terms = (c, s, wmax, wmin)
+        rxy = np.empty((self.m, 2, 2, 2))  # (M, L/l, sign, x/y): the rows of Rz(psi_R,i)
+        rxy[:, 0, 0, 0], rxy[:, 0, 0, 1], rxy[:, 1, 0, 0], rxy[:, 1, 0, 1] = c, s, -s, c
+        rxy[:, :, 1] = -rxy[:, :, 0]
+        self._pat_g.data[self._pat_g.index[self._g_pos_xy]] = rxy
         self.h_u[self._r_pos[:, :, 0]] = -wmax
         self.h_u[self._r_pos[:, :, 1]] = wmin
 
@@ -521,7 +608,10 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
         self._fill(*self._inputs)
         x, status, counts = self._solve_rounds(state)
-        h = None if x is None else x[self.col_h(np.arange(1, self.m + 1))]
+        h = None
+        if x is not None:
+            e = predict(linear_state(state), x[self._cu_flat].reshape(self.m, 3), self.ts)[0]
+            h = certified_bounds(e - ref_pos, *self._pos_terms)
         return self._result(t0, x, status, counts, h)
 
 
@@ -551,7 +641,7 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
         self.mu_u = weights.mu_ud ** np.arange(m)
         super().__init__(params, horizon, ts, path_angle=path_angle, hold=hold,
                          kkt_solver=kkt_solver, scenario_slots=scenario_slots)  # fmt: skip
-        self.settings = {**TWO_NORM_PIQP, **TWO_NORM_GAP}
+        self.settings.update({**TWO_NORM_PIQP, **TWO_NORM_GAP})
 
     def _register_extra(self, g: SparsePattern, pp: SparsePattern) -> None:
         ce = self.col_e(np.arange(1, self.m + 1))

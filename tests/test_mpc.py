@@ -321,3 +321,18 @@ def test_fallback_tail_respects_the_vmax_ball():
     np.testing.assert_array_equal(agent._tail(st), np.zeros(3))
     u[1] = [-0.5, 0.0, 0.0]
     np.testing.assert_array_equal(agent._tail(st), u[1])
+
+
+def test_cost_block_in_closed_form_is_the_rotated_weight():
+    """R = Rrot' Rnor' Rc Rnor Rrot (5.23) written out for a rotation about z."""
+    from agents.atmosphere import G0
+    from agents.mpc import cost_block
+
+    p = preset("thesis-sim2")
+    rc = (0.125, 1.0, 0.25)
+    rnor = np.diag([1 / p.a_l_ms2, 1 / (G0 * np.tan(p.phi_max_rad)), 1 / p.a_n_ms2])
+    for psi in np.linspace(-4, 7, 23):
+        rrot = rz(np.asarray(psi))
+        np.testing.assert_allclose(
+            cost_block(p, rc, psi), rrot.T @ rnor.T @ np.diag(rc) @ rnor @ rrot, atol=1e-15
+        )
