@@ -204,6 +204,7 @@ def test_sim3_against_sim2_on_the_same_wind():
     assert np.all(ratio >= 5.0), ratio
     assert b["bound_violation_rate"] >= 0.9
     assert a["bound_violation_rate"] <= 0.10 and a["median_norm_xi_m"] < 100.0
+    assert a["fallbacks"] == 0  # Sim 2's own seed: no solver failure in 900 steps
     for x in (a, b):
         assert max(x["limit_ratio_max"].values()) <= 1 + 1e-9, x["limit_ratio_max"]
 
@@ -278,6 +279,7 @@ def test_sim2_figures_hold_for_other_seeds(seed):
     assert a["median_norm_xi_m"] < 100.0
     assert a["bound_violation_rate"] <= 0.10
     assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9
+    assert a["fallbacks"] == 0  # no solver failure reaches the fallback in 900 steps
 
 
 @pytest.mark.parametrize("form", ["condensed", "state-space"])
