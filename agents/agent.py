@@ -38,7 +38,7 @@ FORMULATIONS = ("state-space", "condensed")
 
 Array = NDArray[np.float64]
 # (positions (K, 3), times (T,)) -> the forecast wind averaged over the positions at each time,
-# (T, 3) [m/s] (fleet.wind.forecast.Forecast.mean_times)
+# (T, 3) [m/s] (fleet.world.wind.forecast.Forecast.mean_times)
 ForecastFn = Callable[[Array, Array], Array]
 
 

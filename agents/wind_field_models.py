@@ -28,7 +28,7 @@ Array = NDArray[np.float64]
 class FieldModel:
     """Parameters of (2.12) (Sec. 5.5 values by default): s1 in 1/s, s2 and s3 in 1/m;
     k(z) = scale (k_slope z_km + k0) in km/h, kz = kz_factor k. The truth field of the world
-    (fleet.wind.stochastic) uses the same class."""
+    (fleet.world.wind.stochastic) uses the same class."""
 
     sigma1: float = 6e-4
     sigma2: float = 1.6e-5

@@ -1,7 +1,7 @@
 """Run every benchmark: `python -m bench` (what `make bench` does), on one BLAS thread per
 process like `fleet run` (fleet/threads.py)."""
 
-from fleet.threads import single_blas_thread
+from fleet.run.threads import single_blas_thread
 
 single_blas_thread()
 

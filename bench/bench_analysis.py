@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.separation import FT, NM, _segment_los, los_events, min_separation, state_based
+from fleet.analysis.separation import FT, NM, _segment_los, los_events, min_separation, state_based
 
 STEPS = int(os.environ.get("BENCH_ANALYSIS_STEPS", "1800"))
 MC_RUNS = int(os.environ.get("BENCH_MC_RUNS", "20"))
@@ -84,7 +84,7 @@ def main() -> None:
             f"        dense N x N LoS ({sub - 1} segments timed, scaled to {len(t) - 1}): "
             f"{t_dense:8.1f} s -> KD-tree speedup {t_dense / t_los:6.1f} x"
         )
-    from fleet.analyze import analyze_log
+    from fleet.analysis.analyze import analyze_log
     from logs.reader import read_run
     from logs.synthetic import write_synthetic_log
 
@@ -102,7 +102,7 @@ def main() -> None:
             f"{t_an:.1f} s (intent-based included), {len(doc['los_events'])} LoS events"
         )
     print(f"Monte Carlo at the Sim 2 settings: {MC_RUNS} runs x {MC_STEPS} steps, 2 jobs")
-    from fleet.montecarlo import run_montecarlo
+    from fleet.analysis.montecarlo import run_montecarlo
     from fleet.scenario import load_scenario, resolve_scenario_path
 
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))

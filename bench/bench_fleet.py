@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from comms.zenoh_bus import ZenohBus, free_tcp_port
-from fleet.closed_loop import run
-from fleet.processes import run_processes
+from fleet.run.processes import run_processes
+from fleet.run.session import run
 from fleet.scenario import parse_scenario
-from fleet.telemetry import Telemetry
-from fleet.traffic_gen import TrafficSpec, generate
+from fleet.scenario.traffic import TrafficSpec, generate
+from logs.publisher import Telemetry
 from logs.recorder import McapRecorder
 
 STEPS_10 = int(os.environ.get("BENCH_FLEET_STEPS", "100"))
@@ -48,7 +48,7 @@ def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
         rec = McapRecorder(bus, "bench", Path(d) / "run.mcap", {"seed": "1"}, sc.text)
         tel = Telemetry(bus, "bench", ids, (45.46, 9.19, 0.0))
         timing: list = []
-        import fleet.lockstep as ls
+        import fleet.run.lockstep as ls
 
         orig = ls.LockstepWorld.run
 

@@ -14,7 +14,7 @@ from agents import agent as agent_mod
 from agents import statespace_mpc
 from bench.common import row
 from fleet import agent_setup
-from fleet.closed_loop import run_single
+from fleet.run.session import run_single
 from fleet.scenario import load_scenario, resolve_scenario_path
 
 

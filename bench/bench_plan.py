@@ -20,9 +20,9 @@ from agents.trajectory import design_limits, plan
 from agents.trajectory.leg import design_leg
 from agents.trajectory.random_tws import random_tws
 from bench.common import best_of, row
-from fleet.planning import plan_aircraft
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
-from fleet.traffic_gen import TrafficSpec, generate
+from fleet.scenario.planning import plan_aircraft
+from fleet.scenario.traffic import TrafficSpec, generate
 
 N_AIRCRAFT = 60
 

@@ -9,10 +9,10 @@ import time
 from pathlib import Path
 
 from comms.bus import InProcessBus
-from fleet.closed_loop import run
+from fleet.run.session import run
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.telemetry import Telemetry
 from logs.provenance import run_metadata
+from logs.publisher import Telemetry
 from logs.reader import read_run
 from logs.recorder import McapRecorder
 from logs.replay import replay

@@ -11,9 +11,9 @@ from scipy.spatial.distance import cdist
 
 from agents.atmosphere import altitude_from_pressure
 from bench.common import best_of, row
-from fleet.wind.grid import WindGrid, rap_pressure_levels
-from fleet.wind.stochastic import THESIS, StochasticField
-from fleet.wind.truth import TruthWind
+from fleet.world.wind.grid import WindGrid, rap_pressure_levels
+from fleet.world.wind.stochastic import THESIS, StochasticField
+from fleet.world.wind.truth import TruthWind
 
 
 def grid(n: int, levels: int = 37) -> WindGrid:

@@ -7,11 +7,11 @@ import numpy as np
 from agents import linearization as fl
 from agents.params import preset
 from bench.common import best_of, row
-from fleet.wind.forecast import JetParams, synthetic_forecast
-from fleet.wind.grid import WindGrid
-from fleet.wind.stochastic import THESIS, StochasticField
-from fleet.wind.truth import TruthWind
-from fleet.world import World
+from fleet.world.plant import World
+from fleet.world.wind.forecast import JetParams, synthetic_forecast
+from fleet.world.wind.grid import WindGrid
+from fleet.world.wind.stochastic import THESIS, StochasticField
+from fleet.world.wind.truth import TruthWind
 
 TS = 2.0
 K = 100

@@ -95,8 +95,8 @@ def main() -> None:
 def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool) -> None:
     """Draw the forecast and stochastic wind at one altitude (thesis Fig. 2.1, 2.2) and print
     field statistics."""
-    from fleet.wind.build import build_truth_wind
-    from fleet.wind.slice import slice_statistics, wind_slice
+    from fleet.world.wind.build import build_truth_wind
+    from fleet.world.wind.slice import slice_statistics, wind_slice
 
     times = sorted(_floats(t_s, "--t-s"))
     if any(t < 0 for t in times):
@@ -172,9 +172,9 @@ def plan_cmd(
     """Plan the 4-D reference through each aircraft's Target Windows (thesis Chapter 4)."""
     from agents.trajectory import PlanError
     from agents.trajectory.export import trajectory_document
-    from fleet.airspeed_check import reference_airspeed
-    from fleet.planning import plan_aircraft
-    from fleet.wind.build import agent_forecast
+    from fleet.scenario.planning import plan_aircraft
+    from fleet.world.airspeed import reference_airspeed
+    from fleet.world.wind.build import agent_forecast
 
     sc = _load(scenario)
     forecast = agent_forecast(sc)
@@ -358,7 +358,7 @@ def run_cmd(
     OUT/summary.json."""
     import dataclasses
 
-    from fleet.threads import single_blas_thread
+    from fleet.run.threads import single_blas_thread
 
     single_blas_thread()
     import secrets
@@ -367,11 +367,11 @@ def run_cmd(
     from agents.trajectory import PlanError
     from comms.bus import InProcessBus
     from comms.udp_bridge import UdpBridge, parse_hostport
-    from fleet.airspeed_check import EVENT
-    from fleet.closed_loop import RunError, run, summary
-    from fleet.telemetry import RUN_ID, Telemetry
-    from fleet.world import InitialStateError
+    from fleet.run.session import RunError, run, summary
+    from fleet.world.airspeed import EVENT
+    from fleet.world.plant import InitialStateError
     from logs.provenance import run_metadata
+    from logs.publisher import RUN_ID, Telemetry
     from logs.recorder import McapRecorder
 
     sc = _load(scenario)
@@ -426,7 +426,7 @@ def run_cmd(
         with _progress(total, quiet, sc.name) as bar:
             tick = lambda k, n: bar.update(1)  # noqa: E731
             if mode == "processes":
-                from fleet.processes import run_processes
+                from fleet.run.processes import run_processes
 
                 prun = run_processes(
                     sc,
@@ -476,7 +476,7 @@ def run_cmd(
     if prun is None:
         doc = summary(sc, recs)
     else:
-        from fleet.log_summary import summary_from_log
+        from fleet.analysis.summary import summary_from_log
         from logs.reader import read_run
 
         doc = summary_from_log(read_run(recorder.path))
@@ -509,7 +509,7 @@ def _read_log(path: str):  # noqa: ANN202
 @click.argument("mcap_file", type=click.Path(dir_okay=False))
 def summary_cmd(mcap_file: str) -> None:
     """Print the run's summary.json, recomputed from its MCAP alone."""
-    from fleet.log_summary import summary_from_log
+    from fleet.analysis.summary import summary_from_log
     from logs.reader import LogError
 
     log = _read_log(mcap_file)
@@ -610,7 +610,7 @@ def analyze_cmd(
 ) -> None:
     """Losses of separation, predicted conflicts (state- and intent-based), the minimum
     separation of each pair and TW compliance, from the MCAP alone."""
-    from fleet.analyze import analyze_log
+    from fleet.analysis.analyze import analyze_log
     from logs.reader import LogError
 
     for name, val in (("--h-nm", h_nm), ("--v-ft", v_ft), ("--lookahead-s", lookahead_s)):
@@ -700,9 +700,9 @@ def montecarlo_cmd(
     from pathlib import Path
 
     from agents.trajectory import PlanError
-    from fleet.closed_loop import RunError
-    from fleet.montecarlo import ResumeError, run_montecarlo
-    from fleet.world import InitialStateError
+    from fleet.analysis.montecarlo import ResumeError, run_montecarlo
+    from fleet.run.session import RunError
+    from fleet.world.plant import InitialStateError
     from logs.montecarlo_plots import plot_distributions
 
     if not (0 < epsilon_p < 1 and 0 < beta < 1):
@@ -834,8 +834,8 @@ def scenario_new(
     name: str,
 ) -> None:
     """Write a traffic scenario: crossing and merging flows in an airspace box, 4-8 feasible
-    TWs per aircraft (fleet/traffic_gen.py)."""
-    from fleet.traffic_gen import GeneratorError, TrafficSpec, generate
+    TWs per aircraft (fleet/scenario/traffic_gen.py)."""
+    from fleet.scenario.traffic import GeneratorError, TrafficSpec, generate
 
     if crossings is None:
         crossings = 1 if k >= 2 else 0

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fleet.separation import FT, NM  # noqa: E402
+from fleet.analysis.separation import FT, NM  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from comms.bus import InProcessBus
-from fleet.telemetry import Telemetry
 from logs import schema as S
+from logs.publisher import Telemetry
 from logs.recorder import McapRecorder
 
 SCENARIO_TEXT = "# synthetic fleet log (logs/synthetic.py): no scenario file\n"

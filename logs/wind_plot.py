@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fleet.wind.slice import KMH, WindSlice  # noqa: E402
+from fleet.world.wind.slice import KMH, WindSlice  # noqa: E402
 
 
 def plot_wind_slice(s: WindSlice, out: str | Path, title: str = "") -> Path:

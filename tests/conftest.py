@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleet.threads import single_blas_thread
-from fleet.wind.grid import WindGrid
-from fleet.wind.truth import TruthWind
+from fleet.run.threads import single_blas_thread
+from fleet.world.wind.grid import WindGrid
+from fleet.world.wind.truth import TruthWind
 
 # as `fleet run`, the agent processes and the Monte Carlo workers do: results computed here
 # and in those processes then agree bit for bit (BLAS sums in another order on more threads)

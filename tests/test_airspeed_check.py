@@ -6,11 +6,11 @@ import json
 import numpy as np
 from click.testing import CliRunner
 
-from fleet.airspeed_check import reference_airspeed
 from fleet.cli import main
-from fleet.planning import plan_aircraft
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.wind.build import agent_forecast
+from fleet.scenario.planning import plan_aircraft
+from fleet.world.airspeed import reference_airspeed
+from fleet.world.wind.build import agent_forecast
 
 KMH = 1 / 3.6
 

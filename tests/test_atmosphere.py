@@ -10,7 +10,7 @@ from agents.atmosphere import (
     pressure_from_altitude,
     vertical_wind_from_omega,
 )
-from fleet.wind.grid import WindGrid, rap_pressure_levels
+from fleet.world.wind.grid import WindGrid, rap_pressure_levels
 
 
 def test_rap_levels_are_37_from_1000_to_100_hpa():

@@ -29,10 +29,10 @@ from comms.mavlink.codec import (
     system_ids,
 )
 from comms.mavlink.dialect import mavlink as M
-from fleet.closed_loop import run, summary
+from fleet.run.session import run, summary
 from fleet.scenario import load_scenario
-from fleet.telemetry import Telemetry
-from fleet.traffic_gen import GeneratorError, TrafficSpec, generate
+from fleet.scenario.traffic import GeneratorError, TrafficSpec, generate
+from logs.publisher import Telemetry
 
 ORIGIN = (45.46, 9.19, 0.0)
 
@@ -198,7 +198,7 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and pid is None:
             r = subprocess.run(
-                ["pgrep", "-f", "fleet.agent_process.*--run-id killed.*AC2"],
+                ["pgrep", "-f", "fleet.run.agent_process.*--run-id killed.*AC2"],
                 capture_output=True,
                 text=True,
             )
@@ -248,7 +248,7 @@ def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_pa
 
 
 def test_an_agent_that_stops_answering_is_lost_in_process(four: Path, monkeypatch) -> None:
-    from fleet import agent_node
+    from fleet.run import node as agent_node
 
     real = agent_node.AgentNode.control
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from agents.scenario_count import n_validation
-from fleet.montecarlo import clopper_pearson_upper, run_montecarlo, run_seed
+from fleet.analysis.montecarlo import clopper_pearson_upper, run_montecarlo, run_seed
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
 
 

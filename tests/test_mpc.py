@@ -8,7 +8,7 @@ import pytest
 
 from agents.mpc import ComponentwiseMPC, rz
 from agents.params import preset
-from fleet.closed_loop import run_single, summary
+from fleet.run.session import run_single, summary
 from fleet.scenario import load_scenario, resolve_scenario_path
 
 M, TS = 20, 2.0
@@ -246,7 +246,7 @@ def test_multi_chance_5_27_bounds_step_one_by_n_and_the_rest_by_n_prime():
 
 def test_multi_chance_scenario_counts():
     from agents.scenario_count import n_finite_horizon
-    from fleet.closed_loop import scenario_count, scenario_count_rest
+    from fleet.run.session import scenario_count, scenario_count_rest
 
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     ac = sc.aircraft[0]
@@ -308,7 +308,7 @@ def test_fallback_tail_respects_the_vmax_ball():
     first-step limits, the Vmax ball (3.34) included; else u = 0."""
     from agents.agent import Agent
     from agents.mpc import MPCResult
-    from fleet.planning import plan_aircraft
+    from fleet.scenario.planning import plan_aircraft
 
     ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
     agent = Agent(

@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fleet.closed_loop import run_single, summary
+from fleet.run.session import run_single, summary
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.wind.build import build_truth_wind
-from fleet.wind.truth import TruthWind
+from fleet.world.wind.build import build_truth_wind
+from fleet.world.wind.truth import TruthWind
 
 LIMIT = 1 + 1e-9
 

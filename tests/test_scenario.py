@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from agents.params import FT, KMH, PRESETS
-from fleet import scenario as sc
 from fleet.scenario import (
     ScenarioError,
     load_scenario,
@@ -20,6 +19,7 @@ from fleet.scenario import (
     resolve_scenario_path,
     shipped_scenarios,
 )
+from fleet.scenario import files as sc
 
 MALFORMED = Path(__file__).parent / "malformed"
 MALFORMED_FILES = sorted(MALFORMED.glob("*.toml"))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fleet.separation import (
+from fleet.analysis.separation import (
     FT,
     NM,
     alert_quality,

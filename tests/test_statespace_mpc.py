@@ -16,7 +16,7 @@ from agents.models import linear_state, rhs
 from agents.mpc import ComponentwiseMPC, TwoNormMPC
 from agents.params import preset
 from agents.sparse_pattern import SparsePattern
-from fleet.closed_loop import run_single, summary
+from fleet.run.session import run_single, summary
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
 
 # --- recorded steps --------------------------------------------------------------------------

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from comms.bus import InProcessBus
-from fleet.closed_loop import run, summary
-from fleet.log_summary import summary_from_log
+from fleet.analysis.summary import summary_from_log
+from fleet.run.session import run, summary
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.telemetry import Telemetry
 from logs.provenance import run_metadata
+from logs.publisher import Telemetry
 from logs.reader import LogError, read_mcap, read_run
 from logs.recorder import McapRecorder
 
@@ -500,7 +500,7 @@ def test_two_aircraft_fly_in_lockstep_and_are_recorded_apart(tmp_path: Path) -> 
 
 
 def test_aircraft_with_different_ts_cannot_share_a_lockstep_run() -> None:
-    from fleet.closed_loop import RunError
+    from fleet.run.session import RunError
     from fleet.scenario import parse_scenario
 
     body = AIRCRAFT % ("AC1", -60, -60, -40, 0) + (AIRCRAFT % ("AC2", -20, -20, 0, 40)).replace(

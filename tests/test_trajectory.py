@@ -14,9 +14,9 @@ from agents.trajectory.leg import LegEnds, PathLimits
 from agents.trajectory.primitives import PATH_ANGLE, PrimitiveArrays, evaluate
 from agents.trajectory.random_tws import random_tws
 from agents.trajectory.roots import find_root
-from fleet.planning import plan_aircraft
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
-from fleet.traffic_gen import TrafficSpec, generate
+from fleet.scenario.planning import plan_aircraft
+from fleet.scenario.traffic import TrafficSpec, generate
 
 TABLES = ["table41a", "table41b", "table41c", "table41c-shortest"]
 DISC = 1e-6  # relative discretization tolerance of sampled limits
@@ -364,8 +364,8 @@ def test_pruned_search_finds_what_the_whole_grid_finds(sample_legs):
 def test_track_is_the_position_and_heading_of_the_reference():
     """Trajectory.track (what the MPC reads every step) equals reference()'s position and, as a
     direction, its heading, inside the plan and beyond its ends."""
-    from fleet.planning import plan_aircraft
     from fleet.scenario import load_scenario, resolve_scenario_path
+    from fleet.scenario.planning import plan_aircraft
 
     traj = plan_aircraft(load_scenario(resolve_scenario_path("table41c")).aircraft[0])
     t = np.linspace(traj.t_start - 100, traj.t_end + 100, 997)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.wind.build import build_truth_wind
-from fleet.wind.forecast import JetParams, synthetic_forecast
-from fleet.wind.grid import WindGrid, interpolate
-from fleet.wind.stochastic import THESIS, KroneckerFactor, StochasticField, StochasticParams
-from fleet.wind.truth import TruthWind
+from fleet.world.wind.build import build_truth_wind
+from fleet.world.wind.forecast import JetParams, synthetic_forecast
+from fleet.world.wind.grid import WindGrid, interpolate
+from fleet.world.wind.stochastic import THESIS, KroneckerFactor, StochasticField, StochasticParams
+from fleet.world.wind.truth import TruthWind
 
 
 def test_trilinear_interpolation_is_exact_for_multilinear_functions(small_grid):
@@ -272,7 +272,7 @@ def test_the_forecast_spans_the_run_from_its_start_time():
     """A scenario whose first TW is at t0 = 5000 s: the forecast fields run from t0 to past
     t0 + duration (before, they ran from 0 and froze for the last t0 seconds), and the agents'
     forecast equals the truth wind's."""
-    from fleet.wind.build import agent_forecast
+    from fleet.world.wind.build import agent_forecast
 
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     ac = sc.aircraft[0]

@@ -101,8 +101,8 @@ def test_agent_draws_scenarios_before_rls_is_ready():
     N scenarios from the AR(1) approximation (5.12) of the known field, not the forecast
     alone (one scenario: a bound with no margin, violated about half the time)."""
     from agents.agent import Agent
-    from fleet.planning import plan_aircraft
     from fleet.scenario import load_scenario, resolve_scenario_path
+    from fleet.scenario.planning import plan_aircraft
 
     ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
     agent = Agent(

@@ -11,7 +11,7 @@ from agents.wind_field_models import (
     ar1_parameters,
     ar1_scenarios,
 )
-from fleet.closed_loop import run_single, summary
+from fleet.run.session import run_single, summary
 from fleet.scenario import load_scenario, resolve_scenario_path
 
 M = FieldModel()
@@ -73,7 +73,7 @@ def test_closed_loop_with_the_field_based_wind_models(model):
 
 @pytest.mark.slow
 def test_one_step_prediction_ar_rls_is_best_as_in_fig_5_5_to_5_7():
-    from fleet.wind_eval import one_step_errors
+    from fleet.analysis.wind_eval import one_step_errors
 
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     rec = run_single(sc, steps=200)

@@ -10,9 +10,9 @@ from agents.limits import Limits
 from agents.models import GAMMA, MASS, PSI, V
 from agents.params import preset
 from fleet.scenario import load_scenario, resolve_scenario_path
-from fleet.wind.forecast import Forecast
-from fleet.wind.truth import TruthWind
-from fleet.world import World, world_from_scenario
+from fleet.world.plant import World, world_from_scenario
+from fleet.world.wind.forecast import Forecast
+from fleet.world.wind.truth import TruthWind
 from tests.conftest import level_state
 
 TS = 2.0
@@ -210,7 +210,7 @@ def test_a_ground_velocity_needing_a_tas_above_vmax_is_refused_by_name(tmp_path)
     from click.testing import CliRunner
 
     from fleet.cli import main
-    from fleet.wind.build import build_truth_wind
+    from fleet.world.wind.build import build_truth_wind
 
     path = resolve_scenario_path("thesis-sim2")
     sc = load_scenario(path)

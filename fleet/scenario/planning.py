@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from agents.trajectory import TW, Trajectory, design_limits, plan
-from fleet.scenario import AircraftConfig
+from fleet.scenario.files import AircraftConfig
 
 
 def plan_aircraft(ac: AircraftConfig) -> Trajectory:

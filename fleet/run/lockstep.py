@@ -26,11 +26,11 @@ from agents.trajectory import Trajectory
 from comms.bus import Bus
 from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
 from comms.mavlink.dialect import mavlink as M
-from fleet.agent_node import END, mav_key
+from fleet.run.node import END, mav_key
 from fleet.scenario import Scenario
-from fleet.telemetry import Telemetry
-from fleet.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
-from fleet.world import World
+from fleet.world.plant import World
+from fleet.world.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
+from logs.publisher import Telemetry
 
 FrameSink = Callable[[bytes], None]  # e.g. the MAVLink UDP bridge
 

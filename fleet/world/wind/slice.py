@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fleet.wind.grid import Array
-from fleet.wind.truth import TruthWind
+from fleet.world.wind.grid import Array
+from fleet.world.wind.truth import TruthWind
 
 KMH = 3.6
 

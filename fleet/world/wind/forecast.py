@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.atmosphere import temperature_at_pressure, vertical_wind_from_omega
-from fleet.wind.grid import Array, WindGrid, interpolate
+from fleet.world.wind.grid import Array, WindGrid, interpolate
 
 KMH = 1 / 3.6
 

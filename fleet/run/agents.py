@@ -9,8 +9,8 @@ from agents.agent import Agent, ForecastFn
 from agents.scenario_count import n_finite_horizon, n_receding
 from agents.trajectory import Trajectory
 from fleet.scenario import AircraftConfig, Scenario
-from fleet.seeding import stream
-from fleet.tracking import tw_planes
+from fleet.scenario.seeding import stream
+from fleet.world.tracking import tw_planes
 
 # variables per step: u (3) plus the bound(s) h (3 component-wise, 1 for the 2-norm)
 ZETA = {

@@ -26,7 +26,7 @@ from scipy.linalg import cholesky
 from scipy.spatial.distance import cdist
 
 from agents.wind_field_models import FieldModel
-from fleet.wind.grid import Array, WindGrid
+from fleet.world.wind.grid import Array, WindGrid
 
 StochasticParams = FieldModel  # the parameters of (2.12); one definition, in agents/
 

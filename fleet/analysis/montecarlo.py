@@ -27,10 +27,10 @@ import numpy as np
 from scipy.stats import beta as beta_dist
 
 from agents.scenario_count import n_validation
+from fleet.analysis.separation import FT, NM, los_events, state_based
+from fleet.run.threads import single_blas_thread
 from fleet.scenario import Scenario, parse_scenario
-from fleet.separation import FT, NM, los_events, state_based
-from fleet.threads import single_blas_thread
-from fleet.world import InitialStateError
+from fleet.world.plant import InitialStateError
 
 
 def run_seed(base: int, r: int) -> int:
@@ -81,8 +81,8 @@ def one_run(
 ) -> dict:
     """Fly run r (in a worker process) and write its summary; returns the per-run record."""
     from comms.bus import InProcessBus
-    from fleet.closed_loop import run, summary
-    from fleet.telemetry import Telemetry
+    from fleet.run.session import run, summary
+    from logs.publisher import Telemetry
 
     sc = parse_scenario(scenario_text, source)
     seed = run_seed(base_seed, r)

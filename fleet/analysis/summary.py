@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from fleet.closed_loop import RunRecord, summary
+from fleet.run.session import RunRecord, summary
 from fleet.scenario import Scenario, ScenarioError, parse_scenario
 from logs.reader import AircraftLog, LogError, RunLog
 

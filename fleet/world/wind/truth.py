@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fleet.wind.forecast import Forecast
-from fleet.wind.grid import Array, WindGrid, interpolate
-from fleet.wind.stochastic import StochasticField
+from fleet.world.wind.forecast import Forecast
+from fleet.world.wind.grid import Array, WindGrid, interpolate
+from fleet.world.wind.stochastic import StochasticField
 
 
 class TruthWind:

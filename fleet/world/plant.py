@@ -22,9 +22,9 @@ from agents.models import GAMMA, MASS, N_INPUT, N_STATE, PSI, linear_state, rhs
 from agents.models import speed_heading_path_angle as from_linear
 from agents.params import AircraftParams, stack
 from fleet.scenario import AircraftConfig, Scenario
-from fleet.seeding import stream
-from fleet.wind.build import build_truth_wind
-from fleet.wind.truth import TruthWind
+from fleet.scenario.seeding import stream
+from fleet.world.wind.build import build_truth_wind
+from fleet.world.wind.truth import TruthWind
 
 Array = NDArray[np.float64]
 MIN_SUBSTEPS = 10
@@ -257,7 +257,7 @@ def world_from_scenario(scenario: Scenario, wind: TruthWind | None = None) -> Wo
     """The world of a scenario, with its truth wind and measurement-noise stream."""
     wind = wind if wind is not None else build_truth_wind(scenario)
     w = scenario.world
-    t0 = scenario.aircraft[0].tws[0].t_s  # the lockstep's start (fleet.closed_loop)
+    t0 = scenario.aircraft[0].tws[0].t_s  # the lockstep's start (fleet.run.session)
     return World(
         [ac.params for ac in scenario.aircraft],
         initial_states(scenario.aircraft, wind, t0),

@@ -16,7 +16,7 @@ import numpy as np
 from agents.trajectory import Trajectory
 from agents.trajectory.export import sample_times
 from fleet.scenario import AircraftConfig
-from fleet.wind.forecast import Forecast
+from fleet.world.wind.forecast import Forecast
 
 KMH = 3.6
 EVENT = "reference_exceeds_limits"  # the event kind of an unflyable reference

@@ -2,14 +2,14 @@
 
 From the log: the true states and the truth wind at each aircraft (ground velocity = air
 velocity + wind), each agent's recorded MPC horizon and reference (its intent), and the TW
-crossings. Output in aviation units at the edge (NM, ft, s); SI inside (fleet.separation).
+crossings. Output in aviation units at the edge (NM, ft, s); SI inside (fleet.analysis.separation).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fleet.separation import (
+from fleet.analysis.separation import (
     FT,
     NM,
     alert_quality,
@@ -19,7 +19,7 @@ from fleet.separation import (
     min_separation,
     state_based,
 )
-from fleet.tracking import tw_compliance
+from fleet.world.tracking import tw_compliance
 from logs.reader import AircraftLog, LogError, RunLog
 
 MIN_SEP_RANGE_NM = 50.0  # pairs listed in min_separation: those ever within this range

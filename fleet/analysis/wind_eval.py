@@ -13,7 +13,7 @@ import numpy as np
 from agents.models import linear_state
 from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_parameters
-from fleet.closed_loop import RunRecord
+from fleet.run.session import RunRecord
 from fleet.scenario import Scenario
 
 
@@ -23,7 +23,7 @@ def one_step_errors(scenario: Scenario, rec: RunRecord, warmup: int = 10) -> dic
     The deterministic part is the forecast at the aircraft, the same for every model, so the
     comparison is between the stochastic models: 'ar-rls' (5.7)-(5.8), 'field' (5.10)-(5.11),
     'ar1' (5.12) and 'none' (stochastic part predicted as zero)."""
-    from fleet.wind.build import build_truth_wind
+    from fleet.world.wind.build import build_truth_wind
 
     ac = scenario.aircraft[0]
     ts = ac.controller.ts_s

@@ -11,15 +11,15 @@ import numpy as np
 
 from agents.limits import Limits
 from comms.bus import Bus
-from fleet.agent_setup import make_agent, plan_message, scenario_count, scenario_count_rest
-from fleet.airspeed_check import EVENT, unflyable
-from fleet.planning import plan_aircraft
+from fleet.run.agents import make_agent, plan_message, scenario_count, scenario_count_rest
 from fleet.scenario import AircraftConfig, Scenario
-from fleet.telemetry import Telemetry
-from fleet.tracking import tw_compliance
-from fleet.wind.build import build_truth_wind
-from fleet.wind.truth import TruthWind
-from fleet.world import world_from_scenario
+from fleet.scenario.planning import plan_aircraft
+from fleet.world.airspeed import EVENT, unflyable
+from fleet.world.plant import world_from_scenario
+from fleet.world.tracking import tw_compliance
+from fleet.world.wind.build import build_truth_wind
+from fleet.world.wind.truth import TruthWind
+from logs.publisher import Telemetry
 
 
 @dataclass
@@ -65,7 +65,7 @@ def run(
     """Fly every aircraft of the scenario, each under its own Agent, in one world and one truth
     wind, for ``steps`` control steps (default: duration / Ts), in one process: the world and
     the agents talk MAVLink over ``bus`` (an InProcessBus by default; ``telemetry``, if given,
-    publishes on its own bus), in lockstep (fleet.lockstep). All aircraft share Ts and the
+    publishes on its own bus), in lockstep (fleet.run.lockstep). All aircraft share Ts and the
     start time (their first TW time).
 
     ``truth_wind`` replaces the scenario's truth wind (e.g. with a gust the models do not
@@ -73,8 +73,8 @@ def run(
     ``bridge`` receives every aircraft's HEARTBEAT and ADSB_VEHICLE each step;
     ``progress(k, K)`` is called after each step."""
     from comms.bus import InProcessBus
-    from fleet.agent_node import AgentNode
-    from fleet.lockstep import LockstepWorld
+    from fleet.run.lockstep import LockstepWorld
+    from fleet.run.node import AgentNode
 
     if seed is not None:
         scenario = dataclasses.replace(scenario, seed=int(seed))

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 
 from fleet.scenario import Scenario
-from fleet.seeding import stream
-from fleet.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
-from fleet.wind.grid import WindGrid
-from fleet.wind.stochastic import THESIS, StochasticField
-from fleet.wind.truth import TruthWind
+from fleet.scenario.seeding import stream
+from fleet.world.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
+from fleet.world.wind.grid import WindGrid
+from fleet.world.wind.stochastic import THESIS, StochasticField
+from fleet.world.wind.truth import TruthWind
 
 PRESETS = ("thesis", "calm", "forecast-only", "stochastic-only")
 

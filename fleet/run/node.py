@@ -2,7 +2,7 @@
 (ADSB_VEHICLE) as MAVLink, controls, and answers with TWFLEET_COMMAND and TWFLEET_MPC_STATUS;
 it publishes its own telemetry (horizon, control, wind samples, traffic picture, fallback
 events) as protobuf. The same node runs in the world's process (in-process mode, where the
-bus calls it synchronously) or in its own process (comms.zenoh_bus, fleet.agent_process).
+bus calls it synchronously) or in its own process (comms.zenoh_bus, fleet.run.agent_process).
 
 MAVLink keys (comms side, not recorded in the MCAP):
 
@@ -32,7 +32,7 @@ from comms.mavlink.codec import (
     traffic_report,
 )
 from comms.mavlink.dialect import mavlink as M
-from fleet.telemetry import Telemetry
+from logs.publisher import Telemetry
 
 STATUS_SOLVED = M.TWFLEET_STATUS_SOLVED
 STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL

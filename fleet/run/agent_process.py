@@ -1,6 +1,6 @@
 """One or more agents in their own OS process, over Zenoh (`fleet run --mode processes`).
 
-    python -m fleet.agent_process --scenario FILE --run-id RUN --aircraft ID [--aircraft ID2]
+    python -m fleet.run.agent_process --scenario FILE --run-id RUN --aircraft ID [--aircraft ID2]
         --connect tcp/127.0.0.1:PORT [--router tcp/HOST:7447] [--seed S] [--wind-samples S]
         [--traffic-log N]
 
@@ -22,7 +22,7 @@ KEY_ENV = "TWFLEET_SIGNING_KEY"
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fleet.agent_process")
+    ap = argparse.ArgumentParser(prog="python -m fleet.run.agent_process")
     ap.add_argument("--scenario", required=True)
     ap.add_argument("--run-id", required=True)
     ap.add_argument("--aircraft", action="append", required=True)
@@ -33,17 +33,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--traffic-log", type=int, default=10)
     ap.add_argument("--idle-s", type=float, default=600.0)
     a = ap.parse_args(argv)
-    from fleet.threads import single_blas_thread
+    from fleet.run.threads import single_blas_thread
 
     single_blas_thread()
 
     from comms.zenoh_bus import ZenohBus
-    from fleet.agent_node import AgentNode
-    from fleet.agent_setup import make_agent
-    from fleet.planning import plan_aircraft
+    from fleet.run.agents import make_agent
+    from fleet.run.node import AgentNode
     from fleet.scenario import load_scenario
-    from fleet.telemetry import Telemetry
-    from fleet.wind.build import agent_forecast
+    from fleet.scenario.planning import plan_aircraft
+    from fleet.world.wind.build import agent_forecast
+    from logs.publisher import Telemetry
 
     key_hex = os.environ.get(KEY_ENV, "")
     key = bytes.fromhex(key_hex) if key_hex else None

@@ -1,5 +1,5 @@
 """`fleet run --mode processes`: the world and the recorder in this process, every agent in its
-own OS process (fleet.agent_process), all over Zenoh, in lockstep.
+own OS process (fleet.run.agent_process), all over Zenoh, in lockstep.
 
 The world's Zenoh session listens on tcp/127.0.0.1:<free port> (or, with ``router``, every
 session is a client of that zenohd router, for runs across machines); the agents connect to
@@ -20,17 +20,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from comms.zenoh_bus import ZenohBus
-from fleet.agent_process import KEY_ENV
-from fleet.agent_setup import mass_error, plan_message, scenario_count, scenario_count_rest
-from fleet.airspeed_check import EVENT, unflyable
-from fleet.closed_loop import lockstep_timing
-from fleet.lockstep import LockstepWorld, WorldRecord
-from fleet.planning import plan_aircraft
+from fleet.run.agent_process import KEY_ENV
+from fleet.run.agents import mass_error, plan_message, scenario_count, scenario_count_rest
+from fleet.run.lockstep import LockstepWorld, WorldRecord
+from fleet.run.session import lockstep_timing
 from fleet.scenario import Scenario
-from fleet.telemetry import Telemetry
-from fleet.wind.build import build_truth_wind
-from fleet.world import world_from_scenario
+from fleet.scenario.planning import plan_aircraft
+from fleet.world.airspeed import EVENT, unflyable
+from fleet.world.plant import world_from_scenario
+from fleet.world.wind.build import build_truth_wind
 from logs import schema as S
+from logs.publisher import Telemetry
 
 
 @dataclass
@@ -92,7 +92,7 @@ def run_processes(
         cmd = [
             sys.executable,
             "-m",
-            "fleet.agent_process",
+            "fleet.run.agent_process",
             "--scenario",
             str(sc_file),
             "--run-id",
