@@ -13,8 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-FT = 0.3048  # [m]
-KMH = 1.0 / 3.6  # [m/s]
+from agents.units import M_PER_FT, MS_PER_KMH
 
 ModelKind = Literal["simple", "complex"]
 
@@ -77,8 +76,8 @@ _COMMON = dict(
     mass_kg=150e3,
     wing_area_m2=0.28e3,
     eta_kg_per_ns=ETA_CF6_80E1_CRUISE,
-    a_l_ms2=2 * FT,
-    a_n_ms2=5 * FT,
+    a_l_ms2=2 * M_PER_FT,
+    a_n_ms2=5 * M_PER_FT,
     thrust_max_n=2 * 276e3,
     thrust_min_n=2 * 276e3 / 200,
     phi_max_rad=math.radians(40.0),
@@ -96,11 +95,11 @@ _COMMON = dict(
 PRESETS: dict[str, AircraftParams] = {
     # Sec. 5.5.1, Simulation 1: simple model (2.2)
     "thesis-sim1": AircraftParams(
-        model="simple", v_min_ms=600 * KMH, v_max_ms=900 * KMH, **_COMMON
+        model="simple", v_min_ms=600 * MS_PER_KMH, v_max_ms=900 * MS_PER_KMH, **_COMMON
     ),
     # Sec. 5.5.2, Simulation 2 (and 3): complex model (2.3)
     "thesis-sim2": AircraftParams(
-        model="complex", v_min_ms=650 * KMH, v_max_ms=910 * KMH, **_COMMON
+        model="complex", v_min_ms=650 * MS_PER_KMH, v_max_ms=910 * MS_PER_KMH, **_COMMON
     ),
 }
 

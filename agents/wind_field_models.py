@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.units import MS_PER_KMH
+
 Array = NDArray[np.float64]
 
 
@@ -43,7 +45,11 @@ class FieldModel:
 
     def std_ms(self, z_m: Array) -> Array:
         """k(z) in m/s."""
-        return self.scale * (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh) / 3.6
+        return (
+            self.scale
+            * (self.k_slope_kmh_per_km * np.asarray(z_m) / 1000.0 + self.k0_kmh)
+            * MS_PER_KMH
+        )
 
     def std_z_ms(self, z_m: Array) -> Array:
         """kz(z) in m/s."""

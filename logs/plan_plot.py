@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 from agents.trajectory.planner import Trajectory  # noqa: E402
 from agents.trajectory.primitives import PrimitiveArrays, evaluate  # noqa: E402
+from agents.units import MS_PER_KMH
 
 COLOURS = {"heading": "tab:blue", "path_angle": "tab:red", "straight": "tab:green"}
 LABELS = {"heading": "Cxy (heading)", "path_angle": "Cz (path angle)", "straight": "R (straight)"}
@@ -49,8 +50,8 @@ def plot_plans(plans: list[tuple[str, Trajectory]], out: str | Path) -> Path:
         ax_3d.set(xlabel="x [km]", ylabel="y [km]", zlabel="z [km]", title="3-D view")
         t = np.linspace(traj.t_start, traj.t_end, 2000)
         ref = traj.reference(t)
-        ax_v.plot(t, ref["speed"] * 3.6, color="tab:blue", label="speed profile")
-        ax_v.axhline(traj.limits.speed_ms * 3.6, color="tab:red", lw=1, label="V")
+        ax_v.plot(t, ref["speed"] / MS_PER_KMH, color="tab:blue", label="speed profile")
+        ax_v.axhline(traj.limits.speed_ms / MS_PER_KMH, color="tab:red", lw=1, label="V")
         for tw in traj.tws:
             ax_v.axvline(tw.t_s, color="tab:green", lw=0.8, ls="--")
         kinds = " ".join(leg.profile.kind[0] for leg in traj.legs)

@@ -19,9 +19,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from agents.units import MS_PER_KMH
 from logs.reader import AircraftLog, RunLog  # noqa: E402
-
-KMH = 3.6
 
 
 def _tws(a: AircraftLog) -> tuple[np.ndarray, np.ndarray]:
@@ -63,8 +62,10 @@ def plot_trajectory(a: AircraftLog, path: Path) -> Path:
 def plot_states(a: AircraftLog, path: Path) -> Path:
     _, tw_t = _tws(a)
     fig, ax = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    ax[0].plot(a.t, a.state[:, 3] * KMH, "C0", label="TAS")
-    ax[0].plot(a.t, np.linalg.norm(a.ref_velocity, axis=1) * KMH, "k--", lw=1, label="reference")
+    ax[0].plot(a.t, a.state[:, 3] / MS_PER_KMH, "C0", label="TAS")
+    ax[0].plot(
+        a.t, np.linalg.norm(a.ref_velocity, axis=1) / MS_PER_KMH, "k--", lw=1, label="reference"
+    )
     ax[0].set_ylabel("V [km/h]")
     ax[0].legend(fontsize=8)
     ax[1].plot(a.t, np.degrees(np.unwrap(a.state[:, 4])), "C1")
@@ -140,10 +141,10 @@ def plot_wind(a: AircraftLog, path: Path) -> Path:
     tc = a.t_control
     for j, name in enumerate(("w_x", "w_y", "w_z")):
         if a.wind_samples.shape[1]:
-            s = a.wind_samples[:, :, 0, j] * KMH  # (K, S): each sample's wind for step k
+            s = a.wind_samples[:, :, 0, j] / MS_PER_KMH  # (K, S): each sample's wind for step k
             ax[j].plot(tc, s, ".", color="C1", ms=2, alpha=0.6)
             ax[j].plot([], [], ".", color="C1", label="MPC wind samples")
-        ax[j].plot(a.t[:k], a.wind_truth[:k, j] * KMH, "C0", lw=1.2, label="truth")
+        ax[j].plot(a.t[:k], a.wind_truth[:k, j] / MS_PER_KMH, "C0", lw=1.2, label="truth")
         ax[j].set_ylabel(f"{name} [km/h]")
         ax[j].grid(alpha=0.3)
     ax[0].legend(fontsize=8)

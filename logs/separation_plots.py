@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fleet.analysis.separation import FT, NM  # noqa: E402
+from agents.units import M_PER_FT, M_PER_NM  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 
 
@@ -27,8 +27,8 @@ def plot_separation(log: RunLog, doc: dict, out: str | Path, pairs: int = 6) -> 
         n = min(len(a.t), len(b.t))
         d = b.state[:n, 0:3] - a.state[:n, 0:3]
         lab = f"{m['pair'][0]}-{m['pair'][1]}"
-        ax[0].plot(a.t[:n], np.hypot(d[:, 0], d[:, 1]) / NM, label=lab)
-        ax[1].plot(a.t[:n], np.abs(d[:, 2]) / FT, label=lab)
+        ax[0].plot(a.t[:n], np.hypot(d[:, 0], d[:, 1]) / M_PER_NM, label=lab)
+        ax[1].plot(a.t[:n], np.abs(d[:, 2]) / M_PER_FT, label=lab)
     ax[0].axhline(doc["h_nm"], color="r", ls="--", lw=1, label=f"h = {doc['h_nm']:g} NM")
     ax[1].axhline(doc["v_ft"], color="r", ls="--", lw=1, label=f"v = {doc['v_ft']:g} ft")
     ax[0].set(
@@ -47,13 +47,13 @@ def plot_separation(log: RunLog, doc: dict, out: str | Path, pairs: int = 6) -> 
     paths.append(p)
     fig, ax = plt.subplots(figsize=(9, 9))
     for aid, a in acs.items():
-        ax.plot(a.state[:, 0] / NM, a.state[:, 1] / NM, lw=0.8, color="0.5")
-        ax.annotate(aid, (a.state[0, 0] / NM, a.state[0, 1] / NM), fontsize=6)
+        ax.plot(a.state[:, 0] / M_PER_NM, a.state[:, 1] / M_PER_NM, lw=0.8, color="0.5")
+        ax.annotate(aid, (a.state[0, 0] / M_PER_NM, a.state[0, 1] / M_PER_NM), fontsize=6)
     for e in doc["los_events"]:
         for aid in e["pair"]:
             a = acs[aid]
             sel = (a.t >= e["start_s"] - 1e-9) & (a.t <= e["end_s"] + 1e-9)
-            ax.plot(a.state[sel, 0] / NM, a.state[sel, 1] / NM, color="r", lw=2.5)
+            ax.plot(a.state[sel, 0] / M_PER_NM, a.state[sel, 1] / M_PER_NM, color="r", lw=2.5)
     ax.set(
         xlabel="east [NM]",
         ylabel="north [NM]",

@@ -10,11 +10,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fleet.world.wind.slice import KMH, WindSlice  # noqa: E402
+from agents.units import MS_PER_KMH  # noqa: E402
 
 
-def plot_wind_slice(s: WindSlice, out: str | Path, title: str = "") -> Path:
-    """Two rows (forecast, stochastic) by one column per time: speed colour map and arrows."""
+def plot_wind_slice(s: object, out: str | Path, title: str = "") -> Path:
+    """Two rows (forecast, stochastic) by one column per time: speed colour map and arrows.
+    ``s`` holds the slice as fleet.world.wind.slice.WindSlice does: z_m, times_s (nt,), x_m
+    (nx,), y_m (ny,), forecast and stochastic (nt, nx, ny, 3) [m/s]."""
     nt = len(s.times_s)
     fig, axes = plt.subplots(
         2, nt, figsize=(4.2 * nt + 1.5, 8), squeeze=False, constrained_layout=True
@@ -22,7 +24,7 @@ def plot_wind_slice(s: WindSlice, out: str | Path, title: str = "") -> Path:
     xk, yk = s.x_m / 1e3, s.y_m / 1e3
     step = max(1, len(xk) // 25)
     for row, (name, data) in enumerate((("forecast", s.forecast), ("stochastic", s.stochastic))):
-        speed = np.hypot(data[..., 0], data[..., 1]) * KMH
+        speed = np.hypot(data[..., 0], data[..., 1]) / MS_PER_KMH
         vmax = float(speed.max()) or 1.0
         for j, t in enumerate(s.times_s):
             ax = axes[row, j]

@@ -5,7 +5,8 @@ import pytest
 
 from agents import linearization as fl
 from agents.limits import Limits
-from agents.params import FT, preset
+from agents.params import preset
+from agents.units import M_PER_FT as FT
 from tests.conftest import level_state
 
 

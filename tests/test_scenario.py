@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.params import FT, KMH, PRESETS
+from agents.params import PRESETS
+from agents.units import M_PER_FT as FT
+from agents.units import MS_PER_KMH as KMH
 from fleet.scenario import (
     ScenarioError,
     load_scenario,

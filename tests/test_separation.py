@@ -6,15 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.separation import (
-    FT,
-    NM,
     alert_quality,
     conflict_events,
-    ft_to_m,
     intent_based,
     los_events,
-    nm_to_m,
     state_based,
 )
 
@@ -45,24 +42,24 @@ def expected(d_cpa_m: float, h_m: float, t_c: float = 401.3) -> tuple[float, flo
 
 
 def test_unit_conversions() -> None:
-    assert NM == 1852.0 and FT == 0.3048
-    assert nm_to_m(5) == 9260.0 and ft_to_m(1000) == pytest.approx(304.8)
+    assert M_PER_NM == 1852.0 and M_PER_FT == 0.3048
+    assert 5 * M_PER_NM == 9260.0 and 1000 * M_PER_FT == pytest.approx(304.8)
 
 
 @pytest.mark.parametrize("d_nm", [0.0, 1.0, 2.5, 4.0])
 def test_designed_crossing_is_found_at_its_time_and_distance(d_nm: float) -> None:
-    h, v = nm_to_m(5), ft_to_m(1000)
-    t, pos = crossing(nm_to_m(d_nm))
+    h, v = 5 * M_PER_NM, 1000 * M_PER_FT
+    t, pos = crossing(d_nm * M_PER_NM)
     (ev,) = los_events(t, pos, h, v)
-    t0, t1 = expected(nm_to_m(d_nm), h)
+    t0, t1 = expected(d_nm * M_PER_NM, h)
     assert (ev.i, ev.j) == (0, 1)
     assert abs(ev.start_s - t0) < 1.0 and abs(ev.end_s - t1) < 1.0
-    assert abs(ev.min_h_m - nm_to_m(d_nm)) < 10.0 and abs(ev.t_min_s - 401.3) < 1.0
+    assert abs(ev.min_h_m - d_nm * M_PER_NM) < 10.0 and abs(ev.t_min_s - 401.3) < 1.0
     assert ev.min_v_m == 0.0
 
 
 def test_no_loss_where_the_designed_separation_is_1_5_times_the_minima() -> None:
-    h, v = nm_to_m(5), ft_to_m(1000)
+    h, v = 5 * M_PER_NM, 1000 * M_PER_FT
     t, pos = crossing(1.5 * h)
     assert los_events(t, pos, h, v) == []
     t, pos = crossing(0.0, dz_m=1.5 * v)
@@ -70,15 +67,15 @@ def test_no_loss_where_the_designed_separation_is_1_5_times_the_minima() -> None
 
 
 def test_the_minima_change_the_events_as_expected() -> None:
-    t, pos = crossing(nm_to_m(2.0), dz_m=ft_to_m(1200))
-    assert los_events(t, pos, nm_to_m(5), ft_to_m(1000)) == []  # 1200 ft apart
-    (ev,) = los_events(t, pos, nm_to_m(5), ft_to_m(1500))
-    assert abs(ev.min_v_m - ft_to_m(1200)) < 1e-6
-    (e3,) = los_events(t, pos, nm_to_m(3), ft_to_m(1500))
-    t0, t1 = expected(nm_to_m(2.0), nm_to_m(3))
+    t, pos = crossing(2.0 * M_PER_NM, dz_m=1200 * M_PER_FT)
+    assert los_events(t, pos, 5 * M_PER_NM, 1000 * M_PER_FT) == []  # 1200 ft apart
+    (ev,) = los_events(t, pos, 5 * M_PER_NM, 1500 * M_PER_FT)
+    assert abs(ev.min_v_m - 1200 * M_PER_FT) < 1e-6
+    (e3,) = los_events(t, pos, 3 * M_PER_NM, 1500 * M_PER_FT)
+    t0, t1 = expected(2.0 * M_PER_NM, 3 * M_PER_NM)
     assert abs(e3.start_s - t0) < 1.0 and abs(e3.end_s - t1) < 1.0
     assert e3.end_s - e3.start_s < ev.end_s - ev.start_s
-    assert los_events(t, pos, nm_to_m(1.5), ft_to_m(1500)) == []
+    assert los_events(t, pos, 1.5 * M_PER_NM, 1500 * M_PER_FT) == []
 
 
 def brute_force_los(t, pos, h_m, v_m, sub=200):  # noqa: ANN001, ANN201
@@ -119,7 +116,7 @@ def test_kd_tree_events_equal_the_brute_force_check_for_20_aircraft() -> None:
         c, s = np.cos(turn * TS), np.sin(turn * TS)
         vel[:, 0], vel[:, 1] = c * vel[:, 0] - s * vel[:, 1], s * vel[:, 0] + c * vel[:, 1]
         pos[k + 1] = pos[k] + TS * vel
-    h_m, v_m = nm_to_m(5), ft_to_m(1000)
+    h_m, v_m = 5 * M_PER_NM, 1000 * M_PER_FT
     ours = [(e.i, e.j, e.start_s, e.end_s) for e in los_events(t, pos, h_m, v_m)]
     brute = brute_force_los(t, pos, h_m, v_m)
     assert len(ours) >= 5  # the test has encounters to find
@@ -129,27 +126,27 @@ def test_kd_tree_events_equal_the_brute_force_check_for_20_aircraft() -> None:
 
 
 def test_state_based_detection_warns_a_look_ahead_before_the_loss() -> None:
-    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
-    t, pos = crossing(nm_to_m(1.0))
+    h, v, look = 5 * M_PER_NM, 1000 * M_PER_FT, 300.0
+    t, pos = crossing(1.0 * M_PER_NM)
     vel = np.gradient(pos, TS, axis=0)
     dets = [state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
     los = los_events(t, pos, h, v)
     (c,) = conflict_events(t, dets, los, "state", look)
-    t0, _ = expected(nm_to_m(1.0), h)
+    t0, _ = expected(1.0 * M_PER_NM, h)
     assert c.los_start_s == los[0].start_s
     assert t0 - look - TS <= c.first_detected_s <= t0 - look + TS  # the first sample in reach
     assert abs(c.warning_s - (los[0].start_s - c.first_detected_s)) < 1e-9
     k = int(np.searchsorted(t, 300.0))
     (i,) = np.flatnonzero((dets[k].pairs == [0, 1]).all(axis=1))
     assert abs(dets[k].t_cpa[i] - (401.3 - t[k])) < 1e-6
-    assert abs(dets[k].d_cpa[i] - nm_to_m(1.0)) < 1e-6
+    assert abs(dets[k].d_cpa[i] - 1.0 * M_PER_NM) < 1e-6
     q = alert_quality([c], los)
     assert q["true_alerts"] == 1 and q["false_alerts"] == 0 and q["missed_alerts"] == 0
 
 
 def test_intent_along_straight_lines_agrees_with_state_based() -> None:
-    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
-    t, pos = crossing(nm_to_m(1.0))
+    h, v, look = 5 * M_PER_NM, 1000 * M_PER_FT, 300.0
+    t, pos = crossing(1.0 * M_PER_NM)
     vel = np.gradient(pos, TS, axis=0)
     tau = TS * np.arange(151)
     k = 50
@@ -163,7 +160,7 @@ def test_intent_along_straight_lines_agrees_with_state_based() -> None:
 def test_intent_based_equals_the_all_pairs_definition_on_a_dense_fleet() -> None:
     """200 random intents (curving, climbing) in a 150 km box: the detected pairs and their
     t_in, t_out, t_cpa, d_cpa equal a check of every pair at every offset, written here."""
-    h, v, look = nm_to_m(5), ft_to_m(1000), 300.0
+    h, v, look = 5 * M_PER_NM, 1000 * M_PER_FT, 300.0
     rng = np.random.default_rng(11)
     n, tau = 200, TS * np.arange(160)  # offsets past the look-ahead are ignored
     p0 = rng.uniform([0, 0, 8000], [150e3, 150e3, 11000], (n, 3))
@@ -201,9 +198,9 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
 
     from logs.synthetic import write_tracks_log
 
-    t, pos = crossing(nm_to_m(1.0))
+    t, pos = crossing(1.0 * M_PER_NM)
     # a third aircraft 1.5 v above the first: never in LoS with either
-    third = pos[:, 0] + np.array([0.0, 0.0, 1.5 * ft_to_m(1000)])
+    third = pos[:, 0] + np.array([0.0, 0.0, 1.5 * 1000 * M_PER_FT])
     path = write_tracks_log(tmp_path / "x.mcap", t, np.concatenate([pos, third[:, None]], axis=1))
     out = tmp_path / "a.json"
     r = subprocess.run(
@@ -227,11 +224,13 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
     doc = json.loads(out.read_text())
     assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (5.0, 1000.0, 300.0)
     (e,) = doc["los_events"]
-    t0, t1 = expected(nm_to_m(1.0), nm_to_m(5))
+    t0, t1 = expected(1.0 * M_PER_NM, 5 * M_PER_NM)
     assert e["pair"] == ["AC1", "AC2"]
     assert abs(e["start_s"] - t0) < 1 and abs(e["end_s"] - t1) < 1
     assert (
-        abs(e["min_h_nm"] * NM - NM) < 10 and e["min_v_ft"] == 0 and abs(e["t_min_s"] - 401.3) < 1
+        abs(e["min_h_nm"] * M_PER_NM - M_PER_NM) < 10
+        and e["min_v_ft"] == 0
+        and abs(e["t_min_s"] - 401.3) < 1
     )
     methods = {c["method"] for c in doc["conflicts"]}
     assert methods == {"state", "intent"}
@@ -239,7 +238,7 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
         assert c["pair"] == ["AC1", "AC2"] and c["los_start_s"] == e["start_s"]
         assert 290 <= c["warning_s"] <= 302
         assert c["t_in_s"] <= 300 + 1e-6
-        if c["method"] == "state":  # the CPA of the straight extrapolation: t_c, 1 NM
+        if c["method"] == "state":  # the CPA of the straight extrapolation: t_c, 1 M_PER_NM
             assert abs(c["t_cpa_s"] - (401.3 - c["first_detected_s"])) < 1e-6
             assert abs(c["d_cpa_nm"] - 1.0) < 1e-6 and c["t_out_s"] > 300
         else:  # intent: the closest approach within the look-ahead it samples
@@ -248,7 +247,7 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
     assert ms[("AC1", "AC3")]["min_h_nm"] < 1e-9  # right above, all along
     assert abs(ms[("AC1", "AC3")]["min_v_ft"] - 1500) < 1e-6
     assert (tmp_path / "png" / "plan_view.png").exists()
-    # other minima, other events: 0.5 NM finds none, 3 NM a shorter one
+    # other minima, other events: 0.5 M_PER_NM finds none, 3 M_PER_NM a shorter one
     r = subprocess.run(
         [sys.executable, "-m", "fleet", "analyze", str(path), "--h-nm", "0.5", "--json", str(out)],
         capture_output=True,

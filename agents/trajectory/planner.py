@@ -27,6 +27,7 @@ from agents.trajectory.timelaw import (
     constant_profile,
     pwa_profile,
 )
+from agents.units import MS_PER_KMH
 
 
 class PlanError(ValueError):
@@ -252,8 +253,8 @@ def plan(
         raise PlanError(
             1,
             last,
-            f"nominal speed {v * 3.6:.0f} km/h outside [{limits.v_min_ms * 3.6:.0f}, "
-            f"{limits.v_max_ms * 3.6:.0f}] km/h (Vmin, and Vmax or the speed at which "
+            f"nominal speed {v / MS_PER_KMH:.0f} km/h outside [{limits.v_min_ms / MS_PER_KMH:.0f}, "
+            f"{limits.v_max_ms / MS_PER_KMH:.0f}] km/h (Vmin, and Vmax or the speed at which "
             f"turns of R = {limits.path.turn_radius_m / 1e3:.1f} km keep phi_max)",
         )
     v_pull = np.sqrt(limits.a_z_ms2 * limits.path.vertical_radius_m)
@@ -261,9 +262,9 @@ def plan(
         raise PlanError(
             1,
             last,
-            f"nominal speed {v * 3.6:.0f} km/h: path-angle arcs of R_gamma = "
+            f"nominal speed {v / MS_PER_KMH:.0f} km/h: path-angle arcs of R_gamma = "
             f"{limits.path.vertical_radius_m / 1e3:.1f} km exceed aZ above "
-            f"{v_pull * 3.6:.0f} km/h (4.14)",
+            f"{v_pull / MS_PER_KMH:.0f} km/h (4.14)",
         )
     if not limits.path.gamma_min_rad <= gamma0 <= limits.path.gamma_max_rad:
         raise PlanError(1, 2, f"initial path angle {np.degrees(gamma0):.2f} deg outside the limits")

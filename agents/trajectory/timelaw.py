@@ -13,6 +13,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from agents.trajectory.primitives import Array
+from agents.units import MS_PER_KMH
 
 
 class TimeLawInfeasible(ValueError):
@@ -89,8 +90,9 @@ def pwa_profile(
     if not np.any(np.isfinite(costs)):
         need = d / dt
         raise TimeLawInfeasible(
-            f"covering {d / 1e3:.2f} km in {dt:.0f} s needs a mean speed of {need * 3.6:.0f} km/h;"
-            f" no PWA profile within [{v_min * 3.6:.0f}, {v_max * 3.6:.0f}] km/h at "
+            f"covering {d / 1e3:.2f} km in {dt:.0f} s needs a mean speed of "
+            f"{need / MS_PER_KMH:.0f} km/h;"
+            f" no PWA profile within [{v_min / MS_PER_KMH:.0f}, {v_max / MS_PER_KMH:.0f}] km/h at "
             f"{accel:.2f} m/s^2 does it"
         )
     i = int(np.argmin(costs))

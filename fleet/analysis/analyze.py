@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.separation import (
-    FT,
-    NM,
     alert_quality,
     conflict_events,
     intent_based,
@@ -94,7 +93,7 @@ def analyze_log(
             raise LogError(f"{log.contents.path}: aircraft {a.id} is not on the run's time grid")
     pos = np.stack([a.state[:n_t, 0:3] for a in acs], axis=1)  # (T, N, 3)
     vel = np.stack([ground_velocity(a)[:n_t] for a in acs], axis=1)
-    h, v = h_nm * NM, v_ft * FT
+    h, v = h_nm * M_PER_NM, v_ft * M_PER_FT
     los = los_events(t, pos, h, v)
     state_det = [state_based(pos[k], vel[k], h, v, lookahead_s) for k in range(n_t)]
     ts = float(t[1] - t[0])
@@ -106,7 +105,7 @@ def analyze_log(
         intent_det.append(intent_based(traj, tau, h, v, lookahead_s))
     c_state = conflict_events(t, state_det, los, "state", lookahead_s)
     c_intent = conflict_events(t, intent_det, los, "intent", lookahead_s)
-    mins = min_separation(t, pos, MIN_SEP_RANGE_NM * NM)
+    mins = min_separation(t, pos, MIN_SEP_RANGE_NM * M_PER_NM)
     ev_min = {(e.i, e.j): e for e in los}
     pair = lambda i, j: [ids[i], ids[j]]  # noqa: E731
     min_doc = []
@@ -116,8 +115,8 @@ def analyze_log(
             min_doc.append(
                 {
                     "pair": pair(m.i, m.j),
-                    "min_h_nm": e.min_h_m / NM,
-                    "min_v_ft": e.min_v_m / FT,
+                    "min_h_nm": e.min_h_m / M_PER_NM,
+                    "min_v_ft": e.min_v_m / M_PER_FT,
                     "t_s": e.t_min_s,
                 }
             )
@@ -125,8 +124,8 @@ def analyze_log(
             min_doc.append(
                 {
                     "pair": pair(m.i, m.j),
-                    "min_h_nm": m.min_h_m / NM,
-                    "min_v_ft": m.v_m / FT,
+                    "min_h_nm": m.min_h_m / M_PER_NM,
+                    "min_v_ft": m.v_m / M_PER_FT,
                     "t_s": m.t_s,
                 }
             )
@@ -139,8 +138,8 @@ def analyze_log(
                 "pair": pair(e.i, e.j),
                 "start_s": e.start_s,
                 "end_s": e.end_s,
-                "min_h_nm": e.min_h_m / NM,
-                "min_v_ft": e.min_v_m / FT,
+                "min_h_nm": e.min_h_m / M_PER_NM,
+                "min_v_ft": e.min_v_m / M_PER_FT,
                 "t_min_s": e.t_min_s,
             }
             for e in los
@@ -154,7 +153,7 @@ def analyze_log(
                 "method": c.method,
                 "last_detected_s": c.last_detected_s,
                 "t_cpa_s": c.t_cpa_s,
-                "d_cpa_nm": c.d_cpa_m / NM,
+                "d_cpa_nm": c.d_cpa_m / M_PER_NM,
                 "t_in_s": c.t_in_s,
                 "t_out_s": c.t_out_s,
             }

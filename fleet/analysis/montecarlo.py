@@ -27,7 +27,8 @@ import numpy as np
 from scipy.stats import beta as beta_dist
 
 from agents.scenario_count import n_validation
-from fleet.analysis.separation import FT, NM, los_events, state_based
+from agents.units import M_PER_FT, M_PER_NM
+from fleet.analysis.separation import los_events, state_based
 from fleet.run.threads import single_blas_thread
 from fleet.scenario import Scenario, parse_scenario
 from fleet.world.plant import InitialStateError
@@ -118,7 +119,7 @@ def one_run(
         "max_norm_xi_m": float(max(n.max() for n in norms)),
         "mean_norm_xi_m": float(np.mean(np.concatenate(norms))),
         "mean_xi_m": {i: x.xi[1:].mean(axis=0).tolist() for i, x in zip(ids, recs, strict=True)},
-        "pairs": _pairs(recs, ids, h_nm * NM, v_ft * FT, lookahead_s),
+        "pairs": _pairs(recs, ids, h_nm * M_PER_NM, v_ft * M_PER_FT, lookahead_s),
     }
     tmp = d / "summary.json.tmp"
     tmp.write_text(json.dumps(doc))

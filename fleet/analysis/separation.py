@@ -24,16 +24,6 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 Array = NDArray[np.float64]
-NM = 1852.0  # m per nautical mile
-FT = 0.3048  # m per foot
-
-
-def nm_to_m(x: float) -> float:
-    return x * NM
-
-
-def ft_to_m(x: float) -> float:
-    return x * FT
 
 
 # --------------------------------------------------------------------------------------------
@@ -361,8 +351,6 @@ class Analysis:
 
 
 __all__ = [
-    "FT",
-    "NM",
     "Analysis",
     "ConflictEvent",
     "Detection",
@@ -370,10 +358,8 @@ __all__ = [
     "MinSeparation",
     "alert_quality",
     "conflict_events",
-    "ft_to_m",
     "intent_based",
     "los_events",
     "min_separation",
-    "nm_to_m",
     "state_based",
 ]

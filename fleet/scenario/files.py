@@ -31,7 +31,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from agents.params import FT, KMH, PRESETS, AircraftParams
+from agents.params import PRESETS, AircraftParams
+from agents.units import M_PER_FT, MS_PER_KMH
 
 __all__ = [
     "ALT_MAX_M",
@@ -357,10 +358,10 @@ _OVERRIDES: dict[str, tuple[str, float | str]] = {
     "b1": ("b1", 1.0),
     "b2": ("b2", 1.0),
     "a": ("a", 1.0),
-    "v_min_kmh": ("v_min_ms", KMH),
-    "v_max_kmh": ("v_max_ms", KMH),
-    "a_l_fts2": ("a_l_ms2", FT),
-    "a_n_fts2": ("a_n_ms2", FT),
+    "v_min_kmh": ("v_min_ms", MS_PER_KMH),
+    "v_max_kmh": ("v_max_ms", MS_PER_KMH),
+    "a_l_fts2": ("a_l_ms2", M_PER_FT),
+    "a_n_fts2": ("a_n_ms2", M_PER_FT),
     "thrust_min_kn": ("thrust_min_n", 1e3),
     "thrust_max_kn": ("thrust_max_n", 1e3),
     "phi_max_deg": ("phi_max_rad", "deg"),
@@ -527,7 +528,7 @@ def _params(a: _AircraftIn, at: str) -> AircraftParams:
         given = [k for k in keys if getattr(a, k) is not None]
         return f"{at}.{given[0]}" if given else f"{at}.params"
 
-    kmh = 1.0 / KMH
+    kmh = 1.0 / MS_PER_KMH
     _need(p.mass_kg > 0, where("mass_kg"), f"mass must be > 0, got {p.mass_kg:g} kg")
     _need(
         p.wing_area_m2 > 0,
@@ -548,12 +549,13 @@ def _params(a: _AircraftIn, at: str) -> AircraftParams:
     _need(
         p.a_l_ms2 > 0,
         where("a_l_fts2"),
-        f"longitudinal acceleration bound aL (2.5) must be > 0, got {p.a_l_ms2 / FT:g} ft/s^2",
+        f"longitudinal acceleration bound aL (2.5) must be > 0, got "
+        f"{p.a_l_ms2 / M_PER_FT:g} ft/s^2",
     )
     _need(
         p.a_n_ms2 > 0,
         where("a_n_fts2"),
-        f"normal acceleration bound aN (2.9) must be > 0, got {p.a_n_ms2 / FT:g} ft/s^2",
+        f"normal acceleration bound aN (2.9) must be > 0, got {p.a_n_ms2 / M_PER_FT:g} ft/s^2",
     )
     _need(
         0 <= p.thrust_min_n < p.thrust_max_n,
@@ -640,14 +642,14 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
         "(it names bus keys and log channels)",
     )
     params = _params(a, at)
-    kmh = 1.0 / KMH
+    kmh = 1.0 / MS_PER_KMH
     _need(a.speed_kmh > 0, f"{at}.speed_kmh", f"must be > 0, got {a.speed_kmh:g} km/h")
 
     i = a.initial
     _altitude(i.z_km, f"{at}.initial.z_km")
     initial = InitialState(
         position_m=(i.x_km * 1e3, i.y_km * 1e3, i.z_km * 1e3),
-        velocity_ms=(i.vx_kmh * KMH, i.vy_kmh * KMH, i.vz_kmh * KMH),
+        velocity_ms=(i.vx_kmh * MS_PER_KMH, i.vy_kmh * MS_PER_KMH, i.vz_kmh * MS_PER_KMH),
         frame=i.velocity_frame,
     )
     tas_kmh = initial.speed_ms * kmh
@@ -709,7 +711,7 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
         model=a.model,
         params_preset=a.params,
         params=params,
-        speed_ms=a.speed_kmh * KMH,
+        speed_ms=a.speed_kmh * MS_PER_KMH,
         initial=initial,
         tws=tuple(tws),
         controller=controller,
@@ -761,7 +763,7 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         step_s=w.step_s,
         margin_m=w.margin_km * 1e3,
         forecast_interval_s=w.forecast_interval_s,
-        jet_speed_ms=None if w.jet_speed_kmh is None else w.jet_speed_kmh * KMH,
+        jet_speed_ms=None if w.jet_speed_kmh is None else w.jet_speed_kmh * MS_PER_KMH,
         jet_direction_rad=None
         if w.jet_direction_deg is None
         else math.radians(w.jet_direction_deg),

@@ -26,8 +26,6 @@ from fleet.scenario.files import parse_scenario
 from fleet.scenario.planning import plan_aircraft
 from fleet.scenario.seeding import stream
 
-KMH = 1 / 3.6
-
 
 class GeneratorError(ValueError):
     pass

@@ -15,10 +15,10 @@ import numpy as np
 
 from agents.trajectory import Trajectory
 from agents.trajectory.export import sample_times
+from agents.units import MS_PER_KMH
 from fleet.scenario import AircraftConfig
 from fleet.world.wind.forecast import Forecast
 
-KMH = 3.6
 EVENT = "reference_exceeds_limits"  # the event kind of an unflyable reference
 
 
@@ -40,8 +40,9 @@ class AirspeedCheck:
     def describe(self) -> str:
         """One line in km/h: the range needed against [Vmin, Vmax], and where it leaves it."""
         text = (
-            f"forecast TAS {self.tas_min_ms * KMH:.0f}-{self.tas_max_ms * KMH:.0f} km/h "
-            f"(limits {self.v_min_ms * KMH:.0f}-{self.v_max_ms * KMH:.0f})"
+            f"forecast TAS {self.tas_min_ms / MS_PER_KMH:.0f}-"
+            f"{self.tas_max_ms / MS_PER_KMH:.0f} km/h "
+            f"(limits {self.v_min_ms / MS_PER_KMH:.0f}-{self.v_max_ms / MS_PER_KMH:.0f})"
         )
         if self.tas_max_ms > self.v_max_ms:
             text += f"; above Vmax at t = {self.t_max_s:.0f} s"

@@ -21,6 +21,7 @@ from agents.linearization import inverse
 from agents.models import GAMMA, MASS, N_INPUT, N_STATE, PSI, linear_state, rhs
 from agents.models import speed_heading_path_angle as from_linear
 from agents.params import AircraftParams, stack
+from agents.units import MS_PER_KMH
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.scenario.seeding import stream
 from fleet.world.wind.build import build_truth_wind
@@ -235,8 +236,8 @@ def initial_states(
             if not p.v_min_ms <= tas <= p.v_max_ms:
                 raise InitialStateError(
                     f"aircraft[{i}].initial.velocity_frame: the ground velocity minus the truth "
-                    f"wind gives TAS {tas * 3.6:.1f} km/h, outside [Vmin, Vmax] = "
-                    f"[{p.v_min_ms * 3.6:g}, {p.v_max_ms * 3.6:g}] km/h (2.4)"
+                    f"wind gives TAS {tas / MS_PER_KMH:.1f} km/h, outside [Vmin, Vmax] = "
+                    f"[{p.v_min_ms / MS_PER_KMH:g}, {p.v_max_ms / MS_PER_KMH:g}] km/h (2.4)"
                 )
             if not p.gamma_min_rad <= gam <= p.gamma_max_rad:
                 raise InitialStateError(

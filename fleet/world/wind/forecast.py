@@ -15,8 +15,6 @@ from numpy.typing import NDArray
 from agents.atmosphere import temperature_at_pressure, vertical_wind_from_omega
 from fleet.world.wind.grid import Array, WindGrid, interpolate
 
-KMH = 1 / 3.6
-
 
 @dataclass(frozen=True)
 class Forecast:

@@ -6,10 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.units import MS_PER_KMH
 from fleet.world.wind.grid import Array
 from fleet.world.wind.truth import TruthWind
-
-KMH = 3.6
 
 
 @dataclass(frozen=True)
@@ -54,15 +53,15 @@ def slice_statistics(s: WindSlice) -> list[dict[str, float]]:
         rows.append(
             {
                 "t_s": float(t),
-                "forecast_speed_mean_kmh": float(hs.mean() * KMH),
-                "forecast_speed_max_kmh": float(hs.max() * KMH),
-                "forecast_wz_absmax_kmh": float(np.abs(f[:, 2]).max() * KMH),
-                "stoch_wx_mean_kmh": float(w[:, 0].mean() * KMH),
-                "stoch_wx_std_kmh": float(w[:, 0].std() * KMH),
-                "stoch_wy_std_kmh": float(w[:, 1].std() * KMH),
-                "stoch_wz_std_kmh": float(w[:, 2].std() * KMH),
-                "expected_k_kmh": s.expected_std_ms[0] * KMH,
-                "expected_kz_kmh": s.expected_std_ms[1] * KMH,
+                "forecast_speed_mean_kmh": float(hs.mean() / MS_PER_KMH),
+                "forecast_speed_max_kmh": float(hs.max() / MS_PER_KMH),
+                "forecast_wz_absmax_kmh": float(np.abs(f[:, 2]).max() / MS_PER_KMH),
+                "stoch_wx_mean_kmh": float(w[:, 0].mean() / MS_PER_KMH),
+                "stoch_wx_std_kmh": float(w[:, 0].std() / MS_PER_KMH),
+                "stoch_wy_std_kmh": float(w[:, 1].std() / MS_PER_KMH),
+                "stoch_wz_std_kmh": float(w[:, 2].std() / MS_PER_KMH),
+                "expected_k_kmh": s.expected_std_ms[0] / MS_PER_KMH,
+                "expected_kz_kmh": s.expected_std_ms[1] / MS_PER_KMH,
             }
         )
     return rows
