@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import linearization as fl
+from agents import programs
 from agents.constraints import condensed_rows, step_limits
 from agents.discrete import predict
 from agents.models import GAMMA, MASS, PSI, V, linear_state
@@ -28,10 +29,6 @@ from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")
-# "multi-chance" is the 2-norm multi-chance program (5.20), "componentwise-multi-chance" (5.27)
-PROGRAMS = ("componentwise", "two-norm", "multi-chance", "componentwise-multi-chance", "no-wind")
-TWO_NORM = ("two-norm", "multi-chance")
-MULTI_CHANCE = ("multi-chance", "componentwise-multi-chance")
 # how the scenario programs are written for piqp: states as variables (the default) or
 # condensed on the inputs (the reference the tests compare against)
 FORMULATIONS = ("state-space", "condensed")
@@ -107,8 +104,7 @@ class Agent:
         hold: str = "inputs",
         formulation: str = "state-space",
     ) -> None:
-        if program not in PROGRAMS:
-            raise ValueError(f"unknown program {program!r} (known: {', '.join(PROGRAMS)})")
+        prog = programs.program(program)
         if wind_model not in WIND_MODELS:
             raise ValueError(f"unknown wind model {wind_model!r} (known: {', '.join(WIND_MODELS)})")
         if formulation not in FORMULATIONS:
@@ -117,13 +113,13 @@ class Agent:
         self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
         self.program, self.wind_model, self.hold = program, wind_model, hold
         space = formulation == "state-space"
-        if program in TWO_NORM:
+        if prog.two_norm:
             cls = StateSpaceTwoNormMPC if space else TwoNormMPC
             self.mpc = cls(params, horizon, ts, hold=hold)
         else:
             cls = StateSpaceComponentwiseMPC if space else ComponentwiseMPC
             self.mpc = cls(params, horizon, ts, weights, hold=hold)
-        self.n_rest = int(n_rest) if program in MULTI_CHANCE else 0
+        self.n_rest = int(n_rest) if prog.multi_chance else 0
         self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
         if not mass_error > 0:
             raise ValueError(f"mass error delta_m must be positive, got {mass_error}")
@@ -167,7 +163,7 @@ class Agent:
 
     def _winds(self, wf: Array, state: Array, t: float) -> Array:
         m, n = self.m, self.n_scenarios + self.n_rest
-        if self.program == "no-wind":
+        if not programs.program(self.program).uses_wind:
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
             return wf[None]

@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from comms.bus import Bus
 from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from comms.keys import aircraft_key, run_key
 from logs import schema as S
 from logs.recorder import sim_ns
 
@@ -68,10 +69,9 @@ class Telemetry:
         self.wind_samples = int(wind_samples)
         self.published = 0  # messages published (the recorder must hold as many)
         self.on_event = on_event  # called with each event as it is published
-        self._pre = f"twfleet/{run_id}"
         self._keys = {
             i: {
-                c: f"{self._pre}/aircraft/{i}/{c}"
+                c: aircraft_key(run_id, i, c)
                 for c in (
                     "plan",
                     "state",
@@ -94,13 +94,13 @@ class Telemetry:
         self.published += 1
 
     def clock(self, t: float, k: int) -> None:
-        self._pub(f"{self._pre}/clock", S.Clock(t_s=t, step=k))
+        self._pub(run_key(self.run_id, "clock"), S.Clock(t_s=t, step=k))
 
     def event(self, t: float, k: int, aircraft_id: str, kind: str, reason: str) -> None:
         if self.on_event is not None:
             self.on_event(t, aircraft_id, kind, reason)
         self._pub(
-            f"{self._pre}/events",
+            run_key(self.run_id, "events"),
             S.Event(t_s=t, step=k, aircraft_id=aircraft_id, kind=kind, reason=reason),
         )
 
@@ -175,7 +175,11 @@ class Telemetry:
 
     def publish_message(self, aircraft_id: str | None, channel: str, msg: object) -> None:
         """Any message on an aircraft's channel (or a run-wide one with aircraft_id None)."""
-        key = f"{self._pre}/{channel}" if aircraft_id is None else self._keys[aircraft_id][channel]
+        key = (
+            run_key(self.run_id, channel)
+            if aircraft_id is None
+            else self._keys[aircraft_id][channel]
+        )
         self._pub(key, msg)
 
     def control(self, t: float, k: int, aircraft_id: str, model: str, **f: object) -> None:

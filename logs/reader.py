@@ -18,6 +18,7 @@ from mcap.exceptions import EndOfFile
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from comms.keys import parse_key, run_prefix
 from comms.mavlink.drops import DROP_REASONS
 from logs import schema as S
 from logs.recorder import RUN_METADATA, SCENARIO_ATTACHMENT
@@ -290,12 +291,15 @@ def read_run(path: str | Path, with_location: bool = False) -> RunLog:
     if meta is None or "run_id" not in meta:
         raise LogError(f"{cont.path}: not a twfleet run log (no '{RUN_METADATA}' metadata)")
     run_id = meta["run_id"]
-    prefix = f"twfleet/{run_id}"
+    prefix = run_prefix(run_id)
     ids: list[str] = []
     for topic in cont.topics:
-        parts = topic.split("/")
-        if len(parts) == 5 and parts[:3] == ["twfleet", run_id, "aircraft"] and parts[3] not in ids:
-            ids.append(parts[3])
+        try:
+            key = parse_key(topic)
+        except ValueError:
+            continue
+        if key.run_id == run_id and key.family == "aircraft" and key.aircraft_id not in ids:
+            ids.append(key.aircraft_id)
     order = meta.get("aircraft", "")
     if order:
         known = [i for i in order.split(",") if i in ids]

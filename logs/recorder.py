@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from comms.bus import Bus, Subscription
+from comms.keys import everything, run_prefix
 from logs.schema import CHANNELS, Clock
 
 PROFILE = "twfleet"
@@ -65,7 +66,7 @@ class McapRecorder:
     ) -> None:
         self.path = Path(path)
         self.run_id = run_id
-        self._prefix = f"twfleet/{run_id}/"
+        self._prefix = run_prefix(run_id) + "/"
         self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile=PROFILE, library="twfleet")
@@ -90,7 +91,7 @@ class McapRecorder:
         self.malformed = 0
         self._mav = f"{self._prefix}mav/"
         self.closed = False
-        self._sub: Subscription = bus.subscribe(f"twfleet/{run_id}/**", self._on_message)
+        self._sub: Subscription = bus.subscribe(everything(run_id), self._on_message)
 
     def _channel(self, key: str) -> int | None:
         cid = self._channels.get(key)

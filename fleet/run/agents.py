@@ -6,30 +6,22 @@ from __future__ import annotations
 import numpy as np
 
 from agents.agent import Agent, ForecastFn
+from agents.programs import program
 from agents.scenario_count import n_finite_horizon, n_receding
 from agents.trajectory import Trajectory
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.scenario.seeding import stream
 from fleet.world.tracking import tw_planes
 
-# variables per step: u (3) plus the bound(s) h (3 component-wise, 1 for the 2-norm)
-ZETA = {
-    "componentwise": 6,
-    "no-wind": 6,
-    "two-norm": 4,
-    "multi-chance": 4,
-    "componentwise-multi-chance": 6,
-}
-D_PER_STEP = ZETA
-
 
 def scenario_count_rest(ac: AircraftConfig) -> int:
     """N' of the multi-chance programs (5.20)/(5.27): the scenarios for steps 2..M, by (5.15)
     with d the variables of those steps (zeta (M - 1)) and epsilon' = epsilon; 0 otherwise."""
     c = ac.controller
-    if c.program not in ("multi-chance", "componentwise-multi-chance"):
+    prog = program(c.program)
+    if not prog.multi_chance:
         return 0
-    return n_finite_horizon(c.epsilon, c.beta, ZETA[c.program] * (c.horizon - 1))
+    return n_finite_horizon(c.epsilon, c.beta, prog.zeta * (c.horizon - 1))
 
 
 def scenario_count(ac: AircraftConfig) -> int:
@@ -39,8 +31,8 @@ def scenario_count(ac: AircraftConfig) -> int:
     if isinstance(c.scenarios, int):
         return c.scenarios
     if c.scenarios == "finite-horizon":
-        return n_finite_horizon(c.epsilon, c.beta, D_PER_STEP[c.program] * c.horizon)
-    return n_receding(c.epsilon, ZETA[c.program])
+        return n_finite_horizon(c.epsilon, c.beta, program(c.program).zeta * c.horizon)
+    return n_receding(c.epsilon, program(c.program).zeta)
 
 
 def plan_message(ac: AircraftConfig, plan: Trajectory, n: int, delta_m: float) -> object:
@@ -112,8 +104,6 @@ def make_agent(
 
 
 __all__ = [
-    "D_PER_STEP",
-    "ZETA",
     "make_agent",
     "mass_error",
     "plan_message",

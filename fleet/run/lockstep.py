@@ -22,11 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents import linearization as fl
+from agents.programs import program
 from agents.trajectory import Trajectory
 from comms.bus import Bus
+from comms.keys import mav_key, parse_key
 from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
 from comms.mavlink.dialect import mavlink as M
-from fleet.run.node import END, mav_key
+from fleet.run.node import END
 from fleet.scenario import Scenario
 from fleet.world.plant import World
 from fleet.world.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
@@ -89,7 +91,7 @@ class LockstepWorld:
         ]
 
     def _on_command(self, key: str, payload: bytes) -> None:
-        aid = key.split("/")[3]
+        aid = parse_key(key).aircraft_id
         i = self.index.get(aid)
         with self._cond:
             msgs = self.dec.decode(payload)
@@ -167,7 +169,7 @@ class LockstepWorld:
                 )
 
     def _on_plan(self, key: str, payload: bytes) -> None:
-        aid = key.split("/")[3]
+        aid = parse_key(key).aircraft_id
         i = self.index.get(aid)
         with self._cond:
             for m in self.dec.decode(payload):
@@ -223,7 +225,7 @@ class LockstepWorld:
         if self.telemetry is not None:
             m, c = (
                 ac.controller.horizon,
-                (1 if ac.controller.program in ("two-norm", "multi-chance") else 3),
+                program(ac.controller.program).bound_columns,
             )
             reason = f"agent lost at step {self.lost[ac.id][0]}"
             self.telemetry.horizon(t, k, ac.id, np.full((m, c), np.nan), None)

@@ -24,6 +24,7 @@ import numpy as np
 from agents.agent import Agent
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
+from comms.keys import mav_key
 from comms.mavlink.codec import (
     MavDecoder,
     MavEncoder,
@@ -39,14 +40,6 @@ STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
 STATUS_ZERO = M.TWFLEET_STATUS_FALLBACK_ZERO
 AGENT_LINK = 1  # signing link id of agent frames (the world's are on link 0)
 END = 0xFFFFFFFF  # TWFLEET_STATE.step that ends the run
-
-
-def mav_key(run_id: str, aircraft_id: str | None, what: str) -> str:
-    return (
-        f"twfleet/{run_id}/mav/{what}"
-        if aircraft_id is None
-        else (f"twfleet/{run_id}/mav/{aircraft_id}/{what}")
-    )
 
 
 def event_kind(reason: str) -> str:
@@ -246,4 +239,4 @@ class AgentNode:
             s.undeclare()
 
 
-__all__ = ["AGENT_LINK", "AgentNode", "event_kind", "mav_key"]
+__all__ = ["AGENT_LINK", "AgentNode", "event_kind"]

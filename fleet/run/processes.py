@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from comms.keys import aircraft_key, parse_key
 from comms.zenoh_bus import ZenohBus
 from fleet.run.agent_process import KEY_ENV
 from fleet.run.agents import mass_error, plan_message, scenario_count, scenario_count_rest
@@ -124,13 +125,13 @@ def run_processes(
     got_reports = threading.Condition()
 
     def on_report(key_: str, payload: bytes) -> None:
-        aid = key_.split("/")[3]
+        aid = parse_key(key_).aircraft_id
         if aid in procs:
             with got_reports:
                 reports[aid] = S.AgentReport.FromString(payload)
                 got_reports.notify_all()
 
-    sub = bus.subscribe(f"twfleet/{run_id}/aircraft/*/report", on_report)
+    sub = bus.subscribe(aircraft_key(run_id, "*", "report"), on_report)
     lw = LockstepWorld(
         scenario, world, plans, bus, run_id, telemetry, key, timeout_s, bridge, alive
     )

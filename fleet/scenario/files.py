@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from agents.params import PRESETS, AircraftParams
+from agents.programs import PROGRAM_NAMES
 from agents.units import M_PER_FT, MS_PER_KMH
 
 __all__ = [
@@ -58,7 +59,7 @@ ALT_MAX_M = 15_000.0
 MIN_SUBSTEPS = 10  # RK4 sub-step at most Ts/10
 
 MODELS = ("simple", "complex")
-PROGRAMS = ("two-norm", "componentwise", "multi-chance", "componentwise-multi-chance", "no-wind")
+PROGRAMS = PROGRAM_NAMES  # agents.programs: the table of Chapter 5's programs
 SCENARIO_RULES = ("finite-horizon", "receding")  # (5.15); (5.18)/(5.21)
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2.2
 DREFS = ("timed", "shortest")
@@ -293,9 +294,7 @@ class _TWIn(_Strict):
 class _ControllerIn(_Strict):
     Ts_s: float = 2.0
     horizon: int = 20
-    program: Literal[
-        "two-norm", "componentwise", "multi-chance", "componentwise-multi-chance", "no-wind"
-    ] = "componentwise"
+    program: Literal[PROGRAM_NAMES] = "componentwise"
     epsilon: float = 0.1
     beta: float = 1e-6
     scenarios: Any = "receding"  # str | int, checked in _build (a union would split the error)
