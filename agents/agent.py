@@ -79,7 +79,18 @@ class AgentStep:
     n_scenarios: int
     wind_scenarios: Array  # (N, M, 3)
     predicted: Array  # (M, 3) positions at k+1..k+M: (3.32) with u and the mean scenario wind
+    wind_forecast: Array  # (M, 3) the deterministic wind model (5.4) the step used
     events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), fallback aside
+
+    @property
+    def first_bound(self) -> float:
+        """The step-1 bound [m]: h_1 of |xi_L| (component-wise, (5.25)) or of ||xi|| (the square
+        root of h_1, 2-norm programs, (5.14)); NaN when the MPC gave none."""
+        h = self.mpc.h
+        if h.size == 0:
+            return float("nan")
+        b = float(h[0, 0]) if h.shape[1] == 3 else math.sqrt(max(float(h[0, 0]), 0.0))
+        return b if math.isfinite(b) else float("nan")
 
 
 class Agent:
@@ -89,6 +100,7 @@ class Agent:
         plan: Trajectory,
         ts: float,
         horizon: int,
+        *,
         n_scenarios: int,
         rng: np.random.Generator,
         forecast: ForecastFn | None,
@@ -230,4 +242,12 @@ class Agent:
             self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
         pred = predict(x, res.u, self.ts)[0] + self.ts * np.cumsum(winds.mean(axis=0), axis=0)
-        return AgentStep(inputs, u, res, fallback, len(winds), winds, pred, events)
+        return AgentStep(inputs, u, res, fallback, len(winds), winds, pred, wf, events)
+
+
+def lost_step(state: Array, params: AircraftParams) -> tuple[Array, Array]:
+    """The control of an aircraft whose agent is lost: u = 0 (straight at constant TAS, always
+    feasible, Sec. 3.4) and the original inputs that realize it at ``state``. The world calls
+    this for every step from the loss on."""
+    u = np.zeros(3)
+    return fl.inverse_one(state, u, params)[0], u

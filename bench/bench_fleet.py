@@ -12,12 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from comms.zenoh_bus import ZenohBus, free_tcp_port
-from fleet.run.processes import run_processes
-from fleet.run.session import run
+from fleet.run.processes import ProcessesHost
+from fleet.run.session import fly, prepare, run
 from fleet.scenario import parse_scenario
 from fleet.scenario.traffic import TrafficSpec, generate
-from logs.publisher import Telemetry
-from logs.recorder import McapRecorder
 
 STEPS_10 = int(os.environ.get("BENCH_FLEET_STEPS", "100"))
 STEPS_100 = int(os.environ.get("BENCH_FLEET_STEPS_100", "10"))
@@ -44,9 +42,10 @@ def _inprocess(sc, steps: int) -> tuple[float, float, float]:  # noqa: ANN001
 def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
     with tempfile.TemporaryDirectory() as d:
         bus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
-        ids = [a.id for a in sc.aircraft]
-        rec = McapRecorder(bus, "bench", Path(d) / "run.mcap", {"seed": "1"}, sc.text)
-        tel = Telemetry(bus, "bench", ids, (45.46, 9.19, 0.0))
+        host = ProcessesHost(
+            Path(d) / "agents", key=os.urandom(32), timeout_s=60.0,
+            agents_per_process=per_process,
+        )  # fmt: skip
         timing: list = []
         import fleet.run.lockstep as ls
 
@@ -59,26 +58,18 @@ def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
                 timing.extend(self.timing)
 
         ls.LockstepWorld.run = run_and_keep
+        prep = prepare(sc, steps)
         try:
             t0 = time.perf_counter()
-            prun = run_processes(
-                sc,
-                bus,
-                tel,
-                Path(d) / "agents",
-                steps,
-                os.urandom(32),
-                timeout_s=60.0,
-                agents_per_process=per_process,
-            )
+            with prep.recording("bench", bus=bus, path=Path(d) / "run.mcap") as rec:
+                world = fly(prep, host, rec)
             wall = time.perf_counter() - t0
         finally:
             ls.LockstepWorld.run = orig
-            rec.close()
             bus.close()
-        expected = prun.expected_telemetry(tel.published)
-        moved = rec.recorded + rec.ignored  # every message on the run's keys the world saw
-        return prun, timing, wall, expected, rec.recorded, moved
+        r = rec.recorder
+        moved = r.recorded + r.ignored  # every message on the run's keys the world saw
+        return host, world, timing, wall, rec.expected, r.recorded, moved
 
 
 def main() -> None:
@@ -100,7 +91,7 @@ def main() -> None:
     )
     print("fleet --mode processes (signed MAVLink over Zenoh on loopback)")
     sc, _ = _scenario(10, 1, 1)
-    prun, timing, wall, expected, recorded, moved = _processes(sc, 50, 1)
+    host, world, timing, wall, expected, recorded, moved = _processes(sc, 50, 1)
     rt = np.array([t for t, _ in timing[1:]])
     agent = np.array([a for _, a in timing[1:]])
     over = (rt - agent) * 1e3
@@ -111,12 +102,12 @@ def main() -> None:
     )
     print(
         f"  bus: {moved / wall:,.0f} messages/s seen by the world over the run "
-        f"({moved} messages, {wall:.1f} s incl. {prun.startup_s:.1f} s start-up); "
+        f"({moved} messages, {wall:.1f} s incl. {host.startup_s:.1f} s start-up); "
         f"recorded {recorded} of {expected} expected"
     )
     sc100, _ = _scenario(100, 10, 10)
-    prun, timing, wall, expected, recorded, moved = _processes(sc100, STEPS_100, 10)
-    lost = len(prun.world.lost)
+    host, world, timing, wall, expected, recorded, moved = _processes(sc100, STEPS_100, 10)
+    lost = len(world.lost)
     print(
         f"  100 aircraft, 10 processes of 10 agents, {STEPS_100} steps: {recorded} of "
         f"{expected} telemetry messages recorded, {lost} agents lost "

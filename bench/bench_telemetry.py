@@ -8,13 +8,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from comms.bus import InProcessBus
-from fleet.run.session import run
+from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario, resolve_scenario_path
-from logs.provenance import run_metadata
-from logs.publisher import Telemetry
 from logs.reader import read_run
-from logs.recorder import McapRecorder
 from logs.replay import replay
 from logs.synthetic import write_synthetic_log
 
@@ -22,27 +18,19 @@ SIM2_STEPS = int(os.environ.get("BENCH_SIM2_STEPS", "300"))
 ROUNDS = int(os.environ.get("BENCH_ROUNDS", "4"))
 
 
-def _sim2(recorded: bool, tmp: Path) -> float:
-    """CPU time of the run (less sensitive than wall time to the machine's other load)."""
+def _sim2(to_file: bool, tmp: Path) -> float:
+    """CPU time of the run (less sensitive than wall time to the machine's other load); the
+    records are kept in memory either way (the summary is computed from them)."""
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     t0 = time.process_time()
-    if not recorded:
-        run(sc, steps=SIM2_STEPS)
-        return time.process_time() - t0
-    bus = InProcessBus()
-    ids = [a.id for a in sc.aircraft]
-    rec = McapRecorder(
-        bus, "bench", tmp / "sim2.mcap", run_metadata(sc.name, sc.source, sc.seed, ids), sc.text
-    )
-    o = sc.origin
-    run(sc, steps=SIM2_STEPS, telemetry=Telemetry(bus, "bench", ids, (o.lat_deg, o.lon_deg, 0.0)))
-    rec.close()
+    with recording_for(sc, "bench", path=tmp / "sim2.mcap" if to_file else None) as rec:
+        run(sc, steps=SIM2_STEPS, recording=rec)
     return time.process_time() - t0
 
 
 def main() -> None:
     print(
-        f"telemetry: Sim 2 ({SIM2_STEPS} steps) with and without the MCAP recorder "
+        f"telemetry: Sim 2 ({SIM2_STEPS} steps) recorded to run.mcap and to memory only "
         f"(CPU time, best of {ROUNDS} alternating rounds)"
     )
     with tempfile.TemporaryDirectory() as d:
@@ -53,9 +41,9 @@ def main() -> None:
             recorded.append(_sim2(True, tmp))
         p, r = min(plain), min(recorded)
         size = (tmp / "sim2.mcap").stat().st_size / 1e6
-        print(f"  {'without recording':<48} {p:10.2f} s")
+        print(f"  {'recorded to memory only':<48} {p:10.2f} s")
         print(
-            f"  {'with recording (run.mcap ' + f'{size:.1f} MB)':<48} {r:10.2f} s"
+            f"  {'recorded to run.mcap (' + f'{size:.1f} MB)':<48} {r:10.2f} s"
             f"  ratio {r / p:.3f} (goal <= 1.10: {'ok' if r / p <= 1.10 else 'MISSED'})"
         )
         print("replay: a synthetic 100-aircraft x 900-step log (logs/synthetic.py) into an .rrd")

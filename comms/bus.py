@@ -28,6 +28,11 @@ class Bus(Protocol):
 
     def subscribe(self, pattern: str, callback: Callback) -> Subscription: ...
 
+    def wait_subscribed(self, key: str, timeout_s: float) -> bool:
+        """Whether a subscriber somewhere matches ``key`` (waiting up to ``timeout_s`` for its
+        declaration to arrive): a message published after True reaches it."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -91,6 +96,12 @@ class InProcessBus:
             self._subs.append(sub)
             self._route.clear()
         return sub
+
+    def wait_subscribed(self, key: str, timeout_s: float) -> bool:
+        """Subscriptions here are in place once ``subscribe`` returns: no waiting."""
+        validate_key(key)
+        with self._lock:
+            return any(matches(s.pattern, key) for s in self._subs)
 
     def _remove(self, sub: _LocalSubscription) -> None:
         with self._lock:

@@ -75,20 +75,41 @@ class ZenohBus:
         self.errors = 0
         self.last_error: BaseException | None = None
 
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        """The key's publisher (declared at its first use; the caller holds the lock)."""
+        pub = self._pubs.get(key)
+        if pub is None:
+            validate_key(key)
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            self._pubs[key] = pub
+        return pub
+
     def publish(self, key: str, payload: bytes) -> None:
         check_publish(self._closed, payload)
         with self._lock:
-            pub = self._pubs.get(key)
-            if pub is None:
-                validate_key(key)
-                pub = self.session.declare_publisher(
-                    key,
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE,
-                )
-                self._pubs[key] = pub
+            pub = self._publisher(key)
             self.published += 1
         pub.put(bytes(payload))
+
+    def wait_subscribed(self, key: str, timeout_s: float) -> bool:
+        """Wait until Zenoh knows a subscriber matching ``key`` (its declaration reached this
+        session): the publisher's matching status, no polling."""
+        if self._closed:
+            raise RuntimeError("wait on a closed bus")
+        with self._lock:
+            pub = self._publisher(key)
+        matched = threading.Event()
+        listener = pub.declare_matching_listener(lambda st: st.matching and matched.set())
+        try:
+            if pub.matching_status.matching:
+                return True
+            return matched.wait(timeout_s)
+        finally:
+            listener.undeclare()
 
     def subscribe(self, pattern: str, callback: Callback) -> _ZenohSubscription:
         _chunks(pattern)

@@ -56,6 +56,18 @@ def _warn_unflyable(source: str, aircraft_id: str, needed: str) -> None:
     )
 
 
+def _out_dir(value: str, option: str) -> Path:
+    """An output directory, created; one that cannot be is a usage error naming the option."""
+    path = Path(value)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.BadParameter(
+            f"cannot create the directory {value!r}: {exc.strerror or exc}", param_hint=option
+        ) from exc
+    return path
+
+
 def _out_file(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     """An output file's directory is created, as ``--out DIR`` is; one that cannot be is a usage
     error (exit 2) naming the option, not a traceback."""
@@ -226,12 +238,6 @@ def _progress(total: int, quiet: bool, what: str):  # noqa: ANN202
     return tqdm(total=total, desc=what, unit="step", file=sys.stderr, disable=disable, delay=2.0)
 
 
-def _run_id(name: str, seed: int) -> str:
-    import re
-
-    return re.sub(r"[^A-Za-z0-9_.\-]", "_", f"{name}-{seed}")
-
-
 def _print_summary(doc: dict, wall_s: float) -> None:
     for a in doc["aircraft"]:
         click.echo(
@@ -356,137 +362,47 @@ def run_cmd(
 ) -> None:
     """Fly the scenario's aircraft under their scenario MPCs; record OUT/run.mcap and write
     OUT/summary.json."""
-    import dataclasses
-
     from fleet.run.threads import single_blas_thread
 
     single_blas_thread()
-    import secrets
-    from pathlib import Path
-
     from agents.trajectory import PlanError
-    from comms.bus import InProcessBus
-    from comms.udp_bridge import UdpBridge, parse_hostport
-    from fleet.run.session import RunError, run, summary
+    from fleet.run.launch import OptionError, RunOptions, launch
+    from fleet.run.session import RunError
     from fleet.world.airspeed import EVENT
     from fleet.world.plant import InitialStateError
-    from logs.provenance import run_metadata
-    from logs.publisher import RUN_ID, Telemetry
-    from logs.recorder import McapRecorder
+    from logs.recording import RecordingError
 
     sc = _load(scenario)
-    if seed is not None:
-        sc = dataclasses.replace(sc, seed=seed)
-    run_id = run_id or _run_id(sc.name, sc.seed)
-    if not RUN_ID.match(run_id):
-        raise click.BadParameter(
-            f"{run_id!r}: only letters, digits, '_', '.' and '-'", param_hint="--run-id"
-        )
-    bridge = None
-    if mavlink_udp:
-        try:
-            bridge = UdpBridge(*parse_hostport(mavlink_udp))
-        except (ValueError, OSError) as exc:
-            raise click.BadParameter(str(exc), param_hint="--mavlink-udp") from None
-    if signing is None:
-        signing = mode == "processes"
-    key = secrets.token_bytes(32) if signing else None
-    outdir = Path(out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    ids = [ac.id for ac in sc.aircraft]
-    o = sc.origin
-    if mode == "processes":
-        from comms.zenoh_bus import ZenohBus, free_tcp_port
-
-        bus = ZenohBus(
-            listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"],
-            connect=list(zenoh_connect),
-            router=router,
-        )
-    else:
-        bus = InProcessBus()
-    meta = run_metadata(sc.name, sc.source, sc.seed, ids)
-    meta["mode"] = mode
-    meta["signing"] = "on" if signing else "off"
-    total = int(
-        steps if steps is not None else round(sc.duration_s / sc.aircraft[0].controller.ts_s)
-    )
-    t0 = time.perf_counter()
-    recorder = McapRecorder(
-        bus, run_id, outdir / "run.mcap", meta, sc.text, chunk_interval_s=chunk_s
-    )
+    opts = RunOptions(
+        mode=mode, steps=steps, seed=seed, run_id=run_id, signing=signing, timeout_s=timeout_s,
+        startup_timeout_s=startup_timeout_s, agents_per_process=agents_per_process,
+        router=router, zenoh_connect=zenoh_connect, mavlink_udp=mavlink_udp,
+        wind_samples=wind_samples, traffic_log=traffic_log, chunk_s=chunk_s,
+    )  # fmt: skip
+    outdir = _out_dir(out, "--out")
 
     def warn(t: float, aid: str, kind: str, reason: str) -> None:
         if kind == EVENT:  # at the start, before anything is flown
             _warn_unflyable(sc.source, aid, reason)
 
-    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples, warn)
-    prun = None
+    total = steps if steps is not None else round(sc.duration_s / sc.aircraft[0].controller.ts_s)
     try:
-        with _progress(total, quiet, sc.name) as bar:
-            tick = lambda k, n: bar.update(1)  # noqa: E731
-            if mode == "processes":
-                from fleet.run.processes import run_processes
-
-                prun = run_processes(
-                    sc,
-                    bus,
-                    tel,
-                    outdir / "agents",
-                    steps,
-                    key,
-                    timeout_s,
-                    startup_timeout_s,
-                    agents_per_process,
-                    router,
-                    bridge,
-                    tick,
-                    traffic_log,
-                )
-            else:
-                recs = run(
-                    sc,
-                    steps=steps,
-                    telemetry=tel,
-                    progress=tick,
-                    key=key,
-                    bridge=bridge,
-                    traffic_log=traffic_log,
-                )
+        with _progress(int(total), quiet, sc.name) as bar:
+            outcome = launch(sc, outdir, opts, on_event=warn, progress=lambda k, n: bar.update(1))
+    except OptionError as exc:
+        raise click.BadParameter(str(exc), param_hint=exc.option) from None
     except (PlanError, RunError, InitialStateError) as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
         sys.exit(2)
-    finally:
-        recorder.close()
-        bus.close()
-        if bridge is not None:
-            bridge.close()
-    expected = tel.published if prun is None else prun.expected_telemetry(tel.published)
-    # a lost agent gives no report: what it published before it died is recorded but cannot be
-    # counted, so the check is then that nothing the others published is missing
-    lost_any = prun is not None and bool(prun.world.lost)
-    short = recorder.recorded < expected if lost_any else recorder.recorded != expected
-    if short or recorder.unknown or bus.errors:
-        click.echo(
-            f"error: {recorder.path}: {expected} messages published, {recorder.recorded} "
-            f"recorded ({recorder.unknown} without schema, {bus.errors} subscriber errors)",
-            err=True,
-        )
+    except RecordingError as exc:
+        click.echo(f"error: {exc}", err=True)
         sys.exit(1)
-    if prun is None:
-        doc = summary(sc, recs)
-    else:
-        from fleet.analysis.summary import summary_from_log
-        from logs.reader import read_run
-
-        doc = summary_from_log(read_run(recorder.path))
-    path = outdir / "summary.json"
-    path.write_text(json.dumps(doc, indent=2))
-    _print_summary(doc, time.perf_counter() - t0)
-    lost = [a["id"] for a in doc["aircraft"] if a.get("agent_lost_at_s") is not None]
-    if lost:
-        click.echo(f"agents lost: {', '.join(lost)} (their aircraft flew on with u = 0)")
-    click.echo(f"wrote {path} and {recorder.path} ({recorder.recorded} messages)")
+    _print_summary(outcome.summary, outcome.wall_s)
+    if outcome.lost:
+        click.echo(f"agents lost: {', '.join(outcome.lost)} (their aircraft flew on with u = 0)")
+    click.echo(
+        f"wrote {outcome.summary_path} and {outcome.mcap_path} ({outcome.recorded} messages)"
+    )
 
 
 def _read_log(path: str):  # noqa: ANN202

@@ -8,7 +8,8 @@ Keys (docs/telemetry.md):
     twfleet/<run>/aircraft/<id>/state            AircraftState, steps 0..K
     twfleet/<run>/aircraft/<id>/tracking         Tracking, steps 0..K (world)
     twfleet/<run>/aircraft/<id>/horizon          Horizon, steps 0..K-1 (agent)
-    twfleet/<run>/aircraft/<id>/control          Control, steps 0..K-1 (agent)
+    twfleet/<run>/aircraft/<id>/control          Control, steps 0..K-1 (agent: its proposal)
+    twfleet/<run>/aircraft/<id>/applied          Applied, steps 0..K-1 (world: what it flew)
     twfleet/<run>/aircraft/<id>/traffic          Traffic, steps 0..K-1 (agent)
     twfleet/<run>/aircraft/<id>/report           AgentReport, at the end (agent)
     twfleet/<run>/report                         AgentReport of the world, at the end
@@ -48,7 +49,7 @@ def _state(msg: object, s: Array) -> None:
     msg.mass_kg = float(s[6])
 
 
-class Telemetry:
+class Publisher:
     """Publishes one run's messages. ``origin`` (lat_deg, lon_deg, alt_m) places the ENU frame
     for the geodetic LocationFix; ``wind_samples`` is how many of the MPC's wind scenarios each
     step records."""
@@ -59,6 +60,7 @@ class Telemetry:
         run_id: str,
         ids: list[str],
         origin: tuple[float, float, float],
+        *,
         wind_samples: int = 4,
         on_event: Callable[[float, str, str, str], None] | None = None,
     ) -> None:
@@ -78,6 +80,7 @@ class Telemetry:
                     "tracking",
                     "horizon",
                     "control",
+                    "applied",
                     "traffic",
                     "report",
                     "wind_samples",
@@ -195,6 +198,15 @@ class Telemetry:
             setattr(m, name, value)
         self._pub(self._keys[aircraft_id]["control"], m)
 
+    def applied(
+        self, t: float, k: int, aircraft_id: str, inputs: Array, u: Array, source: str
+    ) -> None:
+        """What the world integrated for the aircraft over step k (the log's truth)."""
+        m = S.Applied(t_s=t, step=k, aircraft_id=aircraft_id, source=source)
+        m.inputs.extend(np.asarray(inputs, dtype=float).tolist())
+        m.u.extend(np.asarray(u, dtype=float).tolist())
+        self._pub(self._keys[aircraft_id]["applied"], m)
+
     def wind(self, t: float, k: int, aircraft_id: str, winds: Array) -> None:
         sel = winds[: self.wind_samples]
         m = S.WindSamples(
@@ -210,4 +222,4 @@ class Telemetry:
         )
 
 
-__all__ = ["RUN_ID", "Telemetry"]
+__all__ = ["RUN_ID", "Publisher"]

@@ -1,5 +1,6 @@
 """Reading a run's MCAP back: raw records (``read_mcap``) and typed numpy arrays per aircraft
-(``read_run``).
+(``read_run``); ``run_log`` decodes the same records held in memory by a live run's recorder.
+A step's inputs and u are the world's ``applied`` record (in older logs, the controls).
 
 A file cut short (a run killed midway) is read up to its last complete chunk and flagged
 ``truncated``, with ``reached_s`` saying how far the data reaches. A file that is not MCAP,
@@ -18,42 +19,16 @@ from mcap.exceptions import EndOfFile
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from comms.keys import parse_key, run_prefix
+from comms.keys import aircraft_key, parse_key, run_key
 from comms.mavlink.drops import DROP_REASONS
 from logs import schema as S
-from logs.recorder import RUN_METADATA, SCENARIO_ATTACHMENT
+from logs.contents import RUN_METADATA, SCENARIO_ATTACHMENT, McapContents
 
 Array = np.ndarray
 
 
 class LogError(ValueError):
     """An unreadable run log; the message names the file and the reason."""
-
-
-@dataclass
-class McapContents:
-    path: Path
-    metadata: dict[str, dict[str, str]]
-    attachments: dict[str, bytes]
-    topics: dict[str, str]  # topic -> schema name
-    messages: dict[str, list[bytes]]  # topic -> payloads in file order
-    log_ns: dict[str, list[int]]  # topic -> log times
-    count: int
-    complete: bool  # the footer was reached
-    reached_ns: int  # largest log time read
-    problem: str = ""  # why reading stopped early
-
-    @property
-    def reached_s(self) -> float:
-        return self.reached_ns / 1e9
-
-    def warning(self) -> str | None:
-        if self.complete:
-            return None
-        return (
-            f"warning: {self.path}: the log is incomplete ({self.problem}); "
-            f"its data reaches t = {self.reached_s:g} s ({self.count} messages)"
-        )
 
 
 def read_mcap(path: str | Path) -> McapContents:
@@ -144,9 +119,10 @@ class AircraftLog:
     ref_velocity: Array  # (K+1, 3)
     xi: Array  # (K+1, 3) (L, l, v)
     t_control: Array  # (K,)
-    inputs: Array  # (K, 4) agents.models layout
+    inputs: Array  # (K, 4) agents.models layout: what the world applied (``applied``)
     u: Array  # (K, 3)
-    n_scenarios: Array  # (K,)
+    source: list[str]  # (K,) "agent" | "fallback" | "lost": where each step's inputs came from
+    n_scenarios: Array  # (K,) the agent's (control messages; 0 where it sent none)
     solve_ms: Array  # (K,)
     status: list[str]
     fallback: list[str]
@@ -183,13 +159,14 @@ def _decode(cls: type, payloads: list[bytes]) -> list:
 
 def _wind_samples(winds: list) -> Array:
     """(K, S, M, 3), S the largest sample count; steps with fewer samples (an AR model not yet
-    identified has only the forecast) are padded with NaN."""
+    identified has only the forecast) are padded with NaN, steps without any (None) are NaN."""
     k = len(winds)
-    s = max((w.n_samples for w in winds), default=0)
-    m = max((w.horizon for w in winds), default=0)
+    s = max((w.n_samples for w in winds if w is not None), default=0)
+    m = max((w.horizon for w in winds if w is not None), default=0)
     out = np.full((k, s, m, 3), np.nan)
     for i, w in enumerate(winds):
-        out[i, : w.n_samples, : w.horizon] = np.reshape(w.wind_ms, (w.n_samples, w.horizon, 3))
+        if w is not None:
+            out[i, : w.n_samples, : w.horizon] = np.reshape(w.wind_ms, (w.n_samples, w.horizon, 3))
     return out
 
 
@@ -197,7 +174,7 @@ def _predicted(hor: list, m: int) -> Array:
     """(K, M, 3); NaN at steps without a prediction (an agent lost)."""
     out = np.full((len(hor), m, 3), np.nan)
     for i, h in enumerate(hor):
-        if len(h.predicted_m) == 3 * m:
+        if h is not None and len(h.predicted_m) == 3 * m:
             out[i] = np.reshape(h.predicted_m, (m, 3))
     return out
 
@@ -213,40 +190,74 @@ def _report(r: object) -> dict[str, int]:
     return out
 
 
-def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) -> AircraftLog:
+def _by_step(msgs: list, k: int) -> list:
+    """The first message of each step 0..k-1 (None where a step has none): the agents' own
+    channels may miss steps (an agent lost) and, in logs before the world's ``applied``
+    record, hold a second message for the step at which an agent was lost."""
+    out: list = [None] * k
+    for m in msgs:
+        if m.step < k and out[m.step] is None:
+            out[m.step] = m
+    return out
+
+
+def _control_inputs(c: object, model: str) -> tuple[float, float, float, float]:
+    if model == "simple":
+        return (c.thrust_n, c.bank_rad, c.path_angle_cmd_rad, c.path_angle_rate_rads)
+    return (c.thrust_n, c.bank_rad, c.alpha_rad, 0.0)
+
+
+def _aircraft(cont: McapContents, run_id: str, aid: str, with_location: bool) -> AircraftLog:
     def msgs(ch: str) -> list:
-        return _decode(S.CHANNELS[ch], cont.messages.get(f"{prefix}/aircraft/{aid}/{ch}", []))
+        return _decode(S.CHANNELS[ch], cont.messages.get(aircraft_key(run_id, aid, ch), []))
 
     plan = msgs("plan")
     states = msgs("state")
     track = msgs("tracking")
+    applied = msgs("applied")
     ctrl = msgs("control")
     winds = msgs("wind_samples")
     hor = msgs("horizon")
     traffic = msgs("traffic")
     report = msgs("report")
-    # a log cut short: keep the steps every channel reached (controls end one step earlier)
-    k1 = min(len(states), len(track))
-    k = min(len(ctrl), len(winds), len(hor), max(k1 - 1, 0))
-    states, track, ctrl, winds, hor = states[: k + 1], track[: k + 1], ctrl[:k], winds[:k], hor[:k]
     model = plan[0].model if plan else "complex"
-    inputs = np.zeros((k, 4))
-    for i, c in enumerate(ctrl):
-        inputs[i, 0], inputs[i, 1] = c.thrust_n, c.bank_rad
-        if model == "simple":
-            inputs[i, 2], inputs[i, 3] = c.path_angle_cmd_rad, c.path_angle_rate_rads
-        else:
-            inputs[i, 2] = c.alpha_rad
-    cols = hor[0].bound_columns if k else 3
-    m = len(hor[0].bounds) // max(cols, 1) if k else 0
+    # a log cut short: keep the steps every channel of the world reached (states and tracking
+    # at k = 0..K, the applied record at 0..K-1)
+    k1 = max(min(len(states), len(track)) - 1, 0)
+    if applied:  # the world's record of what it flew
+        have = {m.step for m in applied}
+        k = next((j for j in range(k1 + 1) if j not in have), k1)
+        rec = _by_step(applied, k)
+        inputs = np.array([tuple(m.inputs) for m in rec]).reshape(k, 4)
+        u = np.array([tuple(m.u) for m in rec]).reshape(k, 3)
+        source = [m.source for m in rec]
+        ctrl = _by_step(ctrl, k)
+    else:  # a log written before the applied record: the controls in order were the record
+        k = min(len(ctrl), len(winds), len(hor), k1)
+        ctrl = ctrl[:k]
+        inputs = np.array([_control_inputs(c, model) for c in ctrl]).reshape(k, 4)
+        u = np.array([tuple(c.u) for c in ctrl]).reshape(k, 3)
+        source = ["lost" if c.status == "agent lost" else "fallback" if c.fallback else "agent"
+                  for c in ctrl]  # fmt: skip
+    states, track = states[: k + 1], track[: k + 1]
+    hor, winds, traffic = _by_step(hor, k), _by_step(winds, k), _by_step(traffic, k)
+    first = next((h for h in hor if h is not None), None)
+    cols = first.bound_columns if first is not None else 3
+    m = len(first.bounds) // max(cols, 1) if first is not None else 0
+    lost_at = next((j for j, src in enumerate(source) if src == "lost"), None)
+    fallback = [
+        f"agent lost at step {lost_at}" if src == "lost" else (c.fallback if c else "")
+        for src, c in zip(source, ctrl, strict=True)
+    ]
     loc = None
     if with_location:
         fixes = msgs("location")[: k + 1]
         loc = np.array([(f.latitude, f.longitude, f.altitude) for f in fixes]).reshape(-1, 3)
+    t = np.array([s.t_s for s in states])
     return AircraftLog(
         id=aid,
         plan=plan[0] if plan else None,
-        t=np.array([s.t_s for s in states]),
+        t=t,
         step=np.array([s.step for s in states], dtype=np.int64),
         state=np.array([_state_row(s.true_state) for s in states]).reshape(-1, 7),
         measured=np.array([_state_row(s.measured) for s in states]).reshape(-1, 7),
@@ -254,16 +265,22 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
         ref_position=np.array([tuple(t.ref_position_m) for t in track]).reshape(-1, 3),
         ref_velocity=np.array([tuple(t.ref_velocity_ms) for t in track]).reshape(-1, 3),
         xi=np.array([tuple(t.xi_m) for t in track]).reshape(-1, 3),
-        t_control=np.array([c.t_s for c in ctrl]),
+        t_control=t[:k],
         inputs=inputs,
-        u=np.array([tuple(c.u) for c in ctrl]).reshape(-1, 3),
-        n_scenarios=np.array([c.n_scenarios for c in ctrl], dtype=np.int64),
-        solve_ms=np.array([c.solve_ms for c in ctrl]),
-        status=[c.status for c in ctrl],
-        fallback=[c.fallback for c in ctrl],
-        cuts=np.array([c.cuts for c in ctrl], dtype=np.int64),
-        iterations=np.array([c.iterations for c in ctrl], dtype=np.int64),
-        bounds=np.array([tuple(h.bounds) for h in hor]).reshape(k, m, cols),
+        u=u,
+        source=source,
+        n_scenarios=np.array([c.n_scenarios if c else 0 for c in ctrl], dtype=np.int64),
+        solve_ms=np.array([c.solve_ms if c else 0.0 for c in ctrl]),
+        status=[c.status if c else "agent lost" for c in ctrl],
+        fallback=fallback,
+        cuts=np.array([c.cuts if c else 0 for c in ctrl], dtype=np.int64),
+        iterations=np.array([c.iterations if c else 0 for c in ctrl], dtype=np.int64),
+        bounds=np.array(
+            [
+                h.bounds if h is not None and len(h.bounds) == m * cols else [np.nan] * (m * cols)
+                for h in hor
+            ]  # fmt: skip
+        ).reshape(k, m, cols),
         predicted=_predicted(hor, m),
         wind_samples=_wind_samples(winds),
         tw_crossings=[
@@ -278,20 +295,19 @@ def _aircraft(cont: McapContents, prefix: str, aid: str, with_location: bool) ->
             if c.step < k
         ],
         location=loc,
-        traffic_known=np.array([tr.known for tr in traffic[:k]], dtype=np.int64),
-        traffic=traffic[:k],
+        traffic_known=np.array([tr.known if tr else 0 for tr in traffic], dtype=np.int64),
+        traffic=traffic,
         report=_report(report[0]) if report else None,
     )
 
 
-def read_run(path: str | Path, with_location: bool = False) -> RunLog:
-    """The run in ``path`` as typed arrays per aircraft (see AircraftLog)."""
-    cont = read_mcap(path)
+def run_log(cont: McapContents, with_location: bool = False) -> RunLog:
+    """A run's records (from a file, ``read_mcap``, or from a live run's memory,
+    logs.recorder) as typed arrays per aircraft: one decoding for both."""
     meta = cont.metadata.get(RUN_METADATA)
     if meta is None or "run_id" not in meta:
         raise LogError(f"{cont.path}: not a twfleet run log (no '{RUN_METADATA}' metadata)")
     run_id = meta["run_id"]
-    prefix = run_prefix(run_id)
     ids: list[str] = []
     for topic in cont.topics:
         try:
@@ -312,19 +328,24 @@ def read_run(path: str | Path, with_location: bool = False) -> RunLog:
             "kind": e.kind,
             "reason": e.reason,
         }
-        for e in _decode(S.Event, cont.messages.get(f"{prefix}/events", []))
+        for e in _decode(S.Event, cont.messages.get(run_key(run_id, "events"), []))
     ]
     text = cont.attachments.get(SCENARIO_ATTACHMENT, b"").decode()
-    world = _decode(S.AgentReport, cont.messages.get(f"{prefix}/report", []))
+    world = _decode(S.AgentReport, cont.messages.get(run_key(run_id, "report"), []))
     return RunLog(
         cont,
         run_id,
         meta,
         text,
-        {aid: _aircraft(cont, prefix, aid, with_location) for aid in ids},
+        {aid: _aircraft(cont, run_id, aid, with_location) for aid in ids},
         events,
         _report(world[0]) if world else None,
     )
 
 
-__all__ = ["AircraftLog", "LogError", "McapContents", "RunLog", "read_mcap", "read_run"]
+def read_run(path: str | Path, with_location: bool = False) -> RunLog:
+    """The run in ``path`` as typed arrays per aircraft (see AircraftLog)."""
+    return run_log(read_mcap(path), with_location)
+
+
+__all__ = ["AircraftLog", "LogError", "McapContents", "RunLog", "read_mcap", "read_run", "run_log"]

@@ -9,6 +9,12 @@ the OS, so a run killed midway leaves a file readable up to its last complete ch
 
 Run metadata goes into MCAP metadata records ("run": scenario, seed, run id, versions, git
 revision) and the scenario file into an attachment ("scenario.toml").
+
+The recorder also keeps what it writes in memory (``contents()``, the same structure
+logs.reader.read_mcap returns from the file), so that a live run's results decode the very
+records the file holds: the channels a summary needs, all but the bulky Foxglove ones, the
+wind samples and the traffic pictures (``MEMORY_SKIPS``). With ``path=None`` it writes no
+file and only keeps them.
 """
 
 from __future__ import annotations
@@ -23,12 +29,12 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from comms.bus import Bus, Subscription
 from comms.keys import everything, run_prefix
+from logs.contents import RUN_METADATA, SCENARIO_ATTACHMENT, McapContents
 from logs.schema import CHANNELS, Clock
 
 PROFILE = "twfleet"
 _DOUBLE = struct.Struct("<d")
-SCENARIO_ATTACHMENT = "scenario.toml"
-RUN_METADATA = "run"
+MEMORY_SKIPS = frozenset({"location", "pose", "wind_samples", "traffic"})
 
 
 def sim_ns(t_s: float) -> int:
@@ -58,26 +64,38 @@ class McapRecorder:
         self,
         bus: Bus,
         run_id: str,
-        path: str | Path,
+        path: str | Path | None,
         metadata: dict[str, str],
         scenario_text: str,
+        *,
         chunk_interval_s: float = 10.0,
         chunk_size: int = 4 * 1024 * 1024,
+        memory_skips: frozenset[str] = MEMORY_SKIPS,
     ) -> None:
-        self.path = Path(path)
+        self.path = None if path is None else Path(path)
         self.run_id = run_id
         self._prefix = run_prefix(run_id) + "/"
-        self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._w.start(profile=PROFILE, library="twfleet")
-        self._w.add_metadata(RUN_METADATA, {"run_id": run_id, **metadata})
-        self._w.add_attachment(
-            log_time=0,
-            create_time=0,
-            name=SCENARIO_ATTACHMENT,
-            media_type="application/toml",
-            data=scenario_text.encode(),
-        )
+        self._meta = {"run_id": run_id, **metadata}
+        self._text = scenario_text
+        self._memory_skips = memory_skips
+        self._mem: dict[str, list[bytes]] = {}
+        self._mem_ns: dict[str, list[int]] = {}
+        self._mem_topics: dict[str, str] = {}
+        self._reached_ns = 0
+        self._file: BinaryIO | None = None
+        self._w: Writer | None = None
+        if self.path is not None:
+            self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+            self._w = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+            self._w.start(profile=PROFILE, library="twfleet")
+            self._w.add_metadata(RUN_METADATA, self._meta)
+            self._w.add_attachment(
+                log_time=0,
+                create_time=0,
+                name=SCENARIO_ATTACHMENT,
+                media_type="application/toml",
+                data=scenario_text.encode(),
+            )
         self._schemas: dict[type, int] = {}
         self._channels: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -89,17 +107,23 @@ class McapRecorder:
         self.unknown = 0
         self.ignored = 0
         self.malformed = 0
+        self.failed = 0  # messages whose recording raised
         self._mav = f"{self._prefix}mav/"
         self.closed = False
         self._sub: Subscription = bus.subscribe(everything(run_id), self._on_message)
 
     def _channel(self, key: str) -> int | None:
+        """The MCAP channel of ``key`` (0 without a file), None for a key without a schema."""
         cid = self._channels.get(key)
         if cid is not None:
             return cid
         cls = CHANNELS.get(key.rsplit("/", 1)[-1])
         if cls is None:
             return None
+        self._mem_topics[key] = cls.DESCRIPTOR.full_name
+        if self._w is None:
+            self._channels[key] = 0
+            return 0
         sid = self._schemas.get(cls)
         if sid is None:
             fds = build_file_descriptor_set(cls)
@@ -112,6 +136,13 @@ class McapRecorder:
         return cid
 
     def _on_message(self, key: str, payload: bytes) -> None:
+        try:
+            self._record(key, payload)
+        except Exception:
+            self.failed += 1  # the bus counts it too; the recording's check names it
+            raise
+
+    def _record(self, key: str, payload: bytes) -> None:
         if key.startswith(self._mav):
             with self._lock:
                 self.ignored += 1  # MAVLink transport frames: not telemetry, not recorded
@@ -125,7 +156,7 @@ class McapRecorder:
                 except Exception:  # a forged or damaged clock: recorded, but keeps no time
                     self.malformed += 1
                     t = self._t_ns
-                if t - self._last_flush_ns >= self._chunk_ns:
+                if t - self._last_flush_ns >= self._chunk_ns and self._w is not None:
                     self._w.flush()  # close the chunk: readable after a crash
                     self._last_flush_ns = t
                 self._t_ns = t
@@ -134,7 +165,12 @@ class McapRecorder:
                 self.unknown += 1
                 return
             t = message_time_ns(payload, self._t_ns)
-            self._w.add_message(cid, t, payload, t, self._seq)
+            if self._w is not None:
+                self._w.add_message(cid, t, payload, t, self._seq)
+            if key.rsplit("/", 1)[-1] not in self._memory_skips:
+                self._mem.setdefault(key, []).append(payload)
+                self._mem_ns.setdefault(key, []).append(t)
+            self._reached_ns = max(self._reached_ns, t)
             self._seq += 1
             self.recorded += 1
 
@@ -144,8 +180,26 @@ class McapRecorder:
                 return
             self.closed = True
             self._sub.undeclare()
-            self._w.finish()
-            self._file.close()
+            if self._w is not None:
+                self._w.finish()
+                self._file.close()
+
+    def contents(self) -> McapContents:
+        """What was recorded, as logs.reader.read_mcap returns it from the file (minus the
+        channels of ``memory_skips``)."""
+        with self._lock:
+            msgs = {k: list(v) for k, v in self._mem.items()}
+            return McapContents(
+                path=self.path if self.path is not None else Path(f"<{self.run_id} in memory>"),
+                metadata={RUN_METADATA: dict(self._meta)},
+                attachments={SCENARIO_ATTACHMENT: self._text.encode()},
+                topics=dict(self._mem_topics),
+                messages=msgs,
+                log_ns={k: list(v) for k, v in self._mem_ns.items()},
+                count=sum(len(v) for v in msgs.values()),
+                complete=True,
+                reached_ns=self._reached_ns,
+            )
 
     def __enter__(self) -> McapRecorder:
         return self

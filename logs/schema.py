@@ -70,12 +70,14 @@ TrafficEntry = _C["TrafficEntry"]
 AgentReport = _C["AgentReport"]
 TargetWindow = _C["TargetWindow"]
 Plan = _C["Plan"]
+Applied = _C["Applied"]
 
 # channel name (last chunk of the key) -> message class
 CHANNELS: dict[str, type] = {
     "clock": Clock,
     "state": AircraftState,
     "control": Control,
+    "applied": Applied,
     "tracking": Tracking,
     "horizon": Horizon,
     "traffic": Traffic,
@@ -90,6 +92,7 @@ CHANNELS: dict[str, type] = {
 
 __all__ = [
     "CHANNELS",
+    "Applied",
     "AgentReport",
     "Horizon",
     "Traffic",

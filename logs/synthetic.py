@@ -1,6 +1,7 @@
 """A synthetic fleet log: K aircraft flying straight, level legs with small random errors,
-written through the same Telemetry publisher and McapRecorder as a real run. For benchmarks
-(replay and analysis of a log bigger than the MPC can fly in a test) and tests."""
+written through the same logs.recording.Recording (publisher and recorder) as a real run.
+For benchmarks (replay and analysis of a log bigger than the MPC can fly in a test) and
+tests."""
 
 from __future__ import annotations
 
@@ -8,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from comms.bus import InProcessBus
 from logs import schema as S
-from logs.publisher import Telemetry
-from logs.recorder import McapRecorder
+from logs.publisher import Publisher
+from logs.recording import Recording
+from logs.schema import CHANNELS
 
 SCENARIO_TEXT = "# synthetic fleet log (logs/synthetic.py): no scenario file\n"
+ORIGIN = (45.46, 9.19, 0.0)
+EVERY_CHANNEL = frozenset(CHANNELS)  # a file only: nothing kept in memory
 
 
 def write_synthetic_log(
@@ -29,13 +32,27 @@ def write_synthetic_log(
 ) -> Path:
     """Write the log and return its path. Aircraft start on a circle of radius box_m / 2 and
     fly towards the opposite side (so pairs meet), at 220-250 m/s and 5-11 km."""
-    rng = np.random.default_rng(seed)
-    bus = InProcessBus()
     ids = [f"AC{i + 1}" for i in range(n_aircraft)]
-    rec = McapRecorder(
-        bus, run_id, path, {"seed": str(seed), "aircraft": ",".join(ids)}, SCENARIO_TEXT
-    )
-    tel = Telemetry(bus, run_id, ids, (45.46, 9.19, 0.0), wind_samples)
+    with Recording(
+        run_id, ids, ORIGIN, {"seed": str(seed)}, SCENARIO_TEXT, path=path,
+        wind_samples=wind_samples, memory_skips=EVERY_CHANNEL,
+    ) as rec:  # fmt: skip
+        _synthetic(rec.publisher, ids, steps, ts, horizon, wind_samples, seed, box_m)
+    return Path(path)
+
+
+def _synthetic(
+    tel: Publisher,
+    ids: list[str],
+    steps: int,
+    ts: float,
+    horizon: int,
+    wind_samples: int,
+    seed: int,
+    box_m: float,
+) -> None:
+    rng = np.random.default_rng(seed)
+    n_aircraft = len(ids)
     ang = rng.uniform(0, 2 * np.pi, n_aircraft)
     p0 = np.column_stack(
         [0.5 * box_m * np.cos(ang), 0.5 * box_m * np.sin(ang), rng.uniform(5e3, 11e3, n_aircraft)]
@@ -88,12 +105,13 @@ def write_synthetic_log(
             if last:
                 continue
             tel.horizon(t, k, aid, bounds, pred)
+            inputs = np.array([1e5, 0.0, 0.03, 0.0])
             tel.control(
                 t,
                 k,
                 aid,
                 "complex",
-                inputs=np.array([1e5, 0.0, 0.03, 0.0]),
+                inputs=inputs,
                 u=np.zeros(3),
                 n_scenarios=59,
                 solve_ms=5.0,
@@ -102,9 +120,8 @@ def write_synthetic_log(
                 cuts=0,
                 iterations=9,
             )
+            tel.applied(t, k, aid, inputs, np.zeros(3), "agent")
             tel.wind(t, k, aid, rng.normal(0, 10.0, (wind_samples, horizon, 3)))
-    rec.close()
-    return Path(path)
 
 
 def write_tracks_log(
@@ -118,11 +135,17 @@ def write_tracks_log(
     """A log of given tracks: positions (T, N, 3) [m] at times t (T,), flown exactly (the
     reference is the track itself, the MPC horizon its continuation). For analysis tests with
     known geometry."""
-    n = pos.shape[1]
-    ids = ids or [f"AC{i + 1}" for i in range(n)]
-    bus = InProcessBus()
-    rec = McapRecorder(bus, run_id, path, {"seed": "0", "aircraft": ",".join(ids)}, SCENARIO_TEXT)
-    tel = Telemetry(bus, run_id, ids, (45.46, 9.19, 0.0), 0)
+    ids = ids or [f"AC{i + 1}" for i in range(pos.shape[1])]
+    with Recording(
+        run_id, ids, ORIGIN, {"seed": "0"}, SCENARIO_TEXT, path=path, wind_samples=0,
+        memory_skips=EVERY_CHANNEL,
+    ) as rec:  # fmt: skip
+        _tracks(rec.publisher, ids, t, pos, horizon)
+    return Path(path)
+
+
+def _tracks(tel: Publisher, ids: list[str], t: np.ndarray, pos: np.ndarray, horizon: int) -> None:
+    n = len(ids)
     vel = np.gradient(pos, t, axis=0)
     ts = float(t[1] - t[0])
     for i, aid in enumerate(ids):
@@ -174,9 +197,8 @@ def write_tracks_log(
                 cuts=0,
                 iterations=0,
             )
+            tel.applied(float(t[k]), k, aid, np.zeros(4), np.zeros(3), "agent")
             tel.wind(float(t[k]), k, aid, np.zeros((0, horizon, 3)))
-    rec.close()
-    return Path(path)
 
 
 __all__ = ["write_synthetic_log", "write_tracks_log"]

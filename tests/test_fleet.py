@@ -29,10 +29,10 @@ from comms.mavlink.codec import (
     system_ids,
 )
 from comms.mavlink.dialect import mavlink as M
-from fleet.run.session import run, summary
+from fleet.analysis.summary import summary
+from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario
 from fleet.scenario.traffic import GeneratorError, TrafficSpec, generate
-from logs.publisher import Telemetry
 
 ORIGIN = (45.46, 9.19, 0.0)
 
@@ -280,7 +280,7 @@ def test_bad_frames_are_dropped_counted_and_change_nothing(four: Path) -> None:
     key = bytes(range(32))
     clean = run(sc, steps=20, key=key)
     bus = InProcessBus()
-    tel = Telemetry(bus, "bad", [a.id for a in sc.aircraft], ORIGIN)
+    recording = recording_for(sc, "bad", bus=bus)
     rng = np.random.default_rng(0)
     good = MavEncoder(*system_ids(0), key, link_id=0)
     forger = MavEncoder(*system_ids(0), bytes(32 * [7]))
@@ -336,7 +336,8 @@ def test_bad_frames_are_dropped_counted_and_change_nothing(four: Path) -> None:
             sent["agent" if target == "state" else "world"][kind] += 1
 
     bus.subscribe("twfleet/bad/clock", inject)
-    recs = run(sc, steps=20, telemetry=tel, key=key)
+    with recording:
+        recs = run(sc, steps=20, recording=recording, key=key)
     assert sum(sum(v.values()) for v in sent.values()) == 10_000
     for a, b in zip(clean, recs, strict=True):  # nothing changed
         assert np.array_equal(a.states, b.states) and np.array_equal(a.u, b.u)
@@ -464,7 +465,8 @@ def test_agents_announce_their_plan_with_the_tw_sizes() -> None:
     got: list = []
     dec = MavDecoder()
     bus.subscribe("twfleet/run/mav/*/plan", lambda k, p: got.extend(dec.decode(p)))
-    run(sc, steps=1, bus=bus)
+    with recording_for(sc, "run", bus=bus) as rec:
+        run(sc, steps=1, recording=rec)
     assert [m.index for m in got] == list(range(1, 13)) and {m.count for m in got} == {12}
     tw = sc.aircraft[0].tws
     for m, w in zip(got, tw, strict=True):

@@ -8,7 +8,8 @@ import pytest
 
 from agents.mpc import ComponentwiseMPC, rz
 from agents.params import preset
-from fleet.run.session import run_single, summary
+from fleet.analysis.summary import summary
+from fleet.run.session import run_single
 from fleet.scenario import load_scenario, resolve_scenario_path
 
 M, TS = 20, 2.0
@@ -246,7 +247,7 @@ def test_multi_chance_5_27_bounds_step_one_by_n_and_the_rest_by_n_prime():
 
 def test_multi_chance_scenario_counts():
     from agents.scenario_count import n_finite_horizon
-    from fleet.run.session import scenario_count, scenario_count_rest
+    from fleet.run.agents import scenario_count, scenario_count_rest
 
     sc = load_scenario(resolve_scenario_path("thesis-sim2"))
     ac = sc.aircraft[0]
@@ -312,7 +313,8 @@ def test_fallback_tail_respects_the_vmax_ball():
 
     ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
     agent = Agent(
-        ac.params, plan_aircraft(ac), 5.0, 12, 10, np.random.default_rng(0), None,
+        ac.params, plan_aircraft(ac), 5.0, 12, n_scenarios=10, rng=np.random.default_rng(0),
+        forecast=None,
         program="two-norm",
     )  # fmt: skip
     v = ac.params.v_max_ms - 0.1

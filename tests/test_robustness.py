@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fleet.run.session import run_single, summary
+from fleet.analysis.summary import summary
+from fleet.run.session import run_single
 from fleet.scenario import load_scenario, resolve_scenario_path
 from fleet.world.wind.build import build_truth_wind
 from fleet.world.wind.truth import TruthWind

@@ -16,7 +16,8 @@ from agents.models import linear_state, rhs
 from agents.mpc import ComponentwiseMPC, TwoNormMPC
 from agents.params import preset
 from agents.sparse_pattern import SparsePattern
-from fleet.run.session import run_single, summary
+from fleet.analysis.summary import summary
+from fleet.run.session import run_single
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
 
 # --- recorded steps --------------------------------------------------------------------------

@@ -17,11 +17,9 @@ import numpy as np
 import pytest
 
 from comms.bus import InProcessBus
-from fleet.analysis.summary import summary_from_log
-from fleet.run.session import run, summary
+from fleet.analysis.summary import summary, summary_from_log
+from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario, resolve_scenario_path
-from logs.provenance import run_metadata
-from logs.publisher import Telemetry
 from logs.reader import LogError, read_mcap, read_run
 from logs.recorder import McapRecorder
 
@@ -52,15 +50,10 @@ def record(tmp: Path, name: str, steps: int, run_id: str = "t1", **kw: object) -
         f"twfleet/{run_id}/**",
         lambda k, p: None if f"{run_id}/mav/" in k else captured.append((k, p)),
     )
-    ids = [a.id for a in sc.aircraft]
-    meta = run_metadata(sc.name, sc.source, sc.seed, ids)
     path = tmp / f"{name}.mcap"
-    rec = McapRecorder(bus, run_id, path, meta, sc.text, chunk_interval_s=4.0)
-    o = sc.origin
-    tel = Telemetry(bus, run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), wind_samples=3)
-    recs = run(sc, steps=steps, telemetry=tel, **kw)
-    rec.close()
-    return Recorded(sc, recs, path, captured, bus, rec)
+    with recording_for(sc, run_id, bus=bus, path=path, chunk_s=4.0, wind_samples=3) as rec:
+        recs = run(sc, steps=steps, recording=rec, **kw)
+    return Recorded(sc, recs, path, captured, bus, rec.recorder)
 
 
 @pytest.fixture(scope="module")
@@ -153,6 +146,7 @@ def test_nothing_lost_and_metadata_recorded(sim2: Recorded) -> None:
         "tracking": "twfleet.Tracking",
         "horizon": "twfleet.Horizon",
         "control": "twfleet.Control",
+        "applied": "twfleet.Applied",
         "traffic": "twfleet.Traffic",
         "report": "twfleet.AgentReport",
         "wind_samples": "twfleet.WindSamples",
@@ -479,9 +473,9 @@ def test_two_aircraft_fly_in_lockstep_and_are_recorded_apart(tmp_path: Path) -> 
     body = "".join(AIRCRAFT % (i, x, x, x + 20, x + 60) for i, x in (("AC1", -60), ("B-2", -20)))
     sc = parse_scenario(TWO % body, "two.toml")
     bus = InProcessBus()
-    rec = McapRecorder(bus, "two", tmp_path / "two.mcap", {"seed": "5"}, sc.text)
-    recs = run(sc, steps=6, telemetry=Telemetry(bus, "two", ["AC1", "B-2"], (45.46, 9.19, 0)))
-    rec.close()
+    with recording_for(sc, "two", bus=bus, path=tmp_path / "two.mcap") as recording:
+        recs = run(sc, steps=6, recording=recording)
+    rec = recording.recorder
     log = read_run(tmp_path / "two.mcap")
     assert list(log.aircraft) == ["AC1", "B-2"] and rec.recorded == bus.published - rec.ignored
     # each agent's traffic picture holds the other aircraft, 40 km east or west of it

@@ -106,7 +106,8 @@ def test_agent_draws_scenarios_before_rls_is_ready():
 
     ac = load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
     agent = Agent(
-        ac.params, plan_aircraft(ac), 5.0, 12, 50, np.random.default_rng(0), None,
+        ac.params, plan_aircraft(ac), 5.0, 12, n_scenarios=50, rng=np.random.default_rng(0),
+        forecast=None,
         program="two-norm",
     )  # fmt: skip
     assert not agent.ar.ready

@@ -11,7 +11,8 @@ from agents.wind_field_models import (
     ar1_parameters,
     ar1_scenarios,
 )
-from fleet.run.session import run_single, summary
+from fleet.analysis.summary import summary
+from fleet.run.session import run_single
 from fleet.scenario import load_scenario, resolve_scenario_path
 
 M = FieldModel()

@@ -29,6 +29,7 @@ from scipy.stats import beta as beta_dist
 from agents.scenario_count import n_validation
 from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.separation import los_events, state_based
+from fleet.analysis.summary import summary_from_log
 from fleet.run.threads import single_blas_thread
 from fleet.scenario import Scenario, parse_scenario
 from fleet.world.plant import InitialStateError
@@ -81,9 +82,7 @@ def one_run(
     lookahead_s: float,
 ) -> dict:
     """Fly run r (in a worker process) and write its summary; returns the per-run record."""
-    from comms.bus import InProcessBus
-    from fleet.run.session import run, summary
-    from logs.publisher import Telemetry
+    from fleet.run.session import recording_for, records, run
 
     sc = parse_scenario(scenario_text, source)
     seed = run_seed(base_seed, r)
@@ -92,24 +91,10 @@ def one_run(
         sc = no_wind(sc)
     d = Path(out_dir) / f"run-{r:04d}"
     d.mkdir(parents=True, exist_ok=True)
-    if keep_log:
-        from logs.provenance import run_metadata
-        from logs.recorder import McapRecorder
-
-        bus = InProcessBus()
-        ids = [a.id for a in sc.aircraft]
-        rec = McapRecorder(
-            bus, f"mc-{r}", d / "run.mcap", run_metadata(sc.name, sc.source, seed, ids), sc.text
-        )
-        o = sc.origin
-        tel = Telemetry(bus, f"mc-{r}", ids, (o.lat_deg, o.lon_deg, o.alt_m))
-        try:
-            recs = run(sc, steps=steps, telemetry=tel)
-        finally:
-            rec.close()
-    else:
-        recs = run(sc, steps=steps)
-    doc = summary(sc, recs)
+    with recording_for(sc, f"mc-{r}", path=d / "run.mcap" if keep_log else None) as rec:
+        run(sc, steps=steps, recording=rec)
+    doc = summary_from_log(rec.log())
+    recs = records(rec)
     norms = [np.linalg.norm(x.xi[1:], axis=1) for x in recs]
     ids = [x.aircraft_id for x in recs]
     doc["montecarlo"] = {

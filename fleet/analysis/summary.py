@@ -1,19 +1,42 @@
-"""summary.json recomputed from a run's MCAP alone (`fleet summary RUN.mcap`).
+"""A run's results, all of them computed from its recorded messages: summary.json (the
+stable contract), per aircraft the RunRecord arrays it is computed from, and the scenario of
+a log (its attachment, with the seed the run used).
 
-The scenario comes from the log's attachment (its verbatim text, with the seed the run used);
-every number comes from the recorded messages, so the result equals the live run's summary
-key for key. Nothing is re-simulated.
+A live run decodes the records its recorder kept in memory, ``fleet summary RUN.mcap`` the
+file: the same decoding (logs.reader.run_log) of the same messages, so the two cannot differ.
+Nothing is re-simulated.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from fleet.run.session import RunRecord, summary
-from fleet.scenario import Scenario, ScenarioError, parse_scenario
+from agents.limits import Limits
+from fleet.scenario import AircraftConfig, Scenario, ScenarioError, parse_scenario
+from fleet.world.tracking import tw_compliance
 from logs.reader import AircraftLog, LogError, RunLog
+
+
+@dataclass
+class RunRecord:
+    t: np.ndarray  # (K+1,)
+    states: np.ndarray  # (K+1, 7) true
+    inputs: np.ndarray  # (K, 4)
+    u: np.ndarray  # (K, 3)
+    xi: np.ndarray  # (K+1, 3) true position error in (L, l, v)
+    bounds: np.ndarray  # (K, 3) first-step bound h_1 computed at step k (for step k+1)
+    solve_ms: np.ndarray  # (K,)
+    fallbacks: list[tuple[int, str]]
+    n_scenarios: int
+    mass_error: float = 1.0
+    aircraft_id: str = ""
+    tw: list[dict] = dataclasses.field(default_factory=list)  # TW-plane crossings (candidates)
+    lost_at_s: float | None = None  # when the agent was lost (u = 0 from then on)
+    frames: dict[str, int] | None = None  # the agent's MAVLink decoder: accepted, dropped
 
 
 def scenario_from_log(log: RunLog) -> Scenario:
@@ -35,6 +58,8 @@ def _frames(report: dict[str, int] | None) -> dict[str, int] | None:
 
 
 def record_from_log(a: AircraftLog, events: list[dict] | None = None) -> RunRecord:
+    """One aircraft's arrays from its log: what the world applied, the agent's bounds and
+    solve times where it sent them, its fallbacks and when it was lost."""
     k = len(a.inputs)
     plan = a.plan
     return RunRecord(
@@ -70,4 +95,90 @@ def summary_from_log(log: RunLog) -> dict:
     return summary(sc, recs, _frames(log.world_report))
 
 
-__all__ = ["record_from_log", "scenario_from_log", "summary_from_log"]
+LIMIT_NAMES = {
+    "tas_max": "tas_max",
+    "tas_min": "tas_min",
+    "long_accel": "long_acc",
+    "bank": "bank",
+    "vertical_accel": "vert_acc",
+    "thrust_max": "thrust_max",
+    "thrust_min": "thrust_min",
+}
+
+
+def limit_ratios(ac: AircraftConfig, rec: RunRecord) -> dict[str, float]:
+    """Worst value over the run divided by its limit; <= 1 means satisfied (lower bounds as
+    limit / worst value)."""
+    rep = {c.name: c for c in Limits(ac.params).report(rec.states[:-1], rec.inputs)}
+    out = {}
+    for name, key in LIMIT_NAMES.items():
+        c = rep[name]
+        out[key] = (c.bound / c.worst) if c.side == "lower" and c.bound > 0 else c.ratio
+    gmin, gmax = rep["path_angle_min"], rep["path_angle_max"]
+    out["path_angle"] = max(gmax.ratio, gmin.ratio)
+    return out
+
+
+def aircraft_summary(ac: AircraftConfig, rec: RunRecord) -> dict:
+    """One aircraft's entry of summary.json (the stable contract)."""
+    xi = rec.xi[1:]
+    norm = np.linalg.norm(xi, axis=1)
+    if rec.bounds.shape[1] == 1:  # 2-norm programs: h bounds the squared norm (5.14)
+        viol = norm**2 > rec.bounds[:, 0] + 1e-9
+    else:  # component-wise (5.25): |xi| <= (h_L, h_l, h_v)
+        viol = np.any(np.abs(xi) > rec.bounds + 1e-9, axis=1)
+    return {
+        "id": ac.id,
+        "steps": int(len(rec.inputs)),
+        "sum_abs_xi_m": np.abs(xi).sum(axis=0).tolist(),
+        "max_norm_xi_m": float(norm.max()),
+        "median_norm_xi_m": float(np.median(norm)),
+        "bound_violation_rate": float(np.mean(viol[np.isfinite(rec.bounds).all(axis=1)])),
+        "limit_ratio_max": limit_ratios(ac, rec),
+        "n_scenarios": rec.n_scenarios,
+        "solve_ms": {
+            "median": float(np.median(rec.solve_ms)),
+            "p95": float(np.percentile(rec.solve_ms, 95)),
+            "max": float(rec.solve_ms.max()),
+        },
+        "fallbacks": len(rec.fallbacks),
+        "tw": tw_compliance(rec.tw),
+        "agent_lost_at_s": rec.lost_at_s,
+    }
+
+
+def summary(
+    scenario: Scenario,
+    records: RunRecord | Sequence[RunRecord],
+    world_frames: dict[str, int] | None = None,
+) -> dict:
+    """summary.json: the scenario, the seed, one entry per aircraft flown, and the MAVLink
+    frames the world's and each agent's decoder accepted and dropped (by reason)."""
+    recs = [records] if isinstance(records, RunRecord) else list(records)
+    if world_frames is None:
+        world_frames = getattr(records, "world_frames", None)
+    by_id = {ac.id: ac for ac in scenario.aircraft}
+    doc = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "aircraft": [
+            aircraft_summary(by_id.get(r.aircraft_id, scenario.aircraft[0]), r) for r in recs
+        ],
+    }
+    if world_frames is not None or any(r.frames is not None for r in recs):
+        doc["frames"] = {
+            "world": world_frames,
+            "agents": {r.aircraft_id: r.frames for r in recs},
+        }
+    return doc
+
+
+__all__ = [
+    "RunRecord",
+    "aircraft_summary",
+    "limit_ratios",
+    "record_from_log",
+    "scenario_from_log",
+    "summary",
+    "summary_from_log",
+]

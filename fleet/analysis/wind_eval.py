@@ -13,7 +13,7 @@ import numpy as np
 from agents.models import linear_state
 from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_parameters
-from fleet.run.session import RunRecord
+from fleet.analysis.summary import RunRecord
 from fleet.scenario import Scenario
 
 

@@ -37,13 +37,14 @@ def main(argv: list[str] | None = None) -> int:
 
     single_blas_thread()
 
+    from comms.keys import mav_key
     from comms.zenoh_bus import ZenohBus
     from fleet.run.agents import make_agent
     from fleet.run.node import AgentNode
     from fleet.scenario import load_scenario
     from fleet.scenario.planning import plan_aircraft
     from fleet.world.wind.build import agent_forecast
-    from logs.publisher import Telemetry
+    from logs.publisher import Publisher
 
     key_hex = os.environ.get(KEY_ENV, "")
     key = bytes.fromhex(key_hex) if key_hex else None
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     o = sc.origin
     origin = (o.lat_deg, o.lon_deg, o.alt_m)
     bus = ZenohBus(connect=a.connect, router=a.router)
-    tel = Telemetry(bus, a.run_id, list(a.aircraft), origin, a.wind_samples)
+    tel = Publisher(bus, a.run_id, list(a.aircraft), origin, wind_samples=a.wind_samples)
     nodes = []
     for aid in a.aircraft:
         ac = sc.aircraft[index[aid]]
@@ -68,35 +69,44 @@ def main(argv: list[str] | None = None) -> int:
         nodes.append(
             AgentNode(
                 agent,
-                aid,
-                index[aid],
-                bus,
-                a.run_id,
-                origin,
-                ac.model,
-                tel,
-                key,
-                a.traffic_log,
-                [(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
+                aircraft_id=aid,
+                index=index[aid],
+                bus=bus,
+                run_id=a.run_id,
+                origin=origin,
+                model=ac.model,
+                telemetry=tel,
+                key=key,
+                traffic_log=a.traffic_log,
+                tw_sizes=[(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
             )
         )
-    time.sleep(0.2)  # let the subscriptions reach the world before announcing
+    # announce once the world's subscription to the plans is known here (Zenoh's matching
+    # status): an announcement made before would be lost, and the agent with it
+    parent = os.getppid()
+    if not bus.wait_subscribed(mav_key(a.run_id, a.aircraft[0], "plan"), a.idle_s):
+        print(f"no world subscribed to the plans within {a.idle_s:g} s", file=sys.stderr)
+        bus.close()
+        return 3
     for nd in nodes:
         nd.announce()
-    parent = os.getppid()
-    last = time.monotonic()
-    done = [0] * len(nodes)
-    while not all(nd.ended.is_set() for nd in nodes):
-        time.sleep(0.05)
-        steps = [nd.steps_done for nd in nodes]
-        if steps != done:
-            done, last = steps, time.monotonic()
-        if os.getppid() != parent or time.monotonic() - last > a.idle_s:
-            break  # the world is gone: no report to give
+    # until every node has its END, or the world is gone (the parent exited, or no step came
+    # for idle_s): then there is no report to give
+    last, done = time.monotonic(), [0] * len(nodes)
+    for nd in nodes:
+        while not nd.ended.wait(0.5):
+            steps = [n.steps_done for n in nodes]
+            if steps != done:
+                done, last = steps, time.monotonic()
+            if os.getppid() != parent or time.monotonic() - last > a.idle_s:
+                break
+        else:
+            continue
+        break
     else:
         for nd in nodes:
             nd.report()
-        time.sleep(0.2)  # let the reports leave before the session closes
+        time.sleep(0.2)  # Zenoh has no flush: let the reports leave before the session closes
     for nd in nodes:
         nd.close()
     bus.close()

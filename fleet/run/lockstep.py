@@ -1,15 +1,16 @@
 """The world's side of the lockstep: at step k it publishes every aircraft's state (MAVLink to
 the agents, protobuf telemetry to the log), waits for every live agent's command for k (at most
-``timeout_s``), then integrates the plants over [t_k, t_k + Ts).
+``timeout_s``), publishes what it will integrate for each aircraft (``applied``: the inputs, u
+and their source), then integrates the plants over [t_k, t_k + Ts).
 
 Before step 0 every agent announces its plan (TWFLEET_TW frames); one that has not by the
 startup timeout is lost from the start. An agent that has not answered by the timeout (or
 whose process has exited, when ``alive`` says so) is marked lost: an ``agent_lost`` event is
-published, and its aircraft flies on with u = 0 (straight, at constant TAS: always feasible,
-Sec. 3.4) for the rest of the run; the world publishes that aircraft's control, horizon and
-wind-sample messages itself, so the log stays complete. The bus decides where the agents are:
-an InProcessBus calls them synchronously inside ``publish``, a ZenohBus reaches their
-processes.
+published, and its aircraft flies on with u = 0 (agents.agent.lost_step: straight, at
+constant TAS, always feasible, Sec. 3.4) for the rest of the run. The applied record is the
+log's truth: exactly one per aircraft and step, whatever an agent published before it died.
+The bus decides where the agents are: an InProcessBus calls them synchronously inside
+``publish``, a ZenohBus reaches their processes.
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents import linearization as fl
-from agents.programs import program
+from agents.agent import lost_step
 from agents.trajectory import Trajectory
 from comms.bus import Bus
 from comms.keys import mav_key, parse_key
@@ -32,7 +32,7 @@ from fleet.run.node import END
 from fleet.scenario import Scenario
 from fleet.world.plant import World
 from fleet.world.tracking import TWPlane, tw_crossings, tw_planes, xi_from_reference
-from logs.publisher import Telemetry
+from logs.publisher import Publisher
 
 FrameSink = Callable[[bytes], None]  # e.g. the MAVLink UDP bridge
 
@@ -48,6 +48,7 @@ class WorldRecord:
     xi: np.ndarray  # (K+1, n, 3)
     tw: list[list[dict]]
     lost: dict[str, tuple[int, str]] = field(default_factory=dict)  # id -> (step, reason)
+    source: np.ndarray | None = None  # (K, n) "agent" | "fallback" | "lost"
 
 
 class LockstepWorld:
@@ -57,8 +58,9 @@ class LockstepWorld:
         world: World,
         plans: list[Trajectory],
         bus: Bus,
+        *,
         run_id: str,
-        telemetry: Telemetry | None = None,
+        telemetry: Publisher | None = None,
         key: bytes | None = None,
         timeout_s: float = 10.0,
         bridge: FrameSink | None = None,
@@ -106,7 +108,8 @@ class LockstepWorld:
                 if m.step != self._k or aid in self.lost:
                     continue  # late, early or from a lost agent: ignored
                 inputs = np.array([m.thrust, m.bank, m.gamma_or_alpha, m.gamma_rate])
-                self._commands[i] = (inputs, np.array([m.u1, m.u2, m.u3]))
+                source = "agent" if m.status == M.TWFLEET_STATUS_SOLVED else "fallback"
+                self._commands[i] = (inputs, np.array([m.u1, m.u2, m.u3]), source)
             self._cond.notify_all()
 
     def _publish_states(
@@ -184,11 +187,19 @@ class LockstepWorld:
     def wait_ready(self, timeout_s: float) -> list[str]:
         """Wait until every agent announced its plan; those that did not are lost (at step 0).
         Returns them."""
+        deadline = time.monotonic() + timeout_s
         with self._cond:
             self._cond.wait_for(lambda: len(self.ready) == len(self.ids), timeout=timeout_s)
             late = [a for a in self.ids if a not in self.ready]
         for aid in late:
             self.lost[aid] = (0, f"no plan announced within {timeout_s:g} s of the start")
+        for aid in self.ids:  # the first state must find the agent's subscription
+            left = max(0.0, deadline - time.monotonic())
+            if aid not in self.lost and not self.bus.wait_subscribed(
+                mav_key(self.run_id, aid, "state"), left
+            ):
+                self.lost[aid] = (0, f"its state subscription did not arrive in {timeout_s:g} s")
+                late.append(aid)
         return late
 
     def _collect(self, k: int, t: float) -> None:
@@ -217,35 +228,6 @@ class LockstepWorld:
             if self.telemetry is not None:
                 self.telemetry.event(t, k, aid, "agent_lost", reason)
 
-    def _lost_commands(self, k: int, t: float, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """u = 0 for a lost agent's aircraft, and the messages its agent no longer sends."""
-        ac = self.sc.aircraft[i]
-        u = np.zeros(3)
-        inputs = fl.inverse(self.world.state[i : i + 1], u[None], ac.params).inputs[0]
-        if self.telemetry is not None:
-            m, c = (
-                ac.controller.horizon,
-                program(ac.controller.program).bound_columns,
-            )
-            reason = f"agent lost at step {self.lost[ac.id][0]}"
-            self.telemetry.horizon(t, k, ac.id, np.full((m, c), np.nan), None)
-            self.telemetry.control(
-                t,
-                k,
-                ac.id,
-                ac.model,
-                inputs=inputs,
-                u=u,
-                n_scenarios=0,
-                solve_ms=0.0,
-                status="agent lost",
-                fallback=reason,
-                cuts=0,
-                iterations=0,
-            )
-            self.telemetry.wind(t, k, ac.id, np.zeros((0, m, 3)))
-        return inputs, u
-
     def run(
         self, steps: int, t0: float, ts: float, progress: Callable[[int, int], None] | None = None
     ) -> WorldRecord:
@@ -258,6 +240,7 @@ class LockstepWorld:
         xi = np.empty((steps + 1, n, 3))
         inputs = np.zeros((steps, n, 4))
         us = np.zeros((steps, n, 3))
+        sources = np.empty((steps, n), dtype=object)
         tws: list[list[dict]] = [[] for _ in range(n)]
         meas = self.world.measure()
         roll = np.zeros(n)
@@ -289,9 +272,14 @@ class LockstepWorld:
             self.timing.append((time.perf_counter() - t_pub, self._agent_ms / 1e3))
             for i, aid in enumerate(self.ids):
                 if aid in self.lost:
-                    inputs[k, i], us[k, i] = self._lost_commands(k, t, i)
+                    inputs[k, i], us[k, i] = lost_step(
+                        self.world.state[i], self.sc.aircraft[i].params
+                    )
+                    sources[k, i] = "lost"
                 else:
-                    inputs[k, i], us[k, i] = self._commands[i]
+                    inputs[k, i], us[k, i], sources[k, i] = self._commands[i]
+                if self.telemetry is not None:
+                    self.telemetry.applied(t, k, aid, inputs[k, i], us[k, i], sources[k, i])
             roll = inputs[k, :, 1].copy()
             self._thrust = inputs[k, :, 0].copy()
             self._alpha = np.where(self._complex, inputs[k, :, 2], 0.0)
@@ -307,7 +295,7 @@ class LockstepWorld:
                         self.telemetry.tw_crossing(aid, k, c)
             if progress is not None:
                 progress(k + 1, steps)
-        return WorldRecord(t_all, states, inputs, us, xi, tws, dict(self.lost))
+        return WorldRecord(t_all, states, inputs, us, xi, tws, dict(self.lost), sources)
 
     def report(self) -> None:
         """The world's AgentReport (frames its decoder accepted and dropped) on

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,7 +32,7 @@ from comms.mavlink.codec import (
     traffic_report,
 )
 from comms.mavlink.dialect import mavlink as M
-from logs.publisher import Telemetry
+from logs.publisher import Publisher
 
 STATUS_SOLVED = M.TWFLEET_STATUS_SOLVED
 STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
@@ -52,26 +51,18 @@ def event_kind(reason: str) -> str:
     return "fallback"
 
 
-@dataclass
-class NodeHistory:
-    """What the node did, step by step (in-process runs build their RunRecord from it)."""
-
-    bounds: list[np.ndarray] = field(default_factory=list)
-    solve_ms: list[float] = field(default_factory=list)
-    fallbacks: list[tuple[int, str]] = field(default_factory=list)
-
-
 class AgentNode:
     def __init__(
         self,
         agent: Agent,
+        *,
         aircraft_id: str,
         index: int,
         bus: Bus,
         run_id: str,
         origin: tuple[float, float, float],
         model: str,
-        telemetry: Telemetry | None = None,
+        telemetry: Publisher | None = None,
         key: bytes | None = None,
         traffic_log: int = 10,
         tw_sizes: list[tuple[float, float]] | None = None,
@@ -85,13 +76,13 @@ class AgentNode:
         self.enc = MavEncoder(sysid, compid, key, link_id=AGENT_LINK)
         self.dec = MavDecoder(key)
         self.traffic: dict[int, object] = {}  # ICAO address -> TrafficReport (others only)
-        self.history = NodeHistory()
         self.published = 0  # protobuf telemetry messages
         self.steps_done = 0
         self._lock = threading.Lock()
         self._own_icao = icao_address(aircraft_id)
         self._command_key = mav_key(run_id, aircraft_id, "command")
         self.ended = threading.Event()
+        self.started = threading.Event()  # the first state arrived: the world heard the plan
         self._subs = [bus.subscribe(mav_key(run_id, aircraft_id, "state"), self._on_state)]
 
     # -- MAVLink in --------------------------------------------------------------------------
@@ -111,6 +102,8 @@ class AgentNode:
                         self.dec.reject("wrong_source")
                     else:
                         todo.append(m)
+        if todo:
+            self.started.set()
         for m in todo:
             if m.step == END:
                 self.ended.set()
@@ -165,15 +158,9 @@ class AgentNode:
         """Control step k from the measured state: telemetry, then the command (last, so that
         the world, once it has every command, has every agent's telemetry of the step too)."""
         t_start = time.perf_counter()
-        ag = self.agent
-        ag.traffic = list(self.traffic.values())  # the traffic picture, for planner and MPC
-        st = ag.step(t, state)
-        h = self.history
-        h.bounds.append(st.mpc.h[0])
-        h.solve_ms.append(st.mpc.solve_ms)
+        st = self.agent.step(t, state)
         status = STATUS_SOLVED
         if st.fallback:
-            h.fallbacks.append((k, st.fallback))
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL
         if self.telemetry is not None:
             self._pub("horizon", t, k, self.id, st.mpc.h, st.predicted)
@@ -198,16 +185,11 @@ class AgentNode:
                 self._pub("event", t, k, self.id, kind, detail)
             if st.fallback:
                 self._pub("event", t, k, self.id, event_kind(st.fallback), st.fallback)
-        b1 = (
-            float(st.mpc.h[0, 0])
-            if st.mpc.h.shape[1] == 3
-            else float(np.sqrt(max(st.mpc.h[0, 0], 0)))
-        )
         step_ms = (time.perf_counter() - t_start) * 1e3  # the whole control step
         frames = self.enc.mpc_status(
             k,
             step_ms,
-            b1 if np.isfinite(b1) else float("nan"),
+            st.first_bound,
             st.n_scenarios,
             st.mpc.cuts,
             st.mpc.iterations,

@@ -1,0 +1,69 @@
+"""The in-process host: every aircraft's Agent in this process, each behind its AgentNode on
+the recording's bus (an InProcessBus calls them synchronously inside ``publish``), the world
+in lockstep with them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from fleet.run.agents import make_agent
+from fleet.run.lockstep import LockstepWorld, WorldRecord
+from fleet.run.node import AgentNode
+from fleet.run.session import PreparedRun, Progress
+from logs.recording import Recording
+
+
+@dataclass
+class InProcessHost:
+    """``key`` signs every MAVLink frame; ``bridge`` receives every aircraft's HEARTBEAT and
+    ADSB_VEHICLE each step; ``traffic_log`` nearest aircraft of each traffic picture are
+    recorded."""
+
+    key: bytes | None = None
+    bridge: Callable[[bytes], None] | None = None
+    traffic_log: int = 10
+
+    def fly(
+        self, prep: PreparedRun, recording: Recording, progress: Progress | None = None
+    ) -> WorldRecord:
+        sc, bus, pub = prep.scenario, recording.bus, recording.publisher
+        fc = prep.wind.forecast
+        forecast = fc.mean_times if fc is not None else None
+        nodes = [
+            AgentNode(
+                make_agent(sc, ac, plan, forecast),
+                aircraft_id=ac.id,
+                index=i,
+                bus=bus,
+                run_id=recording.run_id,
+                origin=prep.origin,
+                model=ac.model,
+                telemetry=pub,
+                key=self.key,
+                traffic_log=self.traffic_log,
+                tw_sizes=[(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
+            )
+            for i, (ac, plan) in enumerate(zip(sc.aircraft, prep.plans, strict=True))
+        ]
+        lw = LockstepWorld(
+            sc, prep.world, prep.plans, bus, run_id=recording.run_id, telemetry=pub,
+            key=self.key, timeout_s=0.0, bridge=self.bridge,
+        )  # fmt: skip
+        try:
+            for nd in nodes:
+                nd.announce()
+            lw.wait_ready(0.0)
+            wr = lw.run(prep.steps, prep.t0, prep.ts, progress)
+            lw.stop_agents()
+            for nd in nodes:
+                nd.report()
+            lw.report()
+        finally:
+            lw.close()
+            for nd in nodes:
+                nd.close()
+        return wr
+
+
+__all__ = ["InProcessHost"]

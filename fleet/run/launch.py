@@ -1,0 +1,131 @@
+"""``fleet run`` as a library call: the run's options, the bus, the MAVLink UDP bridge and the
+host they name, built, flown into OUT (fleet.run.session.run_to_directory) and closed.
+
+    outcome = launch(scenario, Path("out"), RunOptions(mode="processes"))
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from comms.bus import Bus
+from fleet.run.session import Host, Progress, RunOutcome, default_run_id, run_to_directory
+from fleet.scenario import Scenario
+from logs.publisher import RUN_ID
+
+Mode = Literal["in-process", "processes"]
+
+
+class OptionError(ValueError):
+    """A run option that cannot be used (``option`` names it, as the CLI spells it)."""
+
+    def __init__(self, option: str, reason: str) -> None:
+        super().__init__(reason)
+        self.option = option
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The options of a run (``fleet run``'s flags, same names and defaults)."""
+
+    mode: Mode = "in-process"
+    steps: int | None = None
+    seed: int | None = None
+    run_id: str | None = None  # default <scenario>-<seed>
+    signing: bool | None = None  # sign every MAVLink frame; default: on in processes mode
+    timeout_s: float = 10.0
+    startup_timeout_s: float = 120.0
+    agents_per_process: int = 1
+    router: str | None = None  # tcp/HOST:PORT of a zenohd router
+    zenoh_connect: tuple[str, ...] = ()
+    mavlink_udp: str | None = None  # HOST:PORT
+    wind_samples: int = 4
+    traffic_log: int = 10
+    chunk_s: float = 5.0
+
+    @property
+    def signed(self) -> bool:
+        return self.signing if self.signing is not None else self.mode == "processes"
+
+
+def run_id_for(scenario: Scenario, options: RunOptions) -> str:
+    """The run id: given, or <scenario>-<seed>; OptionError unless it can name bus keys."""
+    rid = options.run_id or default_run_id(scenario.name, scenario.seed)
+    if not RUN_ID.match(rid):
+        raise OptionError("--run-id", f"{rid!r}: only letters, digits, '_', '.' and '-'")
+    return rid
+
+
+def _bridge(options: RunOptions) -> Callable[[bytes], None] | None:
+    from comms.udp_bridge import UdpBridge, parse_hostport
+
+    if not options.mavlink_udp:
+        return None
+    try:
+        return UdpBridge(*parse_hostport(options.mavlink_udp))
+    except (ValueError, OSError) as exc:
+        raise OptionError("--mavlink-udp", str(exc)) from None
+
+
+def _host(
+    options: RunOptions, out: Path, key: bytes | None, bridge: object
+) -> tuple[Host, Bus | None]:
+    if options.mode == "in-process":
+        from fleet.run.inprocess import InProcessHost
+
+        return InProcessHost(key=key, bridge=bridge, traffic_log=options.traffic_log), None
+    from comms.zenoh_bus import ZenohBus, free_tcp_port
+    from fleet.run.processes import ProcessesHost
+
+    router = options.router
+    bus = ZenohBus(
+        listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"],
+        connect=list(options.zenoh_connect),
+        router=router,
+    )
+    host = ProcessesHost(
+        out / "agents", key=key, timeout_s=options.timeout_s,
+        startup_timeout_s=options.startup_timeout_s,
+        agents_per_process=options.agents_per_process, router=router, bridge=bridge,
+        traffic_log=options.traffic_log,
+    )  # fmt: skip
+    return host, bus
+
+
+def launch(
+    scenario: Scenario,
+    out: Path,
+    options: RunOptions,
+    *,
+    on_event: Callable[[float, str, str, str], None] | None = None,
+    progress: Progress | None = None,
+) -> RunOutcome:
+    """Fly ``scenario`` as ``options`` say into OUT (run.mcap, summary.json; agent logs under
+    OUT/agents in processes mode). OptionError names a bad option."""
+    if options.seed is not None:
+        scenario = dataclasses.replace(scenario, seed=int(options.seed))
+    rid = run_id_for(scenario, options)
+    key = secrets.token_bytes(32) if options.signed else None
+    bridge = _bridge(options)
+    bus = None
+    try:
+        host, bus = _host(options, out, key, bridge)
+        return run_to_directory(
+            scenario, out, host, bus=bus, steps=options.steps, run_id=rid,
+            metadata={"mode": options.mode, "signing": "on" if key else "off"},
+            wind_samples=options.wind_samples, chunk_s=options.chunk_s, on_event=on_event,
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        if bus is not None:
+            bus.close()
+        if bridge is not None:
+            bridge.close()  # type: ignore[attr-defined]
+
+
+__all__ = ["Mode", "OptionError", "RunOptions", "launch", "run_id_for"]
