@@ -14,13 +14,22 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-# The main job: a generated 10-aircraft scenario flown in-process, its MCAP log turned into a
-# Rerun recording and thesis-style figures, and a short table from its summary.json.
+# The main job: a generated 10-aircraft scenario flown in-process (one table row per aircraft),
+# the separation analysis of its log, its Rerun recording and thesis-style figures.
+DEMO := runs/traffic-10
 demo: $(STAMP)
-	$(VENV)/bin/fleet scenario new --aircraft 10 --seed 1 --out runs/traffic-10.toml
-	$(VENV)/bin/fleet run runs/traffic-10.toml --out runs/traffic-10
-	$(VENV)/bin/fleet replay runs/traffic-10/run.mcap --rrd runs/traffic-10/run.rrd
-	$(VENV)/bin/fleet plot runs/traffic-10/run.mcap --out runs/traffic-10/png --aircraft AC1
+	@$(VENV)/bin/fleet scenario new --aircraft 10 --seed 1 --out $(DEMO).toml
+	@$(VENV)/bin/fleet run $(DEMO).toml --out $(DEMO)
+	@echo
+	@$(VENV)/bin/fleet analyze $(DEMO)/run.mcap --json $(DEMO)/analysis.json --plot $(DEMO)/png
+	@echo
+	@$(VENV)/bin/fleet replay $(DEMO)/run.mcap --rrd $(DEMO)/run.rrd
+	@$(VENV)/bin/fleet plot $(DEMO)/run.mcap --out $(DEMO)/png --aircraft AC1
+	@echo
+	@echo "log (MCAP):      $(DEMO)/run.mcap   (fleet summary / analyze / replay read it)"
+	@echo "summary:         $(DEMO)/summary.json, analysis: $(DEMO)/analysis.json"
+	@echo "Rerun recording: $(DEMO)/run.rrd     (view: $(VENV)/bin/rerun $(DEMO)/run.rrd)"
+	@echo "figures (PNG):   $(DEMO)/png/"
 
 # Thesis Sim 2 (Sec. 5.5.2): the run, its figures and recording, and the truth wind it flew in.
 demo-sim2: $(STAMP)

@@ -229,20 +229,50 @@ def plan_cmd(
         click.echo(f"wrote {plot_plans(plans, plot)}")
 
 
-def _progress(total: int, quiet: bool, what: str):  # noqa: ANN202
+def _progress(total: int, quiet: bool, what: str, unit: str = "step"):  # noqa: ANN202
     """A progress bar on stderr: shown after 2 s, never when stderr is not a terminal or with
     --quiet."""
     from tqdm import tqdm
 
     disable = quiet or not sys.stderr.isatty()
-    return tqdm(total=total, desc=what, unit="step", file=sys.stderr, disable=disable, delay=2.0)
+    return tqdm(total=total, desc=what, unit=unit, file=sys.stderr, disable=disable, delay=2.0)
+
+
+def _print_table(doc: dict, wall_s: float) -> None:
+    """summary.json as one row per aircraft."""
+    acs = doc["aircraft"]
+    steps = max(a["steps"] for a in acs)
+    click.echo(
+        f"{doc['scenario']} (seed {doc['seed']}): {len(acs)} aircraft, {steps} steps, "
+        f"flown in {wall_s:.1f} s"
+    )
+    head = (
+        f"{'aircraft':<10}{'steps':>6}{'median|xi|':>12}{'max|xi|':>10}{'bound viol':>12}"
+        f"{'limit ratio':>13}{'solve ms':>10}{'fallbacks':>11}{'TWs':>5}{'worst dt':>10}"
+    )
+    click.echo(head)
+    click.echo(f"{'':<10}{'':>6}{'m':>12}{'m':>10}{'% steps':>12}{'worst':>13}{'median':>10}")
+    for a in acs:
+        lim = max(a["limit_ratio_max"].values())
+        tws = a["tw"]
+        dt = max((abs(t["time_error_s"]) for t in tws), default=float("nan"))
+        lost = "  (agent lost)" if a.get("agent_lost_at_s") is not None else ""
+        click.echo(
+            f"{a['id']:<10}{a['steps']:>6}{a['median_norm_xi_m']:>12.1f}"
+            f"{a['max_norm_xi_m']:>10.1f}{100 * a['bound_violation_rate']:>12.1f}"
+            f"{lim:>13.6f}{a['solve_ms']['median']:>10.2f}{a['fallbacks']:>11}{len(tws):>5}"
+            f"{dt:>9.1f}s{lost}"
+        )
 
 
 def _print_summary(doc: dict, wall_s: float) -> None:
+    if len(doc["aircraft"]) > 1:
+        _print_table(doc, wall_s)
+        return
     for a in doc["aircraft"]:
         click.echo(
             f"{doc['scenario']} (seed {doc['seed']}) {a['id']}: {a['steps']} steps"
-            + (f", flown in {wall_s:.1f} s" if len(doc["aircraft"]) == 1 else "")
+            + f", flown in {wall_s:.1f} s"
         )
         sa = a["sum_abs_xi_m"]
         lim = max(a["limit_ratio_max"].values())
@@ -262,8 +292,6 @@ def _print_summary(doc: dict, wall_s: float) -> None:
         ]
         for name, value in rows:
             click.echo(f"  {name:<28} {value}")
-    if len(doc["aircraft"]) > 1:
-        click.echo(f"{len(doc['aircraft'])} aircraft flown in {wall_s:.1f} s")
 
 
 @main.command("run")
@@ -772,7 +800,8 @@ def scenario_new(
         name=name,
     )
     try:
-        text = generate(spec)
+        with _progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:
+            text = generate(spec, progress=bar.update)
     except GeneratorError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)

@@ -232,8 +232,11 @@ def _aircraft(cont: McapContents, run_id: str, aid: str, with_location: bool) ->
         u = np.array([tuple(m.u) for m in rec]).reshape(k, 3)
         source = [m.source for m in rec]
         ctrl = _by_step(ctrl, k)
-    else:  # a log written before the applied record: the controls in order were the record
-        k = min(len(ctrl), len(winds), len(hor), k1)
+    else:  # a log written before the applied record: the controls were the record, the
+        # world's own ("agent lost", u = 0) where an agent's proposal of the step also came
+        k = k1
+        ctrl = _by_step(sorted(ctrl, key=lambda c: c.status != "agent lost"), k)
+        k = next((j for j, c in enumerate(ctrl) if c is None), k)
         ctrl = ctrl[:k]
         inputs = np.array([_control_inputs(c, model) for c in ctrl]).reshape(k, 4)
         u = np.array([tuple(c.u) for c in ctrl]).reshape(k, 3)

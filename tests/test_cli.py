@@ -180,3 +180,88 @@ def test_output_files_get_their_directories_or_a_usage_error(tmp_path: Path) -> 
     )
     assert r.exit_code == 2 and "--json" in r.output and "cannot create the directory" in r.output
     assert "Traceback" not in r.output
+
+
+# -- the newcomer slips (issue: run session) ---------------------------------------------------
+
+
+def _one_error_line(r: subprocess.CompletedProcess, *needles: str) -> str:
+    """Exit 2, no traceback, and a stderr line holding every needle."""
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if all(n in ln for n in needles)]
+    assert lines, r.stderr
+    return lines[0]
+
+
+def test_an_out_directory_that_cannot_be_made_is_exit_2_naming_the_option() -> None:
+    r = run("run", "thesis-sim2", "--out", "/proc/x", "--steps", "1", "-q")
+    _one_error_line(r, "--out", "/proc/x", "cannot create the directory")
+
+
+@pytest.mark.parametrize(
+    ("path", "reason"), [("/dev/null", "not a regular file"), (".", "a directory")]
+)
+def test_a_scenario_that_is_not_a_file_says_what_it_is(path: str, reason: str) -> None:
+    """`fleet run /dev/null` said "no such file": it is there, just not a scenario file."""
+    r = run("run", path, "--out", "unused", "--steps", "1")
+    line = _one_error_line(r, path, reason)
+    assert "no such file" not in line
+
+
+def test_a_bad_run_id_is_exit_2_naming_the_option(tmp_path: Path) -> None:
+    r = run("run", "thesis-sim2", "--out", str(tmp_path), "--run-id", "a b", "--steps", "1")
+    _one_error_line(r, "--run-id", "'a b'")
+    assert not (tmp_path / "run.mcap").exists()
+
+
+def test_traffic_the_box_cannot_hold_is_refused_at_once_with_the_reason(tmp_path: Path) -> None:
+    """100000 aircraft in a 300 km box on 14 levels: more than fit 5 NM apart (hexagonal
+    packing: 2 / (sqrt(3) s^2) per level = 1211 per level, 16954 in all)."""
+    from fleet.scenario.traffic import TrafficSpec, capacity
+
+    assert capacity(TrafficSpec(1, 1)) == 16954
+    assert capacity(TrafficSpec(1, 1, alt_km=(6.0, 6.0))) == 1211  # one level
+    assert capacity(TrafficSpec(1, 1, box_km=600.0)) == int(4 * 1211.96) * 14  # 4 x the area
+    r = run("scenario", "new", "--aircraft", "100000", "--seed", "1", "--out", str(tmp_path / "x"))
+    _one_error_line(r, "--aircraft 100000", "holds at most 16954 aircraft 5 NM apart")
+    assert not (tmp_path / "x").exists()
+
+
+def test_the_generator_reports_progress_for_every_aircraft() -> None:
+    from fleet.scenario.traffic import TrafficSpec, generate
+
+    ticks: list[int] = []
+    generate(TrafficSpec(7, 3, crossings=1, merges=1), progress=ticks.append)
+    assert sum(ticks) == 7 and ticks == [2, 2, 1, 1, 1]
+
+
+def test_make_demo_prints_a_row_per_aircraft_the_analysis_and_the_paths(tmp_path: Path) -> None:
+    """The Makefile's demo recipe, as written, on a copy of the repo's runs/ in tmp_path."""
+    import re
+
+    root = Path(__file__).parents[1]
+    text = (root / "Makefile").read_text()
+    recipe = text[text.index("\ndemo:") + 1 :].split("\n\n")[0].splitlines()[1:]
+    fleet_bin = Path(sys.executable).with_name("fleet")
+    out = []
+    for line in recipe:
+        cmd = line.strip().lstrip("@")
+        cmd = cmd.replace("$(VENV)/bin/fleet", str(fleet_bin))
+        cmd = cmd.replace("$(VENV)", str(Path(sys.executable).parents[1]))
+        cmd = cmd.replace("$(DEMO)", str(tmp_path / "traffic-10"))
+        assert "$(" not in cmd, cmd
+        if cmd.startswith(str(fleet_bin) + " run "):
+            cmd += " --steps 240 -q"  # to 480 s: past the head-on loss (362-471 s)
+        r = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, (cmd, r.stderr)
+        out.append(r.stdout)
+    stdout = "".join(out)
+    rows = [ln for ln in stdout.splitlines() if re.match(r"AC\d+ +240 ", ln)]
+    assert [r.split()[0] for r in rows] == [f"AC{i}" for i in range(1, 11)]
+    assert len(stdout.splitlines()) < 60, stdout
+    assert re.search(r"losses of separation: [1-9]", stdout)  # its head-on pair
+    for name in ("run.mcap", "run.rrd", "summary.json", "analysis.json", "png/"):
+        assert f"traffic-10/{name}" in stdout
+        assert (tmp_path / "traffic-10" / name.rstrip("/")).exists()
+    assert len(list((tmp_path / "traffic-10" / "png").glob("*.png"))) >= 7

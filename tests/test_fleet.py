@@ -4,6 +4,7 @@ network."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -159,6 +160,11 @@ def test_inprocess_and_processes_modes_give_the_same_summary(four: Path, tmp_pat
     sp = json.loads((tmp_path / "p" / "summary.json").read_text())
     assert len(sp["aircraft"]) == 4
     assert _no_timing(si) == _no_timing(sp)
+    from logs.reader import read_run
+
+    for d, mode in (("i", "inprocess"), ("p", "processes")):  # each flew as it says
+        assert read_run(tmp_path / d / "run.mcap").metadata["mode"] == mode
+    assert (tmp_path / "p" / "agents").is_dir() and not (tmp_path / "i" / "agents").exists()
     assert all(a["agent_lost_at_s"] is None for a in sp["aircraft"])
     assert sp["frames"]["world"]["accepted"] > 0
     # the recorded summary of the processes run is the same too
@@ -166,85 +172,109 @@ def test_inprocess_and_processes_modes_give_the_same_summary(four: Path, tmp_pat
     assert _no_timing(json.loads(r.stdout)) == _no_timing(si)
 
 
-def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_path: Path):
-    out = tmp_path / "k"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "fleet",
-            "run",
-            str(four),
-            "--out",
-            str(out),
-            "--steps",
-            "200",
-            "--mode",
-            "processes",
-            "--run-id",
-            "killed",
-            "--chunk-s",
-            "2",
-            "--timeout-s",
-            "20",
-            "-q",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        pid = None
-        deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and pid is None:
-            r = subprocess.run(
-                ["pgrep", "-f", "fleet.run.agent_process.*--run-id killed.*AC2"],
-                capture_output=True,
-                text=True,
-            )
-            pid = int(r.stdout.split()[0]) if r.stdout.strip() else None
-            time.sleep(0.2)
-        assert pid is not None, "no agent process for AC2"
-        from logs.reader import LogError, read_mcap
+@dataclasses.dataclass
+class Killed:
+    log: object  # logs.reader.RunLog
+    doc: dict  # summary.json
+    lost: list[str]
+    k_kill: int  # the applied step after which the agent was killed
 
-        mcap = out / "run.mcap"
-        while time.monotonic() < deadline:  # until AC2 has flown 10 steps (the log, so far)
-            try:
-                got = read_mcap(mcap).messages.get("twfleet/killed/aircraft/AC2/control", [])
-            except LogError:
-                got = []
-            if len(got) >= 10:
-                break
-            time.sleep(0.1)
-        os.kill(pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr
-    assert "agents lost: AC2" in stdout
-    doc = json.loads((out / "summary.json").read_text())
-    lost = {a["id"]: a["agent_lost_at_s"] for a in doc["aircraft"]}
-    assert lost["AC2"] is not None and all(lost[i] is None for i in ("AC1", "AC3", "AC4")), lost
+
+def _kill_run(sc, out: Path, victim: str, k_kill: int, delay_s: float, steps: int) -> Killed:  # noqa: ANN001
+    """A processes run in which ``victim``'s agent process is SIGKILLed ``delay_s`` after the
+    world's applied record of step ``k_kill``: a random moment inside the next step."""
+    from comms.zenoh_bus import ZenohBus, free_tcp_port
+    from fleet.run.processes import ProcessesHost
+    from fleet.run.session import run_to_directory
+    from logs import schema as S
     from logs.reader import read_run
 
-    log = read_run(out / "run.mcap")
-    assert not log.truncated  # the MCAP is complete
+    bus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
+    host = ProcessesHost(out / "agents", key=os.urandom(32), timeout_s=60.0)
+    fired = threading.Event()
+
+    def on_applied(key: str, payload: bytes) -> None:
+        if S.Applied.FromString(payload).step == k_kill and not fired.is_set():
+            fired.set()
+            threading.Timer(delay_s, os.kill, (host.pids[victim], signal.SIGKILL)).start()
+
+    sub = bus.subscribe(f"twfleet/killed/aircraft/{victim}/applied", on_applied)
+    try:
+        outcome = run_to_directory(sc, out, host, bus=bus, steps=steps, run_id="killed")
+    finally:
+        sub.undeclare()
+        bus.close()
+    assert fired.is_set()
+    return Killed(read_run(out / "run.mcap"), outcome.summary, outcome.lost, k_kill)
+
+
+def _check_killed(res: Killed, victim: str, steps: int) -> int:
+    """The log's applied inputs of the victim are u = 0 from its lost step on, its states
+    those of u = 0 flight, exactly one applied record per aircraft per step; the step."""
+    log = res.log
+    assert res.lost == [victim]
+    lost = {a["id"]: a["agent_lost_at_s"] for a in res.doc["aircraft"]}
+    assert lost.pop(victim) is not None and set(lost.values()) == {None}
     ev = [e for e in log.events if e["kind"] == "agent_lost"]
-    assert len(ev) == 1 and ev[0]["aircraft_id"] == "AC2" and "exited" in ev[0]["reason"]
+    assert len(ev) == 1 and ev[0]["aircraft_id"] == victim and "exited" in ev[0]["reason"]
     k = ev[0]["step"]
-    a2 = log.aircraft["AC2"]
-    assert 10 <= k < 200 and np.all(a2.u[k:] == 0) and len(a2.t) == 201
-    # u = 0: straight at constant TAS, heading and path angle
+    assert res.k_kill < k < steps  # lost in a step after the kill
+    for aid, a in log.aircraft.items():
+        steps_ = [m.step for m in _channel(log, aid, "applied")]
+        assert steps_ == list(range(steps)), aid  # one per step, none twice
+        assert len(a.t) == steps + 1 and len(a.inputs) == steps
+    a = log.aircraft[victim]
+    assert a.source[:k] == ["agent"] * k and a.source[k:] == ["lost"] * (steps - k)
+    assert np.all(a.u[k:] == 0) and np.any(a.u[:k] != 0)
+    # u = 0 flight: straight at constant TAS, heading and path angle
     for col in (3, 4, 5):
-        assert np.ptp(a2.state[k:, col]) < 1e-9 * max(1.0, abs(a2.state[k, col]))
-    # the other aircraft are unaffected: they fly exactly as in a run where nobody died
+        assert np.ptp(a.state[k:, col]) < 1e-9 * max(1.0, abs(a.state[k, col]))
+    # before, the world flew what the agent proposed (its control telemetry)
+    proposed = {c.step: np.array(c.u) for c in _channel(log, victim, "control")}
+    for j in range(k):
+        np.testing.assert_array_equal(a.u[j], proposed[j])
+    return k
+
+
+def _channel(log, aid: str, channel: str) -> list:  # noqa: ANN001
+    from logs import schema as S
+
+    keys = log.contents.messages.get(f"twfleet/killed/aircraft/{aid}/{channel}", [])
+    return [S.CHANNELS[channel].FromString(p) for p in keys]
+
+
+def test_a_killed_agent_is_lost_and_its_aircraft_flies_u_zero(four: Path, tmp_path: Path):
     sc = load_scenario(four)
-    ref = run(sc, steps=200)
+    res = _kill_run(sc, tmp_path / "k", "AC2", 9, 0.0, 60)
+    k = _check_killed(res, "AC2", 60)
+    assert not res.log.truncated  # the MCAP is complete
+    # the others fly exactly as in a run where nobody died, the victim until it died
+    ref = run(sc, steps=60)
     for i, aid in enumerate(("AC1", "AC2", "AC3", "AC4")):
         if aid != "AC2":
-            assert np.array_equal(log.aircraft[aid].state, ref[i].states)
-    assert np.array_equal(a2.state[: k + 1], ref[1].states[: k + 1])
+            assert np.array_equal(res.log.aircraft[aid].state, ref[i].states)
+    assert np.array_equal(res.log.aircraft["AC2"].state[: k + 1], ref[1].states[: k + 1])
+
+
+@pytest.mark.slow
+def test_an_agent_killed_at_random_moments_under_load_is_lost_from_that_step_on(
+    four: Path, tmp_path: Path
+) -> None:
+    """20 kills, each at a random step and a random moment in it, with a CPU-burning process
+    keeping the 2 cores busy: the log never contradicts what the world flew."""
+    sc = load_scenario(four)
+    sc = dataclasses.replace(sc, aircraft=sc.aircraft[:2])
+    rng = np.random.default_rng(20261215)
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        for trial in range(20):
+            victim = ("AC1", "AC2")[trial % 2]
+            k_kill = int(rng.integers(1, 25))  # >= 15 steps (>= 60 ms) after it remain
+            res = _kill_run(sc, tmp_path / f"t{trial}", victim, k_kill, rng.uniform(0, 0.03), 40)
+            _check_killed(res, victim, 40)
+    finally:
+        burner.kill()
+        burner.wait()
 
 
 def test_an_agent_that_stops_answering_is_lost_in_process(four: Path, monkeypatch) -> None:
@@ -263,6 +293,48 @@ def test_an_agent_that_stops_answering_is_lost_in_process(four: Path, monkeypatc
     assert recs[2].lost_at_s == 14.0 and np.all(recs[2].u[7:] == 0)
     assert [r.lost_at_s for i, r in enumerate(recs) if i != 2] == [None] * 3
     assert len(recs[2].fallbacks) == 5
+
+
+def test_an_agent_lost_between_its_telemetry_and_its_command_is_logged_as_flown(
+    four: Path, monkeypatch
+) -> None:
+    """The race of the old log: AC3's agent publishes its control telemetry for step 7 and
+    dies before its command. The world flies u = 0; the log's applied record says so, and
+    the reader, the summary and the RunRecords take it, not the agent's proposal."""
+    from fleet.run import node as agent_node
+
+    real = agent_node.AgentNode.control
+
+    class NoCommand:
+        def __init__(self, bus) -> None:  # noqa: ANN001
+            self.bus = bus
+
+        def publish(self, key: str, payload: bytes) -> None:
+            if key.endswith("/command"):
+                raise RuntimeError("died before the command")
+            self.bus.publish(key, payload)
+
+    def die_late(self, k, t, state):  # noqa: ANN001
+        if self.id == "AC3" and k >= 7 and not isinstance(self.bus, NoCommand):
+            self.bus = NoCommand(self.bus)
+        return real(self, k, t, state)
+
+    monkeypatch.setattr(agent_node.AgentNode, "control", die_late)
+    sc = load_scenario(four)
+    with recording_for(sc, "late") as rec:
+        recs = run(sc, steps=12, recording=rec)
+    log = rec.log()
+    from logs import schema as S
+
+    proposed = [
+        S.Control.FromString(p) for p in log.contents.messages["twfleet/late/aircraft/AC3/control"]
+    ]
+    assert [c.step for c in proposed] == list(range(8))  # up to step 7, then nothing is sent
+    assert np.any(np.array(proposed[7].u) != 0)  # and step 7's proposal was not u = 0
+    a = log.aircraft["AC3"]
+    assert a.source == ["agent"] * 7 + ["lost"] * 5
+    assert np.all(a.u[7:] == 0) and np.array_equal(recs[2].u, a.u)
+    assert recs[2].lost_at_s == 14.0 and np.ptp(a.state[7:, 3]) < 1e-9 * a.state[7, 3]
 
 
 # ---------------------------------------------------------------------------------------------

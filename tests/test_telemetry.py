@@ -535,3 +535,24 @@ def test_a_log_cut_anywhere_reads_or_says_so_but_is_never_called_corrupted(
         assert not cont.complete and cont.count > 0
         read += 1
     assert read > 10 and empty > 0
+
+
+def test_a_log_from_before_the_applied_channel_reads_as_its_code_recorded_it() -> None:
+    """tests/data/pre-applied.mcap (commit 4f09b67, no ``applied`` channel; AC2's agent lost
+    at step 5, after which the world published its own controls): the reader takes the
+    controls as the record, with the same values the old code's RunRecords held."""
+    data = Path(__file__).parent / "data"
+    log = read_run(data / "pre-applied.mcap")
+    want = json.loads((data / "pre-applied.json").read_text())
+    assert list(log.aircraft) == ["AC1", "AC2"]
+    for aid, w in want.items():
+        a = log.aircraft[aid]
+        np.testing.assert_array_equal(a.u, w["u"])
+        np.testing.assert_array_equal(a.inputs, w["inputs"])
+        np.testing.assert_array_equal(a.state, w["states"])
+    a2 = log.aircraft["AC2"]
+    assert a2.source == ["agent"] * 5 + ["lost"] * 5 and np.all(a2.u[5:] == 0)
+    assert log.aircraft["AC1"].source == ["agent"] * 10
+    doc = summary_from_log(log)
+    assert [a["steps"] for a in doc["aircraft"]] == [10, 10]
+    assert doc["aircraft"][1]["agent_lost_at_s"] is not None

@@ -18,7 +18,8 @@ from fleet.run.session import Host, Progress, RunOutcome, default_run_id, run_to
 from fleet.scenario import Scenario
 from logs.publisher import RUN_ID
 
-Mode = Literal["in-process", "processes"]
+Mode = Literal["inprocess", "processes"]
+MODES = ("inprocess", "processes")
 
 
 class OptionError(ValueError):
@@ -33,7 +34,7 @@ class OptionError(ValueError):
 class RunOptions:
     """The options of a run (``fleet run``'s flags, same names and defaults)."""
 
-    mode: Mode = "in-process"
+    mode: Mode = "inprocess"
     steps: int | None = None
     seed: int | None = None
     run_id: str | None = None  # default <scenario>-<seed>
@@ -47,6 +48,10 @@ class RunOptions:
     wind_samples: int = 4
     traffic_log: int = 10
     chunk_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise OptionError("--mode", f"{self.mode!r}: one of {', '.join(MODES)}")
 
     @property
     def signed(self) -> bool:
@@ -75,7 +80,7 @@ def _bridge(options: RunOptions) -> Callable[[bytes], None] | None:
 def _host(
     options: RunOptions, out: Path, key: bytes | None, bridge: object
 ) -> tuple[Host, Bus | None]:
-    if options.mode == "in-process":
+    if options.mode == "inprocess":
         from fleet.run.inprocess import InProcessHost
 
         return InProcessHost(key=key, bridge=bridge, traffic_log=options.traffic_log), None
@@ -128,4 +133,4 @@ def launch(
             bridge.close()  # type: ignore[attr-defined]
 
 
-__all__ = ["Mode", "OptionError", "RunOptions", "launch", "run_id_for"]
+__all__ = ["MODES", "Mode", "OptionError", "RunOptions", "launch", "run_id_for"]

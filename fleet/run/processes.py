@@ -45,6 +45,7 @@ class ProcessesHost:
     traffic_log: int = 10
     reports: dict[str, object] = field(default_factory=dict)  # id -> AgentReport
     exit_codes: dict[str, int | None] = field(default_factory=dict)
+    pids: dict[str, int] = field(default_factory=dict)  # id -> its agent process, once spawned
     startup_s: float = 0.0
 
     def _command(
@@ -90,6 +91,7 @@ class ProcessesHost:
             )  # fmt: skip
             for aid in g:
                 procs[aid] = p
+                self.pids[aid] = p.pid
 
         def alive(aid: str) -> str | None:
             rc = procs[aid].poll()

@@ -873,6 +873,9 @@ def resolve_scenario_path(name_or_path: str) -> pathlib.Path:
     given = pathlib.Path(name_or_path)
     if given.is_file():
         return given
+    if given.exists():  # a directory, a device, a FIFO: there, but not a scenario file
+        kind = "a directory" if given.is_dir() else "not a regular file"
+        raise ScenarioError(name_or_path, "(file)", f"{kind}, not a scenario (.toml) file")
     stem = name_or_path[: -len(".toml")] if name_or_path.endswith(".toml") else name_or_path
     if stem and "/" not in stem and os.sep not in stem:
         candidate = _shipped_dir() / f"{stem}.toml"

@@ -16,12 +16,14 @@ route is checked with the planner; an infeasible one is drawn again.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import tomli_w
 
 from agents.trajectory import PlanError
+from agents.units import M_PER_NM
 from fleet.scenario.files import parse_scenario
 from fleet.scenario.planning import plan_aircraft
 from fleet.scenario.seeding import stream
@@ -142,8 +144,28 @@ def _feasible(doc: dict, ac: dict) -> bool:
     return True
 
 
-def generate(spec: TrafficSpec) -> str:
-    """The scenario file's text (TOML, keys the loader accepts)."""
+LEVEL_M = 300.0  # flight levels ~1000 ft apart
+SEPARATION_M = 5 * M_PER_NM  # the horizontal separation minimum
+
+
+def levels_km(alt_km: tuple[float, float]) -> np.ndarray:
+    """The flight levels of the altitude band [km], LEVEL_M apart."""
+    lo, hi = alt_km
+    return np.arange(lo, hi + 1e-9, LEVEL_M / 1e3)
+
+
+def capacity(spec: TrafficSpec) -> int:
+    """The most aircraft the box holds at once, SEPARATION_M apart on every flight level:
+    discs of diameter SEPARATION_M in the densest (hexagonal) packing, 2 / (sqrt(3) s^2) per
+    unit area, on each level. An upper bound: every generated aircraft is airborne from t = 0."""
+    area = (spec.box_km * 1e3) ** 2
+    per_level = 2.0 * area / (np.sqrt(3.0) * SEPARATION_M**2)
+    return int(per_level) * len(levels_km(spec.alt_km))
+
+
+def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -> str:
+    """The scenario file's text (TOML, keys the loader accepts); ``progress(n)`` is called as
+    each n more aircraft are drawn (and planned, to check that they are feasible)."""
     k = spec.aircraft
     if k < 1:
         raise GeneratorError(f"--aircraft must be >= 1, got {k}")
@@ -159,6 +181,14 @@ def generate(spec: TrafficSpec) -> str:
     lo, hi = spec.alt_km
     if not 1.0 <= lo <= hi <= 12.0:
         raise GeneratorError(f"--alt-km must satisfy 1 <= low <= high <= 12, got {lo:g},{hi:g}")
+    cap = capacity(spec)
+    if k > cap:
+        n_lev = len(levels_km(spec.alt_km))
+        raise GeneratorError(
+            f"--aircraft {k}: a {spec.box_km:g} km box with {n_lev} flight levels "
+            f"({lo:g}-{hi:g} km, {LEVEL_M:g} m apart) holds at most {cap} aircraft 5 NM apart; "
+            f"widen --box-km or --alt-km, or ask for fewer"
+        )
     rng = stream(spec.seed, "scenario-generator")
     name = spec.name or f"traffic-{k}-seed{spec.seed}"
     doc: dict = {
@@ -175,7 +205,7 @@ def generate(spec: TrafficSpec) -> str:
         "aircraft": [],
     }
     half = spec.box_km / 2
-    levels = np.arange(lo, hi + 1e-9, 0.3)  # flight levels 300 m (~1000 ft) apart
+    levels = levels_km(spec.alt_km)
     acs: list[dict] = []
 
     def draw(make: callable, tries: int = 200) -> list[dict]:  # noqa: F821
@@ -207,6 +237,8 @@ def generate(spec: TrafficSpec) -> str:
 
         acs += draw(crossing)
         n += 2
+        if progress is not None:
+            progress(2)
     for _ in range(spec.merges):
 
         def merge(n: int = n) -> list[dict] | None:
@@ -231,6 +263,8 @@ def generate(spec: TrafficSpec) -> str:
 
         acs += draw(merge)
         n += 2
+        if progress is not None:
+            progress(2)
     while n < k:
 
         def random_flow(n: int = n) -> list[dict] | None:
@@ -251,6 +285,8 @@ def generate(spec: TrafficSpec) -> str:
 
         acs += draw(random_flow)
         n += 1
+        if progress is not None:
+            progress(1)
     doc["aircraft"] = acs
     doc["scenario"]["duration_s"] = float(spec.duration_s)
     header = (
