@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,6 +76,7 @@ class AgentStep:
     u: Array  # (3,) applied FL input
     mpc: MPCResult
     fallback: str | None  # reason, when u = 0 (or the previous tail) replaced the MPC's u
+    _: KW_ONLY
     n_scenarios: int
     wind_scenarios: Array  # (N, M, 3)
     predicted: Array  # (M, 3) positions at k+1..k+M: (3.32) with u and the mean scenario wind
@@ -242,7 +243,17 @@ class Agent:
             self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
         pred = predict(x, res.u, self.ts)[0] + self.ts * np.cumsum(winds.mean(axis=0), axis=0)
-        return AgentStep(inputs, u, res, fallback, len(winds), winds, pred, wf, events)
+        return AgentStep(
+            inputs,
+            u,
+            res,
+            fallback,
+            n_scenarios=len(winds),
+            wind_scenarios=winds,
+            predicted=pred,
+            wind_forecast=wf,
+            events=events,
+        )
 
 
 def lost_step(state: Array, params: AircraftParams) -> tuple[Array, Array]:

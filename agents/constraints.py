@@ -20,7 +20,7 @@ stricter than (2.6) for every admissible bank.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -179,6 +179,7 @@ class StepLimits:
     lat: Array  # (3,) lateral horizontal unit vector
     v_k: Array  # (3,) air-relative velocity x4..x6 at k
     a_l: float
+    _: KW_ONLY
     a_z: float
     v_min: Array  # (M,) the (3.36) bound of each step
     v_max: Array  # (M,) the radius of the ball (3.34) at each step

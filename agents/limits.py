@@ -8,7 +8,7 @@ limit holds when ratio <= 1, for a positive lower bound (V_min, T_min) when rati
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +25,7 @@ class LimitCheck:
     equation: str
     side: str  # "upper" | "lower"
     worst: float
+    _: KW_ONLY
     bound: float
     ratio: float
     satisfied: bool
@@ -35,7 +36,7 @@ def _check(name: str, eq: str, side: str, values: Array, bound: float, rtol: flo
     slack = rtol * abs(bound)
     ok = worst <= bound + slack if side == "upper" else worst >= bound - slack
     ratio = worst / bound if bound != 0 else float("nan")
-    return LimitCheck(name, eq, side, worst, float(bound), ratio, bool(ok))
+    return LimitCheck(name, eq, side, worst, bound=float(bound), ratio=ratio, satisfied=bool(ok))
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 import piqp
@@ -188,6 +188,7 @@ class MPCResult:
     h: Array  # (M, 3): bounds for steps 1..M
     status: str  # "solved" | a failure reason
     solve_ms: float
+    _: KW_ONLY
     cuts: int = 0
     iterations: int = 0
     extra: dict[str, float] = field(default_factory=dict)
@@ -266,8 +267,8 @@ class ComponentwiseMPC:
         horizon: int,
         ts: float,
         weights: MPCWeights = SIM2_WEIGHTS,
-        path_angle: str = "3.44",
         *,
+        path_angle: str = "3.44",
         hold: str = "linearized",
     ) -> None:
         self.p, self.m, self.ts, self.w = params, int(horizon), float(ts), weights
@@ -341,12 +342,14 @@ class ComponentwiseMPC:
         )  # fmt: skip
         ms = (time.perf_counter() - t0) * 1e3
         if z is None:
-            return MPCResult(np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts, iters)
+            return MPCResult(
+                np.zeros((m, 3)), np.full((m, 3), np.nan), status, ms, cuts=cuts, iterations=iters
+            )
         u = z[: 3 * m]
         c, s = np.cos(ref_psi), np.sin(ref_psi)
         e = self.free_motion(state) + (self.phi @ u).reshape(m, 3) - ref_pos
         h = certified_bounds(e, c, s, *wind_extremes(self.ts, wind, wind_rest, c, s))
-        return MPCResult(u.reshape(m, 3), h, status, ms, cuts, iters)
+        return MPCResult(u.reshape(m, 3), h, status, ms, cuts=cuts, iterations=iters)
 
     ball_rule = BallRule()
 
@@ -448,6 +451,7 @@ class TwoNormWeights:
     mu_ud: float = 1.0
     mu_hc: float = 10.0
     mu_hd: float = 0.64
+    _: KW_ONLY
     length_unit_m: float = 1000.0  # h in km^2 for mu_hc, as in the thesis
 
     def bound_costs(self, m: int) -> Array:
@@ -488,8 +492,8 @@ class TwoNormMPC(ComponentwiseMPC):
         horizon: int,
         ts: float,
         weights: TwoNormWeights = SIM1_WEIGHTS,
-        path_angle: str = "3.44",
         *,
+        path_angle: str = "3.44",
         hold: str = "linearized",
     ) -> None:
         super().__init__(
@@ -497,7 +501,7 @@ class TwoNormMPC(ComponentwiseMPC):
             horizon,
             ts,
             MPCWeights(rc=weights.rc, mu_ud=weights.mu_ud),
-            path_angle,
+            path_angle=path_angle,
             hold=hold,
         )
         self.w2 = weights
@@ -555,6 +559,8 @@ class TwoNormMPC(ComponentwiseMPC):
         )  # fmt: skip
         ms = (time.perf_counter() - t0) * 1e3
         if z is None:
-            return MPCResult(np.zeros((m, 3)), np.full((m, 1), np.nan), status, ms, cuts, iters)
+            return MPCResult(
+                np.zeros((m, 3)), np.full((m, 1), np.nan), status, ms, cuts=cuts, iterations=iters
+            )
         h = scen.worst(errors(z))[0]
-        return MPCResult(z[:nu].reshape(m, 3), h[:, None], status, ms, cuts, iters)
+        return MPCResult(z[:nu].reshape(m, 3), h[:, None], status, ms, cuts=cuts, iterations=iters)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from typing import Literal
 
 import numpy as np
@@ -27,6 +27,7 @@ class AircraftParams:
     wing_area_m2: float  # S
     eta_kg_per_ns: float  # fuel-flow coefficient eta in m' = -eta T [kg/(N s)]
     # simple model (2.2): CD = CD0 + CD2 CL^2
+    _: KW_ONLY
     cd0: float
     cd2: float
     # complex model (2.3): D = q S Cd (1 + b1 alpha + b2 alpha^2), L = q S Cl (1 + a alpha)

@@ -5,7 +5,7 @@ program. The scenario schema, the agent and the scenario counts read it."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 
 @dataclass(frozen=True)
@@ -14,6 +14,7 @@ class Program:
     zeta: int  # decision variables per step: (5.18)/(5.21) and the d of (5.15) per step
     two_norm: bool  # (5.14)/(5.20), else component-wise (5.25)/(5.27)
     multi_chance: bool  # N scenarios for step 1, N' for the others: (5.20)/(5.27)
+    _: KW_ONLY
     uses_wind: bool = True  # "no-wind": the MPC ignores the wind (Sim 3)
 
     @property

@@ -527,10 +527,11 @@ class _StateSpaceProgram:
         extra = {k: counts[k] for k in ("piqp_ms", "solver_ms", "retries")}
         cuts, iters = int(counts["cuts"]), int(counts["iterations"])
         if x is None:
-            return MPCResult(np.zeros((m, 3)), np.full((m, self.n_h), np.nan), status, ms, cuts,
-                             iters, extra)  # fmt: skip
+            h = np.full((m, self.n_h), np.nan)
+            return MPCResult(np.zeros((m, 3)), h, status, ms, cuts=cuts, iterations=iters,
+                             extra=extra)  # fmt: skip
         u = x[self._cu_flat].reshape(m, 3)
-        return MPCResult(u, h, status, ms, cuts, iters, extra)
+        return MPCResult(u, h, status, ms, cuts=cuts, iterations=iters, extra=extra)
 
 
 class StateSpaceComponentwiseMPC(_StateSpaceProgram):
@@ -545,8 +546,8 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         horizon: int,
         ts: float,
         weights: MPCWeights = SIM2_WEIGHTS,
-        path_angle: str = "3.44",
         *,
+        path_angle: str = "3.44",
         hold: str = "linearized",
         kkt_solver: str = DEFAULT_KKT,
     ) -> None:
@@ -629,8 +630,8 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
         horizon: int,
         ts: float,
         weights: TwoNormWeights = SIM1_WEIGHTS,
-        path_angle: str = "3.44",
         *,
+        path_angle: str = "3.44",
         hold: str = "linearized",
         kkt_solver: str = DEFAULT_KKT,
         scenario_slots: int = 2 * SCENARIO_SEED,

@@ -16,7 +16,7 @@ conditions that model on the winds it reconstructed along its own past positions
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +36,7 @@ class FieldModel:
     sigma2: float = 1.6e-5
     sigma3: float = 1.5e-4
     sigma1z: float = 6e-4
+    _: KW_ONLY
     sigma2z: float = 1.5e-4
     sigma3z: float = 1.6e-5
     k_slope_kmh_per_km: float = 1.0 / 3.0

@@ -18,7 +18,9 @@ from fleet.world.wind.truth import TruthWind
 
 def grid(n: int, levels: int = 37) -> WindGrid:
     p = rap_pressure_levels()[:levels]
-    return WindGrid(-n * 6.5e3, -n * 6.5e3, n, n, 13e3, p, altitude_from_pressure(p))
+    return WindGrid(
+        -n * 6.5e3, -n * 6.5e3, n, n, spacing_m=13e3, p_pa=p, z_m=altitude_from_pressure(p)
+    )
 
 
 def dense_r0(g: WindGrid) -> np.ndarray:
@@ -35,7 +37,7 @@ def main() -> None:
     t0 = time.perf_counter()
     factors = StochasticField.build_factors(big, THESIS)
     t_fact = time.perf_counter() - t0
-    field = StochasticField(big, THESIS, 5.0, np.random.default_rng(0), factors)
+    field = StochasticField(big, THESIS, 5.0, np.random.default_rng(0), factors=factors)
     t_step = best_of(field.advance, repeat=9)
     print(row(f"Kronecker factorization, {big.nx}x{big.ny}x{big.nz} = {big.n_points} pts", t_fact))
     print(row("AR(1) step (2.13), all 3 components", t_step, goal_s=0.050))

@@ -4,7 +4,7 @@ decodes."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 
 SCENARIO_ATTACHMENT = "scenario.toml"
@@ -19,6 +19,7 @@ class McapContents:
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
     topics: dict[str, str]  # topic -> schema name
+    _: KW_ONLY
     messages: dict[str, list[bytes]]  # topic -> payloads in file order
     log_ns: dict[str, list[int]]  # topic -> log times
     count: int

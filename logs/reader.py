@@ -11,7 +11,7 @@ raises ``LogError``.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -92,7 +92,18 @@ def read_mcap(path: str | Path) -> McapContents:
     if count == 0:
         why = f" ({problem})" if problem else ""
         raise LogError(f"{path}: no complete data chunk: the file holds no messages{why}")
-    return McapContents(path, meta, att, topics, msgs, times, count, complete, reached, problem)
+    return McapContents(
+        path,
+        meta,
+        att,
+        topics,
+        messages=msgs,
+        log_ns=times,
+        count=count,
+        complete=complete,
+        reached_ns=reached,
+        problem=problem,
+    )
 
 
 # ------------------------------------------------------------------------------------------
@@ -112,6 +123,7 @@ class AircraftLog:
     plan: object | None  # the Plan message
     t: Array  # (K+1,) [s]
     step: Array  # (K+1,)
+    _: KW_ONLY
     state: Array  # (K+1, 7) true
     measured: Array  # (K+1, 7)
     wind_truth: Array  # (K+1, 3) [m/s]
@@ -144,6 +156,7 @@ class RunLog:
     run_id: str
     metadata: dict[str, str]
     scenario_text: str
+    _: KW_ONLY
     aircraft: dict[str, AircraftLog]
     events: list[dict]
     world_report: dict[str, int] | None = None
@@ -340,9 +353,9 @@ def run_log(cont: McapContents, with_location: bool = False) -> RunLog:
         run_id,
         meta,
         text,
-        {aid: _aircraft(cont, run_id, aid, with_location) for aid in ids},
-        events,
-        _report(world[0]) if world else None,
+        aircraft={aid: _aircraft(cont, run_id, aid, with_location) for aid in ids},
+        events=events,
+        world_report=_report(world[0]) if world else None,
     )
 
 

@@ -33,8 +33,8 @@ class Recording:
         aircraft_ids: list[str],
         origin: tuple[float, float, float],
         metadata: dict[str, str],
-        scenario_text: str,
         *,
+        scenario_text: str,
         bus: Bus | None = None,
         path: str | Path | None = None,
         chunk_s: float = 5.0,
@@ -47,7 +47,7 @@ class Recording:
         self._own_bus = bus is None
         self.recorder = McapRecorder(
             self.bus, run_id, path, {"aircraft": ",".join(aircraft_ids), **metadata},
-            scenario_text, chunk_interval_s=chunk_s, memory_skips=memory_skips,
+            scenario_text=scenario_text, chunk_interval_s=chunk_s, memory_skips=memory_skips,
         )  # fmt: skip
         self.publisher = Publisher(
             self.bus, run_id, aircraft_ids, origin, wind_samples=wind_samples, on_event=on_event

@@ -34,7 +34,7 @@ def write_synthetic_log(
     fly towards the opposite side (so pairs meet), at 220-250 m/s and 5-11 km."""
     ids = [f"AC{i + 1}" for i in range(n_aircraft)]
     with Recording(
-        run_id, ids, ORIGIN, {"seed": str(seed)}, SCENARIO_TEXT, path=path,
+        run_id, ids, ORIGIN, {"seed": str(seed)}, scenario_text=SCENARIO_TEXT, path=path,
         wind_samples=wind_samples, memory_skips=EVERY_CHANNEL,
     ) as rec:  # fmt: skip
         _synthetic(rec.publisher, ids, steps, ts, horizon, wind_samples, seed, box_m)
@@ -137,7 +137,7 @@ def write_tracks_log(
     known geometry."""
     ids = ids or [f"AC{i + 1}" for i in range(pos.shape[1])]
     with Recording(
-        run_id, ids, ORIGIN, {"seed": "0"}, SCENARIO_TEXT, path=path, wind_samples=0,
+        run_id, ids, ORIGIN, {"seed": "0"}, scenario_text=SCENARIO_TEXT, path=path, wind_samples=0,
         memory_skips=EVERY_CHANNEL,
     ) as rec:  # fmt: skip
         _tracks(rec.publisher, ids, t, pos, horizon)

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import KW_ONLY
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ class Recorded:
     records: list
     path: Path
     captured: list[tuple[str, bytes]]
+    _: KW_ONLY
     bus: InProcessBus
     recorder: McapRecorder
 
@@ -53,7 +55,7 @@ def record(tmp: Path, name: str, steps: int, run_id: str = "t1", **kw: object) -
     path = tmp / f"{name}.mcap"
     with recording_for(sc, run_id, bus=bus, path=path, chunk_s=4.0, wind_samples=3) as rec:
         recs = run(sc, steps=steps, recording=rec, **kw)
-    return Recorded(sc, recs, path, captured, bus, rec.recorder)
+    return Recorded(sc, recs, path, captured, bus=bus, recorder=rec.recorder)
 
 
 @pytest.fixture(scope="module")

@@ -191,7 +191,7 @@ def test_time_lag_correlation_matches_exp_minus_sigma1_tau():
     vals = np.empty((n_real, len(lags), 3))
     pos = np.array([[0.0, 0.0, g.z_m[0]]])
     for r in range(n_real):
-        f = StochasticField(g, p, 5.0, np.random.default_rng([99, r]), (fh, fz))
+        f = StochasticField(g, p, 5.0, np.random.default_rng([99, r]), factors=(fh, fz))
         tw = TruthWind(g, None, f)
         vals[r] = np.array([tw.sample(pos, 5.0 * k)[0] for k in lags])
     for k, lag in enumerate(lags[1:], start=1):

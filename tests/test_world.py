@@ -102,7 +102,7 @@ def test_uniform_wind_displaces_position_only(small_grid):
     n = small_grid.n_points
     wind = np.tile([10.0, -5.0, 0.0], (n, 1))[None]
     temp = np.full((1, n), 250.0)
-    fc = Forecast(small_grid, np.zeros(1), wind, np.zeros((1, n)), temp)
+    fc = Forecast(small_grid, np.zeros(1), wind, np.zeros((1, n)), temperature_k=temp)
     s0 = level_state()
     inp = fl.inverse(s0, np.zeros((1, 3)), p).inputs
     calm_w = World([p], s0, TruthWind(small_grid, None, None))

@@ -40,7 +40,7 @@ directions up to a whole circle, and the first grid value giving an exact soluti
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import KW_ONLY, dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -92,6 +92,7 @@ class LegEnds:
     psi_i: float
     gamma_i: float
     p_f: Array
+    _: KW_ONLY
     psi_f: float
     gamma_f: float | None  # None: vzF not defined (Cz6 skipped), Algorithm 2
 
@@ -102,6 +103,7 @@ class LegPath:
     length_m: float
     dref_m: float
     exact: bool
+    _: KW_ONLY
     gamma2: float
     gamma_f: float
     detail: dict[str, float] = field(default_factory=dict)
@@ -373,7 +375,15 @@ def _assemble(
         (HEADING, psi5, gam_f, r * dpsi7 / np.cos(gam_f), r, int(lr7)),
     ]
     kept = [
-        Primitive(kind, (0.0, 0.0, 0.0), float(psi0), float(gam0), float(length), float(rad), turn)
+        Primitive(
+            kind,
+            (0.0, 0.0, 0.0),
+            float(psi0),
+            float(gam0),
+            length=float(length),
+            radius=float(rad),
+            turn=turn,
+        )
         for kind, psi0, gam0, length, rad, turn in specs
         if length > MIN_LENGTH_M
     ]

@@ -5,7 +5,7 @@ Algorithm 1 per leg (agents.trajectory.leg), Algorithm 3 and the time laws
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,7 @@ class DesignLimits:
     v_min_ms: float
     v_max_ms: float  # Vmax, lowered if needed so that every turn of radius R keeps phi_max
     accel_ms2: float  # preferred |alpha1| = |alpha2| of the PWA profile (aL / 2)
+    _: KW_ONLY
     path: PathLimits
     phi_max_rad: float
     a_z_ms2: float
@@ -114,6 +115,7 @@ class Leg:
     to_tw: int
     t0: float
     t1: float
+    _: KW_ONLY
     path: LegPath
     profile: SpeedProfile
     ends: LegEnds  # what Algorithm 1 designed the path for (Algorithm 2's boundary directions)
@@ -273,7 +275,9 @@ def plan(
     psi_i, gam_i = psi0, gamma0
     for j in range(len(tws) - 1):
         psi_f, gam_rule = boundary_direction(tws, j, v)
-        ends = LegEnds(tws[j].position, psi_i, gam_i, tws[j + 1].position, psi_f, gam_rule)
+        ends = LegEnds(
+            tws[j].position, psi_i, gam_i, tws[j + 1].position, psi_f=psi_f, gamma_f=gam_rule
+        )
         dref = 0.0 if shortest else v * (tws[j + 1].t_s - tws[j].t_s)
         try:
             path = design_leg(ends, limits.path, dref)
@@ -301,5 +305,7 @@ def plan(
                     reason = str(exc)
             if prof is None:
                 raise PlanError(j + 1, j + 2, reason)
-        legs.append(Leg(j + 1, j + 2, tws[j].t_s, tws[j + 1].t_s, path, prof, leg_ends[j]))
+        legs.append(
+            Leg(j + 1, j + 2, tws[j].t_s, tws[j + 1].t_s, path=path, profile=prof, ends=leg_ends[j])
+        )
     return Trajectory(tws, legs, limits)

@@ -14,7 +14,7 @@ R_gamma (s - s_I) for Cz, sqrt(mx^2 + my^2 + mz^2) s for R. The two k coefficien
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +33,7 @@ class Primitive:
     p0: tuple[float, float, float]
     psi0: float
     gamma0: float
+    _: KW_ONLY
     length: float
     radius: float = 0.0
     turn: int = 0
@@ -57,6 +58,7 @@ class PrimitiveArrays:
     p0: Array  # (n, 3)
     psi0: Array
     gamma0: Array
+    _: KW_ONLY
     length: Array
     radius: Array
     turn: Array
@@ -80,6 +82,7 @@ class Evaluation:
     psi: Array  # (n,)
     gamma: Array  # (n,)
     tangent: Array  # (n, 3): unit velocity direction
+    _: KW_ONLY
     curvature: Array  # (n, 3): d tangent / d sigma
 
 
@@ -126,7 +129,7 @@ def evaluate(prims: PrimitiveArrays, index: NDArray[np.intp], sigma: Array) -> E
         curv[v, 2] = dg_ds * np.cos(gam[v])
 
     tangent = np.column_stack([np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), np.sin(gam)])
-    return Evaluation(pos, psi, gam, tangent, curv)
+    return Evaluation(pos, psi, gam, tangent, curvature=curv)
 
 
 def heading_arc_displacement(psi_a: Array, dpsi: Array, radius: float) -> tuple[Array, Array]:

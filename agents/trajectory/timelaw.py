@@ -7,7 +7,7 @@ primitives (4.72) gives the exact conversion between time and arc length.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -26,6 +26,7 @@ class SpeedProfile:
     durations: tuple[float, ...]
     speeds: tuple[float, ...]  # speed at the start of each piece
     accels: tuple[float, ...]
+    _: KW_ONLY
     vc: float  # plateau speed (= V for constant)
 
     @property
@@ -43,7 +44,7 @@ class SpeedProfile:
 
 
 def constant_profile(v: float, dt: float) -> SpeedProfile:
-    return SpeedProfile("constant", (dt,), (v,), (0.0,), v)
+    return SpeedProfile("constant", (dt,), (v,), (0.0,), vc=v)
 
 
 def _pieces(d: float, dt: float, v1: float, v2: float, vc: Array, acc: float) -> Array:
@@ -105,7 +106,7 @@ def pwa_profile(
     a1 = np.sign(vc - v1) * accel
     a2 = np.sign(v2 - vc) * accel
     return SpeedProfile(
-        "pwa", (t1, t2, t3, t4, t5), (v1, v1, vc, vc, v2), (0.0, a1, 0.0, a2, 0.0), vc
+        "pwa", (t1, t2, t3, t4, t5), (v1, v1, vc, vc, v2), (0.0, a1, 0.0, a2, 0.0), vc=vc
     )
 
 

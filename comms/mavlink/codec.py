@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
@@ -132,6 +132,7 @@ class TrafficReport:
     callsign: str
     lat_deg: float
     lon_deg: float
+    _: KW_ONLY
     alt_m: float
     heading_deg: float
     hor_velocity_ms: float

@@ -17,7 +17,7 @@ then its reference trajectory, sampled over the look-ahead.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,6 +78,7 @@ class LoSEvent:
     j: int
     start_s: float
     end_s: float
+    _: KW_ONLY
     min_h_m: float
     min_v_m: float
     t_min_s: float
@@ -123,7 +124,15 @@ def los_events(t: Array, pos: Array, h_m: float, v_m: float) -> list[LoSEvent]:
             if ev is None or ev.end_s < t_lo - 1e-9:
                 if ev is not None:
                     done.append(ev)
-                ev = LoSEvent(i, j, float(t_lo), float(t_hi), dh, dv, float(t[k] + s * dt))
+                ev = LoSEvent(
+                    i,
+                    j,
+                    float(t_lo),
+                    float(t_hi),
+                    min_h_m=dh,
+                    min_v_m=dv,
+                    t_min_s=float(t[k] + s * dt),
+                )
                 open_ev[(i, j)] = ev
             else:
                 ev.end_s = float(t_hi)
@@ -148,6 +157,7 @@ class Detection:
     t_cpa: Array
     d_cpa: Array  # horizontal distance at CPA [m]
     t_in: Array
+    _: KW_ONLY
     t_out: Array
 
 
@@ -158,7 +168,7 @@ def state_based(p: Array, vel: Array, h_m: float, v_m: float, lookahead_s: float
     cand = _pairs_near(p, h_m + 2 * vmax * lookahead_s)
     if len(cand) == 0:
         z = np.zeros(0)
-        return Detection(cand, z, z, z, z)
+        return Detection(cand, z, z, z, t_out=z)
     i, j = cand[:, 0], cand[:, 1]
     dp = p[j] - p[i]
     dv = vel[j] - vel[i]
@@ -186,7 +196,7 @@ def state_based(p: Array, vel: Array, h_m: float, v_m: float, lookahead_s: float
     t_in = np.maximum(t_in_h, t_in_v)
     t_out = np.minimum(t_out_h, t_out_v)
     hit = (t_in < t_out) & (t_in <= lookahead_s) & (t_out > 0)
-    return Detection(cand[hit], t_cpa[hit], d_cpa[hit], t_in[hit], t_out[hit])
+    return Detection(cand[hit], t_cpa[hit], d_cpa[hit], t_in[hit], t_out=t_out[hit])
 
 
 def intent_based(
@@ -212,7 +222,7 @@ def intent_based(
     cand = np.column_stack([key // n, key % n]).astype(np.intp)
     if len(cand) == 0:
         z = np.zeros(0)
-        return Detection(cand, z, z, z, z)
+        return Detection(cand, z, z, z, t_out=z)
     d = traj[cand[:, 1]] - traj[cand[:, 0]]  # (P, L, 3)
     dh = np.hypot(d[..., 0], d[..., 1])
     los = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
@@ -221,7 +231,9 @@ def intent_based(
     last = len(tt) - 1 - np.argmax(los[:, ::-1], axis=1)
     kmin = np.argmin(dh, axis=1)
     sel = np.flatnonzero(hit)
-    return Detection(cand[sel], tt[kmin[sel]], dh[sel, kmin[sel]], tt[first[sel]], tt[last[sel]])
+    return Detection(
+        cand[sel], tt[kmin[sel]], dh[sel, kmin[sel]], tt[first[sel]], t_out=tt[last[sel]]
+    )
 
 
 @dataclass
@@ -230,6 +242,7 @@ class ConflictEvent:
     j: int
     method: str
     first_detected_s: float
+    _: KW_ONLY
     last_detected_s: float
     los_start_s: float | None = None
     warning_s: float | None = None
@@ -261,13 +274,11 @@ def conflict_events(
                     *key,
                     method,
                     float(t[k]),
-                    float(t[k]),
-                    None,
-                    None,
-                    float(det.t_cpa[q]),
-                    float(det.d_cpa[q]),
-                    float(det.t_in[q]),
-                    float(det.t_out[q]),
+                    last_detected_s=float(t[k]),
+                    t_cpa_s=float(det.t_cpa[q]),
+                    d_cpa_m=float(det.d_cpa[q]),
+                    t_in_s=float(det.t_in[q]),
+                    t_out_s=float(det.t_out[q]),
                 )
             else:
                 ev.last_detected_s = float(t[k])
@@ -310,6 +321,7 @@ class MinSeparation:
     j: int
     min_h_m: float
     v_m: float  # vertical distance at that instant
+    _: KW_ONLY
     t_s: float
 
 
@@ -336,7 +348,7 @@ def min_separation(t: Array, pos: Array, range_m: float) -> list[MinSeparation]:
     seen = np.flatnonzero(np.isfinite(best))
     ii, jj = np.triu_indices(n, 1)
     out = [
-        MinSeparation(int(ii[q]), int(jj[q]), float(best[q]), float(vert[q]), float(when[q]))
+        MinSeparation(int(ii[q]), int(jj[q]), float(best[q]), float(vert[q]), t_s=float(when[q]))
         for q in seen
     ]
     return sorted(out, key=lambda m: (m.min_h_m, m.i, m.j))

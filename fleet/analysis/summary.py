@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
@@ -27,6 +27,7 @@ class RunRecord:
     states: np.ndarray  # (K+1, 7) true
     inputs: np.ndarray  # (K, 4)
     u: np.ndarray  # (K, 3)
+    _: KW_ONLY
     xi: np.ndarray  # (K+1, 3) true position error in (L, l, v)
     bounds: np.ndarray  # (K, 3) first-step bound h_1 computed at step k (for step k+1)
     solve_ms: np.ndarray  # (K,)

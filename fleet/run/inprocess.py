@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from fleet.run.agents import make_agent
 from fleet.run.lockstep import LockstepWorld, WorldRecord
 from fleet.run.node import AgentNode
-from fleet.run.session import PreparedRun, Progress
+from fleet.run.prepare import PreparedRun, Progress
 from logs.recording import Recording
 
 

@@ -9,12 +9,13 @@ from __future__ import annotations
 import dataclasses
 import secrets
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from pathlib import Path
 from typing import Literal
 
 from comms.bus import Bus
-from fleet.run.session import Host, Progress, RunOutcome, default_run_id, run_to_directory
+from fleet.run.prepare import Host, Progress
+from fleet.run.session import RunOutcome, default_run_id, run_to_directory
 from fleet.scenario import Scenario
 from logs.publisher import RUN_ID
 
@@ -38,6 +39,7 @@ class RunOptions:
     steps: int | None = None
     seed: int | None = None
     run_id: str | None = None  # default <scenario>-<seed>
+    _: KW_ONLY
     signing: bool | None = None  # sign every MAVLink frame; default: on in processes mode
     timeout_s: float = 10.0
     startup_timeout_s: float = 120.0

@@ -18,7 +18,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,7 @@ class WorldRecord:
     states: np.ndarray  # (K+1, n, 7)
     inputs: np.ndarray  # (K, n, 4)
     u: np.ndarray  # (K, n, 3)
+    _: KW_ONLY
     xi: np.ndarray  # (K+1, n, 3)
     tw: list[list[dict]]
     lost: dict[str, tuple[int, str]] = field(default_factory=dict)  # id -> (step, reason)
@@ -295,7 +296,9 @@ class LockstepWorld:
                         self.telemetry.tw_crossing(aid, k, c)
             if progress is not None:
                 progress(k + 1, steps)
-        return WorldRecord(t_all, states, inputs, us, xi, tws, dict(self.lost), sources)
+        return WorldRecord(
+            t_all, states, inputs, us, xi=xi, tw=tws, lost=dict(self.lost), source=sources
+        )
 
     def report(self) -> None:
         """The world's AgentReport (frames its decoder accepted and dropped) on

@@ -19,13 +19,13 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 
 from comms.keys import aircraft_key, parse_key
 from fleet.run.agent_process import KEY_ENV
 from fleet.run.lockstep import LockstepWorld, WorldRecord
-from fleet.run.session import PreparedRun, Progress
+from fleet.run.prepare import PreparedRun, Progress
 from logs import schema as S
 from logs.recording import Recording
 
@@ -39,6 +39,7 @@ class ProcessesHost:
     key: bytes | None = None
     timeout_s: float = 10.0
     startup_timeout_s: float = 120.0
+    _: KW_ONLY
     agents_per_process: int = 1
     router: str | None = None
     bridge: Callable[[bytes], None] | None = None

@@ -24,7 +24,7 @@ import pathlib
 import re
 import tomllib
 import typing
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 from importlib.resources.abc import Traversable
 from typing import Any, Literal
 
@@ -121,6 +121,7 @@ class TargetWindow:
     y_m: float
     z_m: float
     t_s: float
+    _: KW_ONLY
     half_width_m: float
     half_height_m: float
     time_tol_s: float
@@ -175,6 +176,7 @@ class ControllerConfig:
     horizon: int
     program: str
     epsilon: float
+    _: KW_ONLY
     beta: float
     scenarios: str | int
     wind_model: str
@@ -189,6 +191,7 @@ class AircraftConfig:
     model: str
     params_preset: str
     params: AircraftParams
+    _: KW_ONLY
     speed_ms: float
     initial: InitialState
     tws: tuple[TargetWindow, ...]
@@ -207,6 +210,7 @@ class WindConfig:
     step_s: float
     margin_m: float
     forecast_interval_s: float
+    _: KW_ONLY
     jet_speed_ms: float | None
     jet_direction_rad: float | None
     stochastic_scale: float
@@ -226,6 +230,7 @@ class Scenario:
     seed: int
     duration_s: float
     origin: Origin
+    _: KW_ONLY
     wind: WindConfig
     world: WorldConfig
     aircraft: tuple[AircraftConfig, ...]

@@ -17,7 +17,7 @@ route is checked with the planner; an infeasible one is drawn again.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 import tomli_w
@@ -39,6 +39,7 @@ class TrafficSpec:
     seed: int
     box_km: float = 300.0  # the airspace: a square of this side, centred on the origin
     alt_km: tuple[float, float] = (6.0, 10.0)
+    _: KW_ONLY
     crossings: int = 1
     merges: int = 1
     duration_s: float = 900.0  # every aircraft's last TW time (they all start at t = 0)

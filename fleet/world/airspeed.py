@@ -9,7 +9,7 @@ and the error grows until the wind turns. This check finds where, before the run
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
@@ -30,6 +30,7 @@ class AirspeedCheck:
     tas_max_ms: float
     t_min_s: float
     t_max_s: float
+    _: KW_ONLY
     v_min_ms: float
     v_max_ms: float
 
@@ -77,7 +78,12 @@ def reference_airspeed(
     tas = np.linalg.norm(v, axis=1)
     i_min, i_max = int(np.argmin(tas)), int(np.argmax(tas))
     return AirspeedCheck(
-        float(tas[i_min]), float(tas[i_max]), float(t[i_min]), float(t[i_max]), v_min_ms, v_max_ms
+        float(tas[i_min]),
+        float(tas[i_max]),
+        float(t[i_min]),
+        float(t[i_max]),
+        v_min_ms=v_min_ms,
+        v_max_ms=v_max_ms,
     )
 
 

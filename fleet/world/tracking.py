@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
@@ -32,6 +32,7 @@ class TWPlane:
     t_s: float
     position: np.ndarray
     normal: np.ndarray
+    _: KW_ONLY
     lo: float
     hi: float
 
@@ -44,7 +45,7 @@ def tw_planes(plan: Trajectory) -> list[TWPlane]:
         lo = 0.5 * (times[k - 2] + tw.t_s) if k > 1 else -np.inf
         hi = 0.5 * (times[k] + tw.t_s) if k < len(times) else np.inf
         n = vel[k - 1] / np.linalg.norm(vel[k - 1])
-        out.append(TWPlane(k, float(tw.t_s), np.asarray(tw.position, float), n, lo, hi))
+        out.append(TWPlane(k, float(tw.t_s), np.asarray(tw.position, float), n, lo=lo, hi=hi))
     return out
 
 

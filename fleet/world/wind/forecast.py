@@ -7,7 +7,7 @@ rho = p / (R_dry T). Values are interpolated tri-linearly in space and linearly 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,7 @@ class Forecast:
     times_s: Array
     wind: Array
     omega_pa_s: Array  # (nt, n_points)
+    _: KW_ONLY
     temperature_k: Array  # (nt, n_points)
 
     @classmethod
@@ -34,7 +35,13 @@ class Forecast:
         p = np.tile(grid.p_pa, grid.nx * grid.ny)[None, :]
         wz = vertical_wind_from_omega(omega, p, temp)
         wind = np.stack([wx, wy, wz], axis=-1)
-        return cls(grid, np.asarray(times_s, float), wind, np.asarray(omega), np.asarray(temp))
+        return cls(
+            grid,
+            np.asarray(times_s, float),
+            wind,
+            np.asarray(omega),
+            temperature_k=np.asarray(temp),
+        )
 
     def _time_weights(self, t: float) -> tuple[int, int, float]:
         ts = self.times_s
@@ -126,6 +133,7 @@ class JetParams:
     core_speed_ms: float = 45.0  # on the axis at the top of the ramp
     surface_speed_ms: float = 5.0
     ramp_top_m: float = 11000.0
+    _: KW_ONLY
     background_ms: tuple[float, float] = (2.0, 0.0)
     width_m: float = 150e3
     meander_amplitude_m: float = 60e3

@@ -9,7 +9,7 @@ which the covariance factorizes as R = Rxy (x) Rz (Kronecker product).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +37,7 @@ class WindGrid:
     y0_m: float
     nx: int
     ny: int
+    _: KW_ONLY
     spacing_m: float
     p_pa: Array  # (nz,), decreasing
     z_m: Array  # (nz,), increasing, by (2.11)
@@ -58,7 +59,9 @@ class WindGrid:
         nx = max(2, math.ceil((x_max - x0) / spacing_m) + 1)
         ny = max(2, math.ceil((y_max - y0) / spacing_m) + 1)
         p = rap_pressure_levels(n_levels)
-        return cls(x0, y0, nx, ny, spacing_m, p, altitude_from_pressure(p, lapse))
+        return cls(
+            x0, y0, nx, ny, spacing_m=spacing_m, p_pa=p, z_m=altitude_from_pressure(p, lapse)
+        )
 
     @property
     def nz(self) -> int:

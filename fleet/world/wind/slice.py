@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
 
@@ -19,6 +19,7 @@ class WindSlice:
     times_s: Array  # (nt,)
     x_m: Array  # (nx,)
     y_m: Array  # (ny,)
+    _: KW_ONLY
     forecast: Array  # (nt, nx, ny, 3) [m/s]
     stochastic: Array  # (nt, nx, ny, 3) [m/s]
     expected_std_ms: tuple[float, float]  # k(z), kz(z) of (2.12) in m/s (0 if no field)
@@ -40,7 +41,15 @@ def wind_slice(wind: TruthWind, z_m: float, times_s: Array) -> WindSlice:
     if wind.field is not None:
         p = wind.field.params
         std = (float(p.std_ms(z_m)), float(p.std_z_ms(z_m)))
-    return WindSlice(float(z_m), times, g.x_m, g.y_m, np.stack(fc), np.stack(st), std)
+    return WindSlice(
+        float(z_m),
+        times,
+        g.x_m,
+        g.y_m,
+        forecast=np.stack(fc),
+        stochastic=np.stack(st),
+        expected_std_ms=std,
+    )
 
 
 def slice_statistics(s: WindSlice) -> list[dict[str, float]]:

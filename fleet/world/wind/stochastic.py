@@ -126,6 +126,7 @@ class StochasticField:
         params: StochasticParams,
         step_s: float,
         rng: np.random.Generator,
+        *,
         factors: tuple[KroneckerFactor, KroneckerFactor] | None = None,
     ) -> None:
         if not step_s > 0:

@@ -1,0 +1,147 @@
+"""Preparing a run, once, for any host: the lockstep timing, the truth wind, the world, every
+plan and its Plan message, and the events of references the forecast makes unflyable
+(``prepare`` -> ``PreparedRun``); the Recording of a run of a scenario (``recording_for``);
+and what a host is (``Host``: flies a PreparedRun into a Recording)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import KW_ONLY, dataclass
+from typing import Protocol
+
+from agents.trajectory import Trajectory
+from fleet.run.agents import mass_error, plan_message, scenario_count, scenario_count_rest
+from fleet.run.lockstep import WorldRecord
+from fleet.scenario import Scenario
+from fleet.scenario.planning import plan_aircraft
+from fleet.world.airspeed import EVENT, unflyable
+from fleet.world.plant import World, world_from_scenario
+from fleet.world.wind.build import build_truth_wind
+from fleet.world.wind.truth import TruthWind
+from logs.provenance import run_metadata
+from logs.recording import Recording
+
+Progress = Callable[[int, int], None]
+
+
+class RunError(ValueError):
+    """The scenario cannot be flown as one lockstep run (names the field and the reason)."""
+
+
+def lockstep_timing(scenario: Scenario, steps: int | None) -> tuple[float, float, int]:
+    """(Ts, t0, K): every aircraft must share Ts and its first TW time (the lockstep)."""
+    acs = scenario.aircraft
+    ts, t0 = acs[0].controller.ts_s, acs[0].tws[0].t_s
+    for i, ac in enumerate(acs[1:], start=1):
+        if ac.controller.ts_s != ts:
+            raise RunError(
+                f"{scenario.source}: aircraft[{i}].controller.Ts_s: every aircraft must share Ts "
+                f"(lockstep), got {ac.controller.ts_s:g} s and {ts:g} s"
+            )
+        if ac.tws[0].t_s != t0:
+            raise RunError(
+                f"{scenario.source}: aircraft[{i}].tws[0].t_s: every aircraft must start at the "
+                f"same time (its first TW time), got {ac.tws[0].t_s:g} s and {t0:g} s"
+            )
+    return ts, t0, int(steps if steps is not None else round(scenario.duration_s / ts))
+
+
+@dataclass
+class PreparedRun:
+    """Everything a host needs to fly a scenario, computed once."""
+
+    scenario: Scenario
+    ts: float
+    t0: float
+    steps: int
+    _: KW_ONLY
+    wind: TruthWind
+    world: World
+    plans: list[Trajectory]
+    plan_messages: list[tuple[str, object]]  # (aircraft id, Plan)
+    events: list[tuple[str, str, str]]  # (aircraft id, kind, reason) at t0, before the flight
+
+    @property
+    def ids(self) -> list[str]:
+        return [ac.id for ac in self.scenario.aircraft]
+
+    @property
+    def origin(self) -> tuple[float, float, float]:
+        o = self.scenario.origin
+        return (o.lat_deg, o.lon_deg, o.alt_m)
+
+    def recording(self, run_id: str, **kw: object) -> Recording:
+        """A Recording of this run (keywords as logs.recording.Recording's)."""
+        return recording_for(self.scenario, run_id, **kw)
+
+
+def recording_for(scenario: Scenario, run_id: str, **kw: object) -> Recording:
+    """A Recording of a run of ``scenario``: its aircraft, origin, provenance metadata (plus
+    ``metadata=``) and scenario text (other keywords as logs.recording.Recording's)."""
+    sc = scenario
+    ids = [ac.id for ac in sc.aircraft]
+    o = sc.origin
+    meta = run_metadata(sc.name, sc.source, sc.seed, ids)
+    meta.update(kw.pop("metadata", {}))  # type: ignore[arg-type]
+    return Recording(
+        run_id, ids, (o.lat_deg, o.lon_deg, o.alt_m), meta, scenario_text=sc.text, **kw
+    )  # type: ignore[arg-type]
+
+
+def prepare(
+    scenario: Scenario,
+    steps: int | None = None,
+    seed: int | None = None,
+    truth_wind: TruthWind | None = None,
+) -> PreparedRun:
+    """The timing, the truth wind (``truth_wind`` replaces the scenario's, e.g. with a gust the
+    models do not know; the agents' forecast stays the scenario's), the world, every plan and
+    its message, and the events of references the forecast makes unflyable."""
+    if seed is not None:
+        scenario = dataclasses.replace(scenario, seed=int(seed))
+    ts, t0, k = lockstep_timing(scenario, steps)
+    wind = truth_wind if truth_wind is not None else build_truth_wind(scenario)
+    world = world_from_scenario(scenario, wind)
+    acs = scenario.aircraft
+    plans = [plan_aircraft(ac) for ac in acs]
+    messages = [
+        (
+            ac.id,
+            plan_message(
+                ac, pl, scenario_count(ac) + scenario_count_rest(ac), mass_error(scenario, ac)
+            ),
+        )
+        for ac, pl in zip(acs, plans, strict=True)
+    ]
+    events = [(aid, EVENT, chk.describe()) for aid, chk in unflyable(acs, plans, wind.forecast)]
+    return PreparedRun(
+        scenario,
+        ts,
+        t0,
+        k,
+        wind=wind,
+        world=world,
+        plans=plans,
+        plan_messages=messages,
+        events=events,
+    )
+
+
+class Host(Protocol):
+    """Where the agents run: flies a prepared run into a recording."""
+
+    def fly(
+        self, prep: PreparedRun, recording: Recording, progress: Progress | None
+    ) -> WorldRecord: ...
+
+
+__all__ = [
+    "Host",
+    "PreparedRun",
+    "Progress",
+    "RunError",
+    "lockstep_timing",
+    "prepare",
+    "recording_for",
+]
