@@ -56,16 +56,18 @@ def _warn_unflyable(source: str, aircraft_id: str, needed: str) -> None:
     )
 
 
-def _out_dir(value: str, option: str) -> Path:
-    """An output directory, created; one that cannot be is a usage error naming the option."""
-    path = Path(value)
+def _out_dir(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """An output directory option, created at parse time; one that cannot be is a usage error
+    (exit 2) naming the option, not a traceback."""
+    if value is None:
+        return None
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        Path(value).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise click.BadParameter(
-            f"cannot create the directory {value!r}: {exc.strerror or exc}", param_hint=option
+            f"cannot create the directory {value!r}: {exc.strerror or exc}"
         ) from exc
-    return path
+    return value
 
 
 def _out_file(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
@@ -296,7 +298,14 @@ def _print_summary(doc: dict, wall_s: float) -> None:
 
 @main.command("run")
 @click.argument("scenario")
-@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output dir.")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False),
+    callback=_out_dir,
+    help="Output dir.",
+)
 @click.option("--steps", type=click.IntRange(min=1), help="Control steps (default: duration/Ts).")
 @click.option("--seed", type=click.IntRange(min=0), help="Override the scenario seed.")
 @click.option("--run-id", "run_id", help="Run id in the bus keys (default: <scenario>-<seed>).")
@@ -407,7 +416,7 @@ def run_cmd(
         router=router, zenoh_connect=zenoh_connect, mavlink_udp=mavlink_udp,
         wind_samples=wind_samples, traffic_log=traffic_log, chunk_s=chunk_s,
     )  # fmt: skip
-    outdir = _out_dir(out, "--out")
+    outdir = Path(out)
 
     def warn(t: float, aid: str, kind: str, reason: str) -> None:
         if kind == EVENT:  # at the start, before anything is flown
@@ -516,7 +525,10 @@ def replay_cmd(
 
 @main.command("plot")
 @click.argument("mcap_file", type=click.Path(dir_okay=False))
-@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="PNG dir.")
+@click.option(
+    "--out", "out", required=True, type=click.Path(file_okay=False), callback=_out_dir,
+    help="PNG dir.",
+)  # fmt: skip
 @click.option("--aircraft", "aircraft", multiple=True, help="Only these aircraft (repeatable).")
 def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
     """PNG figures of a run like the thesis' (trajectory, states, inputs, error, wind)."""
@@ -538,7 +550,10 @@ def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
 @click.option(
     "--json", "json_out", type=click.Path(dir_okay=False), callback=_out_file, help="JSON here."
 )
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="PNGs into this dir.")
+@click.option(
+    "--plot", "plot_dir", type=click.Path(file_okay=False), callback=_out_dir,
+    help="PNGs into this dir.",
+)  # fmt: skip
 @click.option("--h-nm", type=float, default=5.0, show_default=True, help="Horizontal minimum.")
 @click.option("--v-ft", type=float, default=1000.0, show_default=True, help="Vertical minimum.")
 @click.option(
@@ -610,6 +625,7 @@ def analyze_cmd(
     "--out",
     "out",
     type=click.Path(file_okay=False),
+    callback=_out_dir,
     default="montecarlo",
     show_default=True,
     help="Output dir (a killed Monte Carlo resumes from it).",

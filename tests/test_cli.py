@@ -194,17 +194,30 @@ def _one_error_line(r: subprocess.CompletedProcess, *needles: str) -> str:
     return lines[0]
 
 
-def test_an_out_directory_that_cannot_be_made_is_exit_2_naming_the_option() -> None:
-    r = run("run", "thesis-sim2", "--out", "/proc/x", "--steps", "1", "-q")
-    _one_error_line(r, "--out", "/proc/x", "cannot create the directory")
+@pytest.mark.parametrize(
+    ("command", "option"),
+    [
+        (["run", "thesis-sim2", "--steps", "1", "-q"], "--out"),
+        (["montecarlo", "thesis-sim2", "-n", "1", "--steps", "1", "-q"], "--out"),
+        (["plot", "any.mcap"], "--out"),
+        (["analyze", "any.mcap"], "--plot"),
+    ],
+)
+def test_an_output_directory_that_cannot_be_made_is_exit_2_naming_the_option(
+    command: list[str], option: str
+) -> None:
+    r = run(*command, option, "/proc/x")
+    _one_error_line(r, option, "/proc/x", "cannot create the directory")
 
 
 @pytest.mark.parametrize(
     ("path", "reason"), [("/dev/null", "not a regular file"), (".", "a directory")]
 )
-def test_a_scenario_that_is_not_a_file_says_what_it_is(path: str, reason: str) -> None:
+def test_a_scenario_that_is_not_a_file_says_what_it_is(
+    path: str, reason: str, tmp_path: Path
+) -> None:
     """`fleet run /dev/null` said "no such file": it is there, just not a scenario file."""
-    r = run("run", path, "--out", "unused", "--steps", "1")
+    r = run("run", path, "--out", str(tmp_path), "--steps", "1")
     line = _one_error_line(r, path, reason)
     assert "no such file" not in line
 
