@@ -438,19 +438,23 @@ def test_udp_bridge_streams_adsb_for_every_aircraft(four: Path) -> None:
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
     got: list = []
     stop = threading.Event()
+    arrived = threading.Condition()
 
     def reader() -> None:
         while not stop.is_set():
             m = conn.recv_match(blocking=True, timeout=0.2)
             if m is not None:
-                got.append(m)
+                with arrived:
+                    got.append(m)
+                    arrived.notify_all()
 
     th = threading.Thread(target=reader, daemon=True)
     th.start()
     sc = load_scenario(four)
     bridge = UdpBridge("127.0.0.1", port)
     recs = run(sc, steps=5, bridge=bridge)
-    time.sleep(0.5)
+    with arrived:  # 4 aircraft x 6 steps x (HEARTBEAT + ADSB_VEHICLE) datagrams, sent
+        arrived.wait_for(lambda: len(got) >= 2 * 4 * 6, timeout=30)
     stop.set()
     th.join(2)
     bridge.close()
