@@ -58,7 +58,7 @@ def main() -> None:
         t_rrd = time.perf_counter() - t0
         n = log.contents.count
         print(
-            f"  {'write (Telemetry + McapRecorder)':<48} {t_write:10.2f} s"
+            f"  {'write (Recording: Publisher + recorder)':<48} {t_write:10.2f} s"
             f"  {n / t_write:,.0f} msg/s"
         )
         print(f"  {'read_run (decode to arrays)':<48} {t_read:10.2f} s  {n / t_read:,.0f} msg/s")
