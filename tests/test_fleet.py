@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import tomllib
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import pytest
 from comms.bus import InProcessBus
 from comms.mavlink.codec import (
     ADSB_FLAGS,
+    FrameCache,
     MavDecoder,
     MavEncoder,
     aircraft_frames,
@@ -548,3 +548,120 @@ def test_agents_announce_their_plan_with_the_tw_sizes() -> None:
     for m, w in zip(got, tw, strict=True):
         assert (m.t, m.x, m.y, m.z) == (w.t_s, w.x_m, w.y_m, w.z_m)
         assert (m.half_width, m.half_height) == (w.half_width_m, w.half_height_m)
+
+
+# ---------------------------------------------------------------------------------------------
+# traffic: ADS-B range, frames decoded once
+
+LINE = """
+[scenario]
+name = "line"
+seed = 5
+duration_s = 300
+origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
+[wind]
+preset = "thesis"
+[world]
+hold = "linearized"
+%s
+%s
+"""
+EAST = """
+[[aircraft]]
+id = "%s"
+model = "complex"
+params = "thesis-sim2"
+speed_kmh = 850
+initial = { x_km = %.3f, y_km = 0, z_km = 6, vx_kmh = 850, vy_kmh = 0, vz_kmh = 0 }
+tws = [
+    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 0 },
+    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 300 },
+]
+[aircraft.controller]
+Ts_s = 2
+horizon = 20
+program = "componentwise"
+"""
+
+
+def _line(traffic: str, xs_km: dict[str, float]):  # noqa: ANN202
+    from fleet.scenario import parse_scenario
+
+    body = "".join(EAST % (a, x, x, x + 850 * 300 / 3600) for a, x in xs_km.items())
+    return parse_scenario(LINE % (traffic, body), "line.toml")
+
+
+def test_the_traffic_picture_holds_the_aircraft_within_ads_b_range(tmp_path: Path) -> None:
+    """Three aircraft on one line, all flying east at the same speed: B 1 km inside the
+    150 NM range of A, C 1 km outside it (and 2 km from B). The pictures hold exactly the
+    aircraft within range, as pymap3d measures the distances between their reported
+    geodetic positions."""
+    from agents.units import M_PER_NM
+    from comms.geodetic import enu_to_geodetic
+
+    r_km = 150 * M_PER_NM / 1e3
+    xs = {"A": -140.0, "B": -140.0 + r_km - 1.0, "C": -140.0 + r_km + 1.0}
+    sc = _line("", xs)
+    assert sc.traffic.range_m == pytest.approx(150 * 1852.0)
+    from logs.reader import read_run
+
+    with recording_for(sc, "line", path=tmp_path / "line.mcap") as rec:
+        run(sc, steps=3, recording=rec)
+    log = read_run(tmp_path / "line.mcap")
+    pos = {a: log.aircraft[a].state[:3, 0:3] for a in xs}
+    for k in range(3):
+        geo = {a: np.array(enu_to_geodetic(pos[a][k][None], ORIGIN)).ravel() for a in xs}
+        d_ab, d_ac = (
+            float(np.linalg.norm(pymap3d.geodetic2enu(*geo[b], *geo["A"]))) for b in ("B", "C")
+        )
+        assert d_ab < 150 * 1852.0 < d_ac
+        seen = {a: {e.aircraft_id for e in log.aircraft[a].traffic[k].nearest} for a in xs}
+        assert seen == {"A": {"B"}, "B": {"A", "C"}, "C": {"B"}}
+        assert [log.aircraft[a].traffic[k].known for a in xs] == [1, 2, 1]
+    unlimited = _line('[traffic]\nrange_nm = "unlimited"', xs)
+    assert unlimited.traffic.range_m is None
+    with recording_for(unlimited, "line", path=tmp_path / "u.mcap") as rec:
+        run(unlimited, steps=1, recording=rec)
+    assert [read_run(tmp_path / "u.mcap").aircraft[a].traffic[0].known for a in xs] == [2, 2, 2]
+
+
+def test_in_range_is_the_brute_force_neighbour_set() -> None:
+    from fleet.run.lockstep import in_range
+
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-300e3, 300e3, (200, 3)) * [1, 1, 0.02]
+    live = sorted(rng.choice(200, 150, replace=False).tolist())
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    want = [[j for j in range(200) if j != i and d[i, j] <= 150e3] for i in live]
+    assert in_range(p, live, 150e3) == want
+    assert in_range(p, live, None) == [[j for j in range(200) if j != i] for i in live]
+
+
+def test_a_shared_frame_cache_decodes_each_frame_once_and_still_catches_replays() -> None:
+    key = bytes(range(32))
+    encs = [MavEncoder(*system_ids(i), key) for i in range(5)]
+    s = np.array([0.0, 0, 6e3, 230, 0, 0, 1e5])
+    frames = [
+        aircraft_frames(e, f"AC{i}", 1.0, s + [1e3 * i, 0, 0, 0, 0, 0, 0], np.zeros(3), 0.5,
+                        0.0, 0.0, ORIGIN)[1]
+        for i, e in enumerate(encs)
+    ]  # fmt: skip
+    payload = b"".join(frames)
+    cache = FrameCache(key)
+    decs = [MavDecoder(key, cache) for _ in range(4)]
+    got = [d.decode(payload) for d in decs]
+    assert cache.misses == 5 and cache.hits == 3 * 5  # decoded by the first receiver only
+    assert all(d.counts.frames == 5 for d in decs)
+    assert all(a is b for g in got[1:] for a, b in zip(got[0], g, strict=True))
+    plain = MavDecoder(key)
+    assert [m.ICAO_address for m in plain.decode(payload)] == [m.ICAO_address for m in got[0]]
+    # the same frames again to one receiver: replays on its streams, dropped as pymavlink does
+    assert decs[0].decode(payload) == [] and decs[0].counts.dropped["bad_signature"] == 5
+    assert plain.decode(payload) == [] and plain.counts.dropped["bad_signature"] == 5
+    # a damaged frame is parsed (and counted) in full, not taken from the cache
+    bad = bytearray(frames[2])
+    bad[12] ^= 0xFF
+    d = MavDecoder(key, cache)
+    assert len(d.decode(bytes(bad))) == 0 and d.counts.dropped["bad_crc"] == 1
+    with pytest.raises(ValueError, match="one signing key"):
+        MavDecoder(bytes(32), cache)

@@ -229,12 +229,71 @@ class DropCounts:
         return {"accepted": self.frames, **self.dropped}
 
 
+def split_frames(payload: bytes) -> list[bytes] | None:
+    """The MAVLink frames a payload is made of, by their headers alone; None unless it is a
+    clean run of whole frames (then the full parser finds and counts what is wrong)."""
+    out, i, n = [], 0, len(payload)
+    while i < n:
+        magic = payload[i]
+        if magic == 0xFD and i + 3 <= n:
+            size = 12 + payload[i + 1] + (13 if payload[i + 2] & SIGNED else 0)
+        elif magic == 0xFE and i + 2 <= n:
+            size = 8 + payload[i + 1]
+        else:
+            return None
+        if i + size > n:
+            return None
+        out.append(payload[i : i + size])
+        i += size
+    return out
+
+
+class FrameCache:
+    """Frames decoded once per process: every decoder with this cache (and the same key) that
+    meets a frame another one already accepted takes that decoding, after its own check that
+    the frame is not a replay on its signing stream. In a fleet every agent receives every
+    other aircraft's ADSB_VEHICLE: K decodes per step instead of K^2. ``derived`` memoizes
+    what receivers compute from a decoded message (the TrafficReport, its ENU position). The
+    cache forgets everything once it holds ``max_frames`` (frames are unique per step)."""
+
+    def __init__(self, key: bytes | None = None, max_frames: int = 200_000) -> None:
+        self.key = None if key is None else bytes(key)
+        self.max_frames = int(max_frames)
+        self._msgs: dict[bytes, object] = {}
+        self._derived: dict[tuple[int, str], object] = {}
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, frame: bytes) -> object | None:
+        msg = self._msgs.get(frame)
+        if msg is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+        return msg
+
+    def put(self, frame: bytes, msg: object) -> None:
+        if len(self._msgs) >= self.max_frames:
+            self._msgs.clear()
+            self._derived.clear()
+        self._msgs[frame] = msg
+
+    def derived(self, msg: object, tag: str) -> object | None:
+        """What was stored for this cached message under ``tag``, or None."""
+        return self._derived.get((id(msg), tag))
+
+    def set_derived(self, msg: object, tag: str, value: object) -> None:
+        if len(self._derived) < 4 * self.max_frames:
+            self._derived[(id(msg), tag)] = value
+
+
 class MavDecoder:
     """Parses the frames of one bus payload. With ``key``, only frames signed with it (and
     newer than the last seen on their stream) are accepted. Every payload is parsed on its
-    own, so a truncated frame cannot eat the next payload's."""
+    own, so a truncated frame cannot eat the next payload's. With ``cache`` (a FrameCache of
+    the same key) each frame another decoder of this process accepted is taken from it."""
 
-    def __init__(self, key: bytes | None = None) -> None:
+    def __init__(self, key: bytes | None = None, cache: FrameCache | None = None) -> None:
         self.mav = M.MAVLink(None)
         self.mav.robust_parsing = True
         if key is not None:
@@ -242,6 +301,42 @@ class MavDecoder:
             self.mav.signing.timestamp = 0
         self.signed = key is not None
         self.counts = DropCounts()
+        if cache is not None and cache.key != (None if key is None else bytes(key)):
+            raise ValueError("a FrameCache is shared by decoders of one signing key only")
+        self.cache = cache
+
+    def _fresh(self, frame: bytes, msg: object) -> bool:
+        """The replay check pymavlink's check_signature makes, on this decoder's streams: the
+        frame's signing timestamp must be newer than the last seen on its stream (a new stream
+        at most a minute behind)."""
+        sig = self.mav.signing
+        ts = int.from_bytes(frame[-12:-6], "little")
+        stream = (frame[-13], msg.get_srcSystem(), msg.get_srcComponent())
+        last = sig.stream_timestamps.get(stream)
+        if (last is not None and ts <= last) or (last is None and ts + 6_000_000 < sig.timestamp):
+            return False
+        sig.stream_timestamps[stream] = ts
+        sig.timestamp = max(sig.timestamp, ts)
+        return True
+
+    def decode(self, payload: bytes) -> list:
+        frames = split_frames(payload) if self.cache is not None else None
+        if frames is None:
+            return self._parse(payload)
+        cache, out = self.cache, []
+        for f in frames:
+            msg = cache.get(f)
+            if msg is None or (self.signed and not f[2] & SIGNED):
+                got = self._parse(f)
+                if len(got) == 1:
+                    cache.put(f, got[0])
+                out += got
+            elif self.signed and not self._fresh(f, msg):
+                self.drop("bad_signature")  # a replay: what pymavlink's check says of it
+            else:
+                self.counts.frames += 1
+                out.append(msg)
+        return out
 
     def drop(self, reason: str) -> None:
         self.counts.dropped[reason] += 1
@@ -251,7 +346,7 @@ class MavDecoder:
         self.counts.frames -= 1
         self.drop(reason)
 
-    def decode(self, payload: bytes) -> list:
+    def _parse(self, payload: bytes) -> list:
         m = self.mav
         m.buf, m.buf_index = bytearray(), 0
         m.expected_length = M.HEADER_LEN_V1 + 2
@@ -305,6 +400,7 @@ __all__ = [
     "ADSB_FLAGS",
     "DROP_REASONS",
     "DropCounts",
+    "FrameCache",
     "M",
     "MavDecoder",
     "MavEncoder",
@@ -313,6 +409,7 @@ __all__ = [
     "callsign",
     "icao_address",
     "signing_timestamp",
+    "split_frames",
     "system_ids",
     "traffic_report",
 ]

@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     single_blas_thread()
 
     from comms.keys import mav_key
+    from comms.mavlink.codec import FrameCache
     from comms.zenoh_bus import ZenohBus
     from fleet.run.agents import make_agent
     from fleet.run.node import AgentNode
@@ -62,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     origin = (o.lat_deg, o.lon_deg, o.alt_m)
     bus = ZenohBus(connect=a.connect, router=a.router)
     tel = Publisher(bus, a.run_id, list(a.aircraft), origin, wind_samples=a.wind_samples)
+    frames = FrameCache(key)  # each frame this process receives, decoded once
     nodes = []
     for aid in a.aircraft:
         ac = sc.aircraft[index[aid]]
@@ -79,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                 key=key,
                 traffic_log=a.traffic_log,
                 tw_sizes=[(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
+                frame_cache=frames,
             )
         )
     # announce once the world's subscription to the plans is known here (Zenoh's matching

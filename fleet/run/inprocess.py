@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from comms.mavlink.codec import FrameCache
 from fleet.run.agents import make_agent
 from fleet.run.lockstep import LockstepWorld, WorldRecord
 from fleet.run.node import AgentNode
@@ -30,6 +31,7 @@ class InProcessHost:
         sc, bus, pub = prep.scenario, recording.bus, recording.publisher
         fc = prep.wind.forecast
         forecast = fc.mean_times if fc is not None else None
+        frames = FrameCache(self.key)  # every ADSB_VEHICLE decoded once, not once per agent
         nodes = [
             AgentNode(
                 make_agent(sc, ac, plan, forecast),
@@ -43,6 +45,7 @@ class InProcessHost:
                 key=self.key,
                 traffic_log=self.traffic_log,
                 tw_sizes=[(tw.half_width_m, tw.half_height_m) for tw in ac.tws],
+                frame_cache=frames,
             )
             for i, (ac, plan) in enumerate(zip(sc.aircraft, prep.plans, strict=True))
         ]

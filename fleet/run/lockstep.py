@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from agents.agent import lost_step
 from agents.trajectory import Trajectory
@@ -50,6 +51,17 @@ class WorldRecord:
     tw: list[list[dict]]
     lost: dict[str, tuple[int, str]] = field(default_factory=dict)  # id -> (step, reason)
     source: np.ndarray | None = None  # (K, n) "agent" | "fallback" | "lost"
+
+
+def in_range(positions: np.ndarray, receivers: list[int], range_m: float | None) -> list[list[int]]:
+    """For each receiver, the other aircraft within ``range_m`` of it (slant range in the ENU
+    frame; None: every other one), in index order: a KD-tree query, O(K log K + pairs)."""
+    n = len(positions)
+    if range_m is None:
+        return [[j for j in range(n) if j != i] for i in receivers]
+    tree = cKDTree(positions)
+    hits = tree.query_ball_point(positions[receivers], r=range_m, return_sorted=True)
+    return [[j for j in h if j != i] for i, h in zip(receivers, hits, strict=True)]
 
 
 class LockstepWorld:
@@ -157,12 +169,15 @@ class LockstepWorld:
             self.telemetry.states(t, k, st, meas, wind, roll)
         if not to_agents:
             return
-        traffic = b"".join(adsb)
-        for i, aid in enumerate(self.ids):
-            if aid not in self.lost:  # one payload: the traffic, then the agent's own state
-                self.bus.publish(
-                    mav_key(self.run_id, aid, "state"), traffic + self.enc[i].state(k, t, meas[i])
-                )
+        live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
+        near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
+        for i, others in zip(live, near, strict=True):
+            # one payload: the traffic in ADS-B range, then the agent's own state
+            traffic = b"".join(adsb[j] for j in others)
+            self.bus.publish(
+                mav_key(self.run_id, self.ids[i], "state"),
+                traffic + self.enc[i].state(k, t, meas[i]),
+            )
 
     def stop_agents(self) -> None:
         """Tell every live agent the run is over (a signed TWFLEET_STATE with step = END)."""

@@ -25,8 +25,10 @@ from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
 from comms.keys import mav_key
 from comms.mavlink.codec import (
+    FrameCache,
     MavDecoder,
     MavEncoder,
+    TrafficReport,
     icao_address,
     system_ids,
     traffic_report,
@@ -66,6 +68,7 @@ class AgentNode:
         key: bytes | None = None,
         traffic_log: int = 10,
         tw_sizes: list[tuple[float, float]] | None = None,
+        frame_cache: FrameCache | None = None,
     ) -> None:
         self.agent, self.id, self.index = agent, aircraft_id, index
         self.bus, self.run_id, self.origin, self.model = bus, run_id, origin, model
@@ -74,8 +77,11 @@ class AgentNode:
         sysid, compid = system_ids(index)
         self.sysid = sysid
         self.enc = MavEncoder(sysid, compid, key, link_id=AGENT_LINK)
-        self.dec = MavDecoder(key)
-        self.traffic: dict[int, object] = {}  # ICAO address -> TrafficReport (others only)
+        self.dec = MavDecoder(key, frame_cache)
+        self.frame_cache = frame_cache
+        # this step's traffic picture: ICAO address -> (TrafficReport, ENU position [m]) of the
+        # other aircraft the world sent (those within ADS-B range)
+        self.traffic: dict[int, tuple[TrafficReport, np.ndarray]] = {}
         self.published = 0  # protobuf telemetry messages
         self.steps_done = 0
         self._lock = threading.Lock()
@@ -92,16 +98,20 @@ class AgentNode:
         aircraft's TWFLEET_STATE; step END ends the run."""
         todo = []
         with self._lock:
+            adsb = []
             for m in self.dec.decode(payload):
                 mid = m.get_msgId()
                 if mid == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
                     if m.ICAO_address != self._own_icao:
-                        self.traffic[m.ICAO_address] = traffic_report(m)
+                        adsb.append(m)
                 elif mid == M.MAVLINK_MSG_ID_TWFLEET_STATE:
                     if m.get_srcSystem() != self.sysid:
                         self.dec.reject("wrong_source")
                     else:
                         todo.append(m)
+            if todo:  # a step: its payload's traffic is the picture
+                reps = self._reports(adsb)
+                self.traffic = {m.ICAO_address: r for m, r in zip(adsb, reps, strict=True)}
         if todo:
             self.started.set()
         for m in todo:
@@ -118,23 +128,35 @@ class AgentNode:
             getattr(self.telemetry, kind)(*args, **kw)
             self.published += 1
 
+    def _reports(self, msgs: list) -> list[tuple[TrafficReport, np.ndarray]]:
+        """The TrafficReport of each ADSB_VEHICLE and its ENU position: made once per frame and
+        process when a FrameCache is shared, the positions of a step's new ones in one call."""
+        cache = self.frame_cache
+        out = [None if cache is None else cache.derived(m, "traffic") for m in msgs]
+        new = [j for j, v in enumerate(out) if v is None]
+        if new:
+            reps = [traffic_report(msgs[j]) for j in new]
+            enu = geodetic_to_enu(
+                np.array([r.lat_deg for r in reps]),
+                np.array([r.lon_deg for r in reps]),
+                np.array([r.alt_m for r in reps]),
+                self.origin,
+            )
+            for j, r, p in zip(new, reps, np.asarray(enu, dtype=float), strict=True):
+                out[j] = (r, p)
+                if cache is not None:
+                    cache.set_derived(msgs[j], "traffic", out[j])
+        return out  # type: ignore[return-value]
+
     def _log_traffic(self, t: float, k: int, state: np.ndarray) -> None:
         if self.telemetry is None:
             return
         from logs import schema as S
 
-        reps = list(self.traffic.values())
+        reps = [r for r, _ in self.traffic.values()]
         msg = S.Traffic(t_s=t, step=k, aircraft_id=self.id, known=len(reps))
         if reps and self.traffic_log > 0:
-            rel = (
-                geodetic_to_enu(
-                    np.array([r.lat_deg for r in reps]),
-                    np.array([r.lon_deg for r in reps]),
-                    np.array([r.alt_m for r in reps]),
-                    self.origin,
-                )
-                - state[None, 0:3]
-            )
+            rel = np.array([p for _, p in self.traffic.values()]) - state[None, 0:3]
             order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.traffic_log]
             for j in order:
                 r = reps[j]

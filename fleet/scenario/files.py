@@ -33,7 +33,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from agents.params import PRESETS, AircraftParams
 from agents.programs import PROGRAM_NAMES
-from agents.units import M_PER_FT, MS_PER_KMH
+from agents.units import M_PER_FT, M_PER_NM, MS_PER_KMH
 
 __all__ = [
     "ALT_MAX_M",
@@ -46,6 +46,7 @@ __all__ = [
     "ScenarioError",
     "TargetWindow",
     "WindConfig",
+    "TrafficConfig",
     "WorldConfig",
     "load_scenario",
     "parse_scenario",
@@ -224,6 +225,17 @@ class WorldConfig:
     velocity_noise_ms: float
 
 
+DEFAULT_TRAFFIC_RANGE_NM = 150.0
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """ADS-B reception: an agent's traffic picture holds the aircraft within ``range_m`` (slant
+    range in the ENU frame; None = unlimited)."""
+
+    range_m: float | None = DEFAULT_TRAFFIC_RANGE_NM * M_PER_NM
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -236,6 +248,7 @@ class Scenario:
     aircraft: tuple[AircraftConfig, ...]
     source: str
     text: str  # the file content verbatim (logged as run metadata)
+    traffic: TrafficConfig = TrafficConfig()  # noqa: RUF009 (frozen, immutable)
 
 
 # --------------------------------------------------------------------------------------------
@@ -274,6 +287,10 @@ class _WorldIn(_Strict):
     hold: Literal["inputs", "linearized"] = "inputs"
     position_noise_m: float = 0.0
     velocity_noise_ms: float = 0.0
+
+
+class _TrafficIn(_Strict):
+    range_nm: float | Literal["unlimited"] = DEFAULT_TRAFFIC_RANGE_NM
 
 
 class _InitialIn(_Strict):
@@ -347,6 +364,7 @@ class _FileIn(_Strict):
     scenario: _ScenarioIn
     wind: _WindIn = _WindIn()
     world: _WorldIn = _WorldIn()
+    traffic: _TrafficIn = _TrafficIn()
     aircraft: list[_AircraftIn]
 
 
@@ -395,9 +413,14 @@ _UNITS = (
 )
 
 
+_UNION_MEMBER = re.compile(r"(float|int|str|bool|literal\[.*\])\Z")  # pydantic's union tags
+
+
 def _key_path(loc: tuple[str | int, ...]) -> str:
     out = ""
     for part in loc:
+        if isinstance(part, str) and out and _UNION_MEMBER.match(part):
+            continue  # which member of a union failed: not a key of the file
         if isinstance(part, int):
             out += f"[{part}]"
         else:
@@ -798,6 +821,14 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         velocity_noise_ms=wo.velocity_noise_ms,
     )
 
+    rng = f.traffic.range_nm
+    _need(
+        rng == "unlimited" or rng > 0,
+        "traffic.range_nm",
+        f'must be a positive number of NM or "unlimited", got {_show(rng)}',
+    )
+    traffic = TrafficConfig(range_m=None if rng == "unlimited" else float(rng) * M_PER_NM)
+
     _need(len(f.aircraft) >= 1, "aircraft", "need at least one [[aircraft]]")
     aircraft: list[AircraftConfig] = []
     seen: dict[str, int] = {}
@@ -821,6 +852,7 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         aircraft=tuple(aircraft),
         source=source,
         text=text,
+        traffic=traffic,
     )
 
 
