@@ -332,6 +332,13 @@ def _print_summary(doc: dict, wall_s: float) -> None:
     help="processes: the time every agent has to start and announce its plan.",
 )
 @click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    help="inprocess: step the agents in N worker processes (default: the cores; one process "
+    "below 4 aircraft per worker); results are bit-identical to --workers 1. Planning "
+    "uses them too.",
+)
+@click.option(
     "--agents-per-process",
     type=click.IntRange(min=1),
     default=1,
@@ -387,6 +394,7 @@ def run_cmd(
     mode: str,
     timeout_s: float,
     startup_timeout_s: float,
+    workers: int | None,
     agents_per_process: int,
     signing: bool | None,
     router: str | None,
@@ -414,7 +422,7 @@ def run_cmd(
         mode=mode, steps=steps, seed=seed, run_id=run_id, signing=signing, timeout_s=timeout_s,
         startup_timeout_s=startup_timeout_s, agents_per_process=agents_per_process,
         router=router, zenoh_connect=zenoh_connect, mavlink_udp=mavlink_udp,
-        wind_samples=wind_samples, traffic_log=traffic_log, chunk_s=chunk_s,
+        wind_samples=wind_samples, traffic_log=traffic_log, chunk_s=chunk_s, workers=workers,
     )  # fmt: skip
     outdir = Path(out)
 

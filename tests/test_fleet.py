@@ -665,3 +665,64 @@ def test_a_shared_frame_cache_decodes_each_frame_once_and_still_catches_replays(
     assert len(d.decode(bytes(bad))) == 0 and d.counts.dropped["bad_crc"] == 1
     with pytest.raises(ValueError, match="one signing key"):
         MavDecoder(bytes(32), cache)
+
+
+# ---------------------------------------------------------------------------------------------
+# worker processes
+
+
+@pytest.fixture(scope="module")
+def eight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("eight") / "eight.toml"
+    r = fleet("scenario", "new", "--aircraft", "8", "--seed", "2", "--out", str(path))
+    assert r.returncode == 0, r.stderr
+    return path
+
+
+def test_one_and_two_workers_give_the_same_summary(eight: Path, tmp_path: Path) -> None:
+    from logs.reader import read_run
+
+    docs = {}
+    for w in (1, 2):
+        r = fleet("run", str(eight), "--out", str(tmp_path / f"w{w}"), "--steps", "12", "-q",
+                  "--workers", str(w))  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        docs[w] = json.loads((tmp_path / f"w{w}" / "summary.json").read_text())
+        assert read_run(tmp_path / f"w{w}" / "run.mcap").metadata["workers"] == str(w)
+    assert len(docs[2]["aircraft"]) == 8
+    assert _no_timing(docs[1]) == _no_timing(docs[2])
+
+
+def test_a_worker_that_dies_loses_its_agents_and_the_run_completes(eight: Path) -> None:
+    """Worker 2 of 2 (AC5-AC8) is killed after step 4's applied record: its aircraft fly on
+    with u = 0, the others are untouched, the record is complete and says so."""
+    from fleet.run.prepare import prepare
+    from fleet.run.session import fly
+    from fleet.run.workers import WorkersHost
+    from logs import schema as S
+
+    sc = load_scenario(eight)
+    prep = prepare(sc, 10)
+    host = WorkersHost(2, timeout_s=60.0)
+    fired = threading.Event()
+    rec = recording_for(sc, "wk")
+
+    def on_applied(key: str, payload: bytes) -> None:
+        if S.Applied.FromString(payload).step == 4 and not fired.is_set():
+            fired.set()
+            os.kill(host.pids[1], signal.SIGKILL)
+
+    rec.bus.subscribe("twfleet/wk/aircraft/AC8/applied", on_applied)
+    with rec:
+        world = fly(prep, host, rec)
+    assert fired.is_set() and sorted(world.lost) == ["AC5", "AC6", "AC7", "AC8"]
+    log = rec.log()
+    ref = run(sc, steps=10)
+    for i, aid in enumerate(sc.aircraft):
+        a = log.aircraft[aid.id]
+        if i < 4:
+            assert np.array_equal(a.state, ref[i].states) and np.array_equal(a.u, ref[i].u)
+        else:
+            k = a.source.index("lost")
+            assert 4 < k < 10 and np.all(a.u[k:] == 0)
+            assert np.array_equal(a.state[: k + 1], ref[i].states[: k + 1])

@@ -37,6 +37,9 @@ class PlanError(ValueError):
         self.from_tw, self.to_tw, self.reason = from_tw, to_tw, reason
         super().__init__(f"TW {from_tw} -> TW {to_tw}: {reason}")
 
+    def __reduce__(self) -> tuple[type, tuple[int, int, str]]:
+        return PlanError, (self.from_tw, self.to_tw, self.reason)  # picklable (worker processes)
+
 
 @dataclass(frozen=True)
 class DesignLimits:

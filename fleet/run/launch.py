@@ -16,6 +16,7 @@ from typing import Literal
 from comms.bus import Bus
 from fleet.run.prepare import Host, Progress
 from fleet.run.session import RunOutcome, default_run_id, run_to_directory
+from fleet.run.workers import cores, worker_count
 from fleet.scenario import Scenario
 from logs.publisher import RUN_ID
 
@@ -50,10 +51,17 @@ class RunOptions:
     wind_samples: int = 4
     traffic_log: int = 10
     chunk_s: float = 5.0
+    workers: int | None = None  # agent worker processes (in-process mode); default: the cores
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise OptionError("--mode", f"{self.mode!r}: one of {', '.join(MODES)}")
+        if self.workers is not None and self.workers < 1:
+            raise OptionError("--workers", f"must be >= 1, got {self.workers}")
+
+    @property
+    def worker_processes(self) -> int:
+        return self.workers if self.workers is not None else cores()
 
     @property
     def signed(self) -> bool:
@@ -80,9 +88,18 @@ def _bridge(options: RunOptions) -> Callable[[bytes], None] | None:
 
 
 def _host(
-    options: RunOptions, out: Path, key: bytes | None, bridge: object
+    options: RunOptions, out: Path, key: bytes | None, bridge: object, aircraft: int
 ) -> tuple[Host, Bus | None]:
     if options.mode == "inprocess":
+        n = worker_count(options.worker_processes, aircraft)
+        if n > 1:
+            from fleet.run.workers import WorkersHost
+
+            host = WorkersHost(
+                n, key=key, bridge=bridge, traffic_log=options.traffic_log,
+                timeout_s=max(options.timeout_s, 60.0),
+            )  # fmt: skip
+            return host, None
         from fleet.run.inprocess import InProcessHost
 
         return InProcessHost(key=key, bridge=bridge, traffic_log=options.traffic_log), None
@@ -121,12 +138,15 @@ def launch(
     bridge = _bridge(options)
     bus = None
     try:
-        host, bus = _host(options, out, key, bridge)
+        host, bus = _host(options, out, key, bridge, len(scenario.aircraft))
+        workers = getattr(host, "workers", 1)
         return run_to_directory(
             scenario, out, host, bus=bus, steps=options.steps, run_id=rid,
-            metadata={"mode": options.mode, "signing": "on" if key else "off"},
+            metadata={
+                "mode": options.mode, "signing": "on" if key else "off", "workers": str(workers),
+            },
             wind_samples=options.wind_samples, chunk_s=options.chunk_s, on_event=on_event,
-            progress=progress,
+            progress=progress, plan_workers=options.worker_processes,
         )  # fmt: skip
     finally:
         if bus is not None:

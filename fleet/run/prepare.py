@@ -6,14 +6,15 @@ and what a host is (``Host``: flies a PreparedRun into a Recording)."""
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import KW_ONLY, dataclass
 from typing import Protocol
 
 from agents.trajectory import Trajectory
 from fleet.run.agents import mass_error, plan_message, scenario_count, scenario_count_rest
 from fleet.run.lockstep import WorldRecord
-from fleet.scenario import Scenario
+from fleet.run.threads import single_blas_thread
+from fleet.scenario import AircraftConfig, Scenario
 from fleet.scenario.planning import plan_aircraft
 from fleet.world.airspeed import EVENT, unflyable
 from fleet.world.plant import World, world_from_scenario
@@ -89,22 +90,40 @@ def recording_for(scenario: Scenario, run_id: str, **kw: object) -> Recording:
     )  # type: ignore[arg-type]
 
 
+MIN_PLANS_PER_WORKER = 8  # planning an aircraft takes ~16 ms; a worker process ~0.1 s
+
+
+def plan_all(acs: Sequence[AircraftConfig], workers: int = 1) -> list[Trajectory]:
+    """Every aircraft's plan, in order; in ``workers`` processes when there are enough to pay
+    for them (planning is deterministic: the same plans either way)."""
+    n = max(1, min(int(workers), len(acs) // MIN_PLANS_PER_WORKER))
+    if n == 1:
+        return [plan_aircraft(ac) for ac in acs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=n, initializer=single_blas_thread) as ex:
+        return list(ex.map(plan_aircraft, acs, chunksize=max(1, len(acs) // (4 * n))))
+
+
 def prepare(
     scenario: Scenario,
     steps: int | None = None,
     seed: int | None = None,
     truth_wind: TruthWind | None = None,
+    *,
+    workers: int = 1,
 ) -> PreparedRun:
     """The timing, the truth wind (``truth_wind`` replaces the scenario's, e.g. with a gust the
-    models do not know; the agents' forecast stays the scenario's), the world, every plan and
-    its message, and the events of references the forecast makes unflyable."""
+    models do not know; the agents' forecast stays the scenario's), the world, every plan
+    (in ``workers`` processes for many aircraft) and its message, and the events of
+    references the forecast makes unflyable."""
     if seed is not None:
         scenario = dataclasses.replace(scenario, seed=int(seed))
     ts, t0, k = lockstep_timing(scenario, steps)
     wind = truth_wind if truth_wind is not None else build_truth_wind(scenario)
     world = world_from_scenario(scenario, wind)
     acs = scenario.aircraft
-    plans = [plan_aircraft(ac) for ac in acs]
+    plans = plan_all(acs, workers)
     messages = [
         (
             ac.id,

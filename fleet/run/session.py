@@ -139,11 +139,13 @@ def run_to_directory(
     chunk_s: float = 5.0,
     on_event: Callable[[float, str, str, str], None] | None = None,
     progress: Progress | None = None,
+    plan_workers: int = 1,
 ) -> RunOutcome:
     """``fleet run``: fly ``scenario`` with ``host`` on ``bus`` (an in-process one by default),
-    record OUT/run.mcap and write OUT/summary.json, both from the same records."""
+    record OUT/run.mcap and write OUT/summary.json, both from the same records (the plans made
+    in ``plan_workers`` processes)."""
     t0 = time.perf_counter()
-    prep = prepare(scenario, steps)
+    prep = prepare(scenario, steps, workers=plan_workers)
     rid = run_id or default_run_id(scenario.name, scenario.seed)
     out.mkdir(parents=True, exist_ok=True)
     with prep.recording(
