@@ -4,7 +4,14 @@
     twfleet/<run>/aircraft/<id>/<channel>     one aircraft's telemetry (docs/telemetry.md)
     twfleet/<run>/mav/<id>/<what>             the MAVLink transport (docs/fleet.md): state,
                                               telemetry, command, plan
-    twfleet/<run>/**                          everything of a run (the recorder)
+    twfleet/<run>/ctl/claim/<id>/<host>       distributed runs: an agent host's liveliness
+                                              token claiming aircraft <id>
+    twfleet/<run>/ctl/session                 distributed runs: the world's queryable (the
+                                              run's parameters, JSON)
+    twfleet/<run>/ctl/refused/<host>          distributed runs: world -> agent host, a claim
+                                              refused (JSON)
+    twfleet/<run>/**                          everything of a run (the recorder keeps the
+                                              telemetry; mav/ and ctl/ are transport)
 
 Run ids and aircraft ids are single chunks (letters, digits, '_', '.', '-'), so a key splits
 unambiguously on '/'. ``id_or_wildcard`` may be ``*`` in a subscription pattern.
@@ -17,6 +24,7 @@ from dataclasses import dataclass
 ROOT = "twfleet"
 AIRCRAFT = "aircraft"
 MAV = "mav"
+CTL = "ctl"
 
 
 def run_prefix(run_id: str) -> str:
@@ -36,6 +44,30 @@ def aircraft_key(run_id: str, aircraft_id: str, channel: str) -> str:
 def mav_key(run_id: str, aircraft_id: str, what: str) -> str:
     """One aircraft's MAVLink transport key; ``aircraft_id`` may be ``*`` in a pattern."""
     return f"{ROOT}/{run_id}/{MAV}/{aircraft_id}/{what}"
+
+
+def claim_key(run_id: str, aircraft_id: str, host: str) -> str:
+    """The liveliness token by which agent host ``host`` claims an aircraft (either may be
+    ``*`` in a pattern)."""
+    return f"{ROOT}/{run_id}/{CTL}/claim/{aircraft_id}/{host}"
+
+
+def parse_claim(key: str) -> tuple[str, str]:
+    """(aircraft id, host) of a claim key; ValueError for another key."""
+    parts = key.split("/")
+    if len(parts) != 6 or parts[0] != ROOT or parts[2:4] != [CTL, "claim"]:
+        raise ValueError(f"not a claim key: {key!r}")
+    return parts[4], parts[5]
+
+
+def session_key(run_id: str) -> str:
+    """The world's queryable with the run's parameters (distributed runs)."""
+    return f"{ROOT}/{run_id}/{CTL}/session"
+
+
+def refused_key(run_id: str, host: str) -> str:
+    """Where the world tells agent host ``host`` that a claim of it is refused."""
+    return f"{ROOT}/{run_id}/{CTL}/refused/{host}"
 
 
 def everything(run_id: str) -> str:
@@ -65,11 +97,16 @@ def parse_key(key: str) -> Key:
 
 
 __all__ = [
+    "CTL",
     "Key",
     "aircraft_key",
+    "claim_key",
     "everything",
     "mav_key",
+    "parse_claim",
     "parse_key",
+    "refused_key",
     "run_key",
     "run_prefix",
+    "session_key",
 ]

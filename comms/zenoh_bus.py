@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import zenoh
 
@@ -41,6 +41,32 @@ def zenoh_config(
     c.insert_json5("listen/endpoints", json.dumps(list(listen)))
     c.insert_json5("connect/endpoints", json.dumps([*connect, *([router] if router else [])]))
     return c
+
+
+def open_router(listen: Sequence[str]) -> zenoh.Session:
+    """Zenoh's own router (a session in router mode) listening on ``listen``: the one central
+    piece of a run across machines (`fleet router`); multicast scouting off."""
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps("router"))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return zenoh.open(c)
+
+
+TokenCallback = Callable[[str, bool], None]
+
+
+class Token:
+    """A declared liveliness token; ``undeclare()`` withdraws it."""
+
+    def __init__(self, token: object) -> None:
+        self._token = token
+        self.alive = True
+
+    def undeclare(self) -> None:
+        if self.alive:
+            self.alive = False
+            self._token.undeclare()
 
 
 class _ZenohSubscription:
@@ -127,6 +153,61 @@ class ZenohBus:
             self._subs.append(sub)
         return _ZenohSubscription(self, sub)
 
+    # -- the control plane of distributed runs (Zenoh's liveliness and queries) -------------
+
+    def declare_token(self, key: str) -> Token:
+        """A liveliness token: alive while this session (and the token) is."""
+        validate_key(key)
+        return Token(self.session.liveliness().declare_token(key))
+
+    def watch_tokens(self, pattern: str, callback: TokenCallback) -> _ZenohSubscription:
+        """``callback(key, alive)`` for every token matching ``pattern``: those alive now
+        (history) and each one declared or gone from then on (a session that dies takes its
+        tokens with it)."""
+        _chunks(pattern)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception as exc:
+                self.errors += 1
+                self.last_error = exc
+
+        sub = self.session.liveliness().declare_subscriber(pattern, on_sample, history=True)
+        with self._lock:
+            self._subs.append(sub)
+        return _ZenohSubscription(self, sub)
+
+    def tokens(self, pattern: str, timeout_s: float = 2.0) -> set[str]:
+        """The keys of the tokens matching ``pattern`` alive now."""
+        _chunks(pattern)
+        replies = self.session.liveliness().get(pattern, timeout=timeout_s)
+        return {str(r.ok.key_expr) for r in replies if r.ok is not None}
+
+    def serve(self, key: str, answer: Callable[[], bytes]) -> _ZenohSubscription:
+        """A queryable: each query on ``key`` gets ``answer()``."""
+        validate_key(key)
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                query.reply(key, answer())
+            except Exception as exc:
+                self.errors += 1
+                self.last_error = exc
+
+        q = self.session.declare_queryable(key, on_query)
+        with self._lock:
+            self._subs.append(q)
+        return _ZenohSubscription(self, q)
+
+    def query(self, key: str, timeout_s: float = 2.0) -> bytes | None:
+        """The first answer of a queryable on ``key``, or None when none answers in time."""
+        validate_key(key)
+        for r in self.session.get(key, timeout=timeout_s):
+            if r.ok is not None:
+                return r.ok.payload.to_bytes()
+        return None
+
     def close(self) -> None:
         with self._lock:
             if self._closed:
@@ -147,4 +228,4 @@ class ZenohBus:
         self.close()
 
 
-__all__ = ["ZenohBus", "free_tcp_port", "zenoh_config"]
+__all__ = ["Token", "ZenohBus", "free_tcp_port", "open_router", "zenoh_config"]

@@ -109,6 +109,7 @@ class McapRecorder:
         self.malformed = 0
         self.failed = 0  # messages whose recording raised
         self._mav = f"{self._prefix}mav/"
+        self._ctl = f"{self._prefix}ctl/"
         self.closed = False
         self._sub: Subscription = bus.subscribe(everything(run_id), self._on_message)
 
@@ -143,7 +144,7 @@ class McapRecorder:
             raise
 
     def _record(self, key: str, payload: bytes) -> None:
-        if key.startswith(self._mav):
+        if key.startswith(self._mav) or key.startswith(self._ctl):
             with self._lock:
                 self.ignored += 1  # MAVLink transport frames: not telemetry, not recorded
             return

@@ -69,8 +69,7 @@ class ProcessesHost:
     def fly(
         self, prep: PreparedRun, recording: Recording, progress: Progress | None = None
     ) -> WorldRecord:
-        sc, bus, pub, run_id = prep.scenario, recording.bus, recording.publisher, recording.run_id
-        ids = prep.ids
+        sc, ids = prep.scenario, prep.ids
         self.workdir.mkdir(parents=True, exist_ok=True)
         sc_file = self.workdir / "scenario.toml"
         sc_file.write_text(sc.text)
@@ -98,32 +97,14 @@ class ProcessesHost:
             rc = procs[aid].poll()
             return None if rc is None else f"agent process exited with status {rc}"
 
-        got_reports = threading.Condition()
-
-        def on_report(key: str, payload: bytes) -> None:
-            aid = parse_key(key).aircraft_id
-            if aid in procs:
-                with got_reports:
-                    self.reports[aid] = S.AgentReport.FromString(payload)
-                    got_reports.notify_all()
-
-        sub = bus.subscribe(aircraft_key(run_id, "*", "report"), on_report)
-        lw = LockstepWorld(
-            sc, prep.world, prep.plans, bus, run_id=run_id, telemetry=pub, key=self.key,
-            timeout_s=self.timeout_s, bridge=self.bridge, alive=alive,
-        )  # fmt: skip
         try:
-            for aid in lw.wait_ready(self.startup_timeout_s):
-                pub.event(prep.t0, 0, aid, "agent_lost", lw.lost[aid][1])
-            self.startup_s = time.monotonic() - t_start
-            wr = lw.run(prep.steps, prep.t0, prep.ts, progress)
-            lw.stop_agents()
-            live = [a for a in ids if a not in wr.lost]
-            with got_reports:
-                got_reports.wait_for(lambda: all(a in self.reports for a in live), timeout=10.0)
-            lw.report()
+            wr = remote_lockstep(
+                prep, recording, alive, key=self.key, timeout_s=self.timeout_s,
+                startup_timeout_s=self.startup_timeout_s, bridge=self.bridge,
+                reports=self.reports, progress=progress,
+                on_ready=lambda: setattr(self, "startup_s", time.monotonic() - t_start),
+            )  # fmt: skip
         finally:
-            lw.close()
             deadline = time.monotonic() + 10.0
             for p in set(procs.values()):
                 try:
@@ -133,13 +114,61 @@ class ProcessesHost:
                     p.wait()
             for log in logs:
                 log.close()
-            sub.undeclare()
         self.exit_codes = {a: procs[a].returncode for a in ids}
-        # each reporting agent's messages and its report; a lost one's cannot be counted
-        recording.expect(sum(int(r.telemetry_published) + 1 for r in self.reports.values()))
-        if wr.lost:
-            recording.allow_short()
         return wr
 
 
-__all__ = ["ProcessesHost"]
+def remote_lockstep(
+    prep: PreparedRun,
+    recording: Recording,
+    alive: Callable[[str], str | None],
+    *,
+    key: bytes | None,
+    timeout_s: float,
+    startup_timeout_s: float,
+    bridge: Callable[[bytes], None] | None,
+    reports: dict[str, object],
+    progress: Progress | None = None,
+    on_ready: Callable[[], None] | None = None,
+) -> WorldRecord:
+    """The world's side with agents elsewhere (their processes, here or on other machines):
+    wait for the plans, fly the lockstep, end it, collect the AgentReports into ``reports``
+    and tell the recording how many messages the agents published."""
+    sc, bus, pub, run_id = prep.scenario, recording.bus, recording.publisher, recording.run_id
+    ids = prep.ids
+    got_reports = threading.Condition()
+
+    def on_report(k: str, payload: bytes) -> None:
+        aid = parse_key(k).aircraft_id
+        if aid in ids:
+            with got_reports:
+                reports[aid] = S.AgentReport.FromString(payload)
+                got_reports.notify_all()
+
+    sub = bus.subscribe(aircraft_key(run_id, "*", "report"), on_report)
+    lw = LockstepWorld(
+        sc, prep.world, prep.plans, bus, run_id=run_id, telemetry=pub, key=key,
+        timeout_s=timeout_s, bridge=bridge, alive=alive,
+    )  # fmt: skip
+    try:
+        for aid in lw.wait_ready(startup_timeout_s):
+            pub.event(prep.t0, 0, aid, "agent_lost", lw.lost[aid][1])
+        if on_ready is not None:
+            on_ready()
+        wr = lw.run(prep.steps, prep.t0, prep.ts, progress)
+        lw.stop_agents()
+        live = [a for a in ids if a not in wr.lost]
+        with got_reports:
+            got_reports.wait_for(lambda: all(a in reports for a in live), timeout=10.0)
+        lw.report()
+    finally:
+        lw.close()
+        sub.undeclare()
+    # each reporting agent's messages and its report; a lost one's cannot be counted
+    recording.expect(sum(int(r.telemetry_published) + 1 for r in reports.values()))
+    if wr.lost:
+        recording.allow_short()
+    return wr
+
+
+__all__ = ["ProcessesHost", "remote_lockstep"]
