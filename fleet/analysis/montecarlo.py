@@ -3,11 +3,12 @@ streams re-seeded too, in parallel; the validation bound hp of (5.32) and per-pa
 probabilities of loss of separation and of conflict.
 
 Run r flies the scenario with seed ``run_seed(S, r)`` (a SeedSequence of the base seed and r):
-its truth wind and every agent stream differ, reproducibly. Each run writes
-``DIR/runs/run-XXXX/summary.json`` (atomically: a run whose file exists is done), so a killed
-Monte Carlo resumes where it stopped. Any ``concurrent.futures.Executor`` runs them:
-ProcessPoolExecutor(J) by default; a Dask cluster's ``Client.get_executor()`` spreads them over
-machines (docs/analysis.md).
+its truth wind and every agent stream differ, reproducibly. A run touches no file of ``DIR``:
+it returns its summary document (and its MCAP's bytes with --keep-logs) and this process
+writes ``DIR/runs/run-XXXX/summary.json`` (atomically: a run whose file exists is done), so a
+killed Monte Carlo resumes where it stopped, and workers on other machines need no shared file
+system. Any ``concurrent.futures.Executor`` runs them: ProcessPoolExecutor(J) by default; a
+Dask cluster's ``Client.get_executor()`` spreads them over machines (docs/analysis.md).
 
 Guarantee (5.32): with Np >= ln(beta) / ln(1 - eps_p) runs, hp = max over runs and steps of
 ||xi|| bounds ||xi|| with probability >= 1 - eps_p, at confidence >= 1 - beta. Per pair,
@@ -20,7 +21,8 @@ import dataclasses
 import json
 import os
 from collections.abc import Callable
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed, wait
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -68,31 +70,46 @@ def _pairs(recs: list, ids: list[str], h_m: float, v_m: float, lookahead_s: floa
     return {"los": sorted(map(list, los)), "conflict": sorted(map(list, conf))}
 
 
+@dataclasses.dataclass(frozen=True)
+class RunOutput:
+    """What a run sends back (pickled, from any worker): its summary document, the contents of
+    DIR/runs/run-XXXX/summary.json, and with keep_log its MCAP's bytes (run.mcap)."""
+
+    summary: dict
+    mcap: bytes | None = None
+
+
 def one_run(
     scenario_text: str,
     source: str,
     r: int,
     base_seed: int,
     steps: int | None,
-    out_dir: str,
     keep_log: bool,
     wind_model: bool,
     h_nm: float,
     v_ft: float,
     lookahead_s: float,
-) -> dict:
-    """Fly run r (in a worker process) and write its summary; returns the per-run record."""
+) -> RunOutput:
+    """Fly run r (in a worker process, on any machine) and return its summary (its record
+    under "montecarlo") and, with keep_log, its MCAP; writes nothing but a temporary file."""
+    import tempfile
+
     from fleet.run.session import recording_for, records, run
 
+    # The worker's numpy is loaded by now (on a Dask worker, before any task): threadpoolctl
+    # limits the loaded BLAS, which is why this works here and in any executor's workers.
+    single_blas_thread()
     sc = parse_scenario(scenario_text, source)
     seed = run_seed(base_seed, r)
     sc = dataclasses.replace(sc, seed=seed)
     if not wind_model:
         sc = no_wind(sc)
-    d = Path(out_dir) / f"run-{r:04d}"
-    d.mkdir(parents=True, exist_ok=True)
-    with recording_for(sc, f"mc-{r}", path=d / "run.mcap" if keep_log else None) as rec:
-        run(sc, steps=steps, recording=rec)
+    with tempfile.TemporaryDirectory(prefix="twfleet-mc-") as tmp:
+        path = Path(tmp) / "run.mcap" if keep_log else None
+        with recording_for(sc, f"mc-{r}", path=path) as rec:
+            run(sc, steps=steps, recording=rec)
+        mcap = path.read_bytes() if path is not None else None
     doc = summary_from_log(rec.log())
     recs = records(rec)
     norms = [np.linalg.norm(x.xi[1:], axis=1) for x in recs]
@@ -106,10 +123,23 @@ def one_run(
         "mean_xi_m": {i: x.xi[1:].mean(axis=0).tolist() for i, x in zip(ids, recs, strict=True)},
         "pairs": _pairs(recs, ids, h_nm * M_PER_NM, v_ft * M_PER_FT, lookahead_s),
     }
-    tmp = d / "summary.json.tmp"
-    tmp.write_text(json.dumps(doc))
-    os.replace(tmp, d / "summary.json")  # atomic: the run is done once this file exists
-    return doc["montecarlo"]
+    return RunOutput(doc, mcap)
+
+
+def _write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+
+
+def write_run(out_dir: Path, r: int, output: RunOutput) -> None:
+    """DIR/run-XXXX/: run.mcap (if kept), then summary.json, each atomically: the run is done
+    once its summary.json exists."""
+    d = out_dir / f"run-{r:04d}"
+    d.mkdir(parents=True, exist_ok=True)
+    if output.mcap is not None:
+        _write(d / "run.mcap", output.mcap)
+    _write(d / "summary.json", json.dumps(output.summary).encode())
 
 
 def run_key(scenario_text: str, base_seed: int, steps: int | None, wind_model: bool) -> str:
@@ -157,7 +187,10 @@ def run_montecarlo(
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """The Monte Carlo document (DIR/montecarlo.json). Runs already in ``out`` are reused."""
+    """The Monte Carlo document (DIR/montecarlo.json). Runs already in ``out`` are reused.
+
+    The runs go to ``executor``, else to ProcessPoolExecutor(jobs); every per-run file is
+    written here, whichever ran it."""
     if n < 1:
         raise ValueError(f"-n must be >= 1, got {n}")
     base = scenario.seed if seed is None else int(seed)
@@ -174,39 +207,30 @@ def run_montecarlo(
                     progress(1)
             else:
                 todo.append((name, wm, r))
-    own = executor is None and todo
-    ex = executor or (
-        ProcessPoolExecutor(max_workers=jobs, initializer=single_blas_thread) if todo else None
-    )
-    try:
+    minima = (h_nm, v_ft, lookahead_s)
+    with ExitStack() as stack:
+        ex = executor
+        if ex is None and todo:
+            ex = stack.enter_context(
+                ProcessPoolExecutor(max_workers=jobs, initializer=single_blas_thread)
+            )
         futs = {
             ex.submit(
-                one_run,
-                scenario.text,
-                scenario.source,
-                r,
-                base,
-                steps,
-                str(out / name),
-                keep_logs,
-                wm,
-                h_nm,
-                v_ft,
-                lookahead_s,
+                one_run, scenario.text, scenario.source, r, base, steps, keep_logs, wm, *minima
             ): (name, r)
             for name, wm, r in todo
         }
-        for f in as_completed(futs):
-            name, r = futs[f]
-            try:
-                results[name][r] = f.result()
-            except InitialStateError as exc:  # its own wind: name the run (finished ones stay)
-                raise InitialStateError(f"run {r} (seed {run_seed(base, r)}): {exc}") from exc
-            if progress:
-                progress(1)
-    finally:
-        if own:
-            ex.shutdown(wait=True, cancel_futures=True)
+        collected: set[Future] = set()
+        try:
+            for f in as_completed(futs):
+                collected.add(f)
+                name, r = futs[f]
+                results[name][r] = _collect(f, out / name, r, base)
+                if progress:
+                    progress(1)
+        except BaseException:
+            _keep_finished([f for f in futs if f not in collected], futs, out)
+            raise
     np_req = n_validation(epsilon_p, beta)
     ids = [a.id for a in scenario.aircraft]
     doc = _document(results["runs"], n, np_req, epsilon_p, beta, ids)
@@ -221,6 +245,27 @@ def run_montecarlo(
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, out / "montecarlo.json")
     return doc
+
+
+def _collect(f: Future, out_dir: Path, r: int, base: int) -> dict:
+    """Write the per-run files of a finished run; its Monte Carlo record."""
+    try:
+        output = f.result()
+    except InitialStateError as exc:  # its own wind: name the run (finished ones stay)
+        raise InitialStateError(f"run {r} (seed {run_seed(base, r)}): {exc}") from exc
+    write_run(out_dir, r, output)
+    return output.summary["montecarlo"]
+
+
+def _keep_finished(rest: list[Future], futs: dict[Future, tuple[str, int]], out: Path) -> None:
+    """After an error (or an interrupt): cancel the runs not started, wait for those running
+    and write every one that finished, so that a resumed Monte Carlo does not fly them again."""
+    running = [f for f in rest if not f.cancel()]
+    wait(running)
+    for f in running:
+        if not f.cancelled() and f.exception() is None:
+            name, r = futs[f]
+            write_run(out / name, r, f.result())
 
 
 def _document(
@@ -258,9 +303,11 @@ def _document(
 
 __all__ = [
     "ResumeError",
+    "RunOutput",
     "clopper_pearson_upper",
     "no_wind",
     "one_run",
     "run_montecarlo",
     "run_seed",
+    "write_run",
 ]
