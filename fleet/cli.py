@@ -640,6 +640,18 @@ def analyze_cmd(
 )
 @click.option("--epsilon-p", type=float, default=0.05, show_default=True, help="eps_p of (5.32).")
 @click.option("--beta", type=float, default=1e-6, show_default=True, help="beta of (5.32).")
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="Run the runs on this Dask scheduler (tcp://HOST:8786; the cluster extra).",
+)
+@click.option(
+    "--scheduler-timeout",
+    type=click.FloatRange(min=0, min_open=True),
+    default=10.0,
+    show_default=True,
+    help="Seconds to reach the scheduler and find a worker.",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @_bad_input
 def montecarlo_cmd(
@@ -653,6 +665,8 @@ def montecarlo_cmd(
     compare_no_wind: bool,
     epsilon_p: float,
     beta: float,
+    scheduler: str | None,
+    scheduler_timeout: float,
     quiet: bool,
 ) -> None:
     """Validation (Sec. 5.5.4): N runs over independent wind realizations; hp of (5.32) and
@@ -661,12 +675,17 @@ def montecarlo_cmd(
 
     from agents.trajectory import PlanError
     from fleet.analysis.montecarlo import ResumeError, run_montecarlo
+    from fleet.run.cluster import SchedulerError
     from fleet.run.session import RunError
     from fleet.world.plant import InitialStateError
     from logs.montecarlo_plots import plot_distributions
 
     if not (0 < epsilon_p < 1 and 0 < beta < 1):
         raise click.BadParameter("--epsilon-p and --beta must lie in (0, 1)")
+    if scheduler is not None and jobs > 1:
+        raise click.UsageError(
+            "--scheduler and --jobs > 1 are mutually exclusive (the cluster's workers run the runs)"
+        )
     sc = _load(scenario)
     total = n * (2 if compare_no_wind else 1)
     t0 = time.perf_counter()
@@ -684,9 +703,14 @@ def montecarlo_cmd(
                 epsilon_p,
                 beta,
                 progress=bar.update,
+                scheduler=scheduler,
+                scheduler_timeout_s=scheduler_timeout,
             )
     except (PlanError, RunError, InitialStateError) as exc:
         click.echo(f"error: {sc.source}: {exc}", err=True)
+        sys.exit(2)
+    except SchedulerError as exc:
+        click.echo(f"error: --scheduler {scheduler}: {exc}", err=True)
         sys.exit(2)
     except ResumeError as exc:
         click.echo(f"error: {exc}", err=True)

@@ -1,5 +1,6 @@
 """Monte Carlo validation: Np and the Clopper-Pearson bound, seeds, resuming, the CLI contract,
-correlated errors through the shared wind (slow) and the thesis' validation setting (slow)."""
+the runs on a Dask cluster, correlated errors through the shared wind (slow) and the thesis'
+validation setting (slow)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from agents.scenario_count import n_validation
+from comms.zenoh_bus import free_tcp_port
 from fleet.analysis.montecarlo import clopper_pearson_upper, run_montecarlo, run_seed
 from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
 
@@ -88,6 +90,87 @@ def test_montecarlo_cli_writes_the_contract_and_says_when_no_guarantee(tmp_path:
     assert doc["pairs"] == []  # one aircraft: no pair
     assert "no_wind" in doc and (tmp_path / "max_norm_xi_m.png").exists()
     assert (tmp_path / "runs" / "run-0001" / "run.mcap").exists()  # --keep-logs
+
+
+def _fleet_montecarlo(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "fleet", "montecarlo", *args, "-q"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _without_solve_times(summary: dict) -> dict:
+    """A run's summary.json but its solve times (wall clock, the one field that differs)."""
+    for a in summary["aircraft"]:
+        del a["solve_ms"]
+    return summary
+
+
+def _blas_threads(dask_worker: object) -> tuple[int, list[int]]:
+    """On a Dask worker: the tasks it ran, the thread counts of the BLAS it has loaded."""
+    from threadpoolctl import threadpool_info
+
+    ran = dask_worker.state.executed_count  # type: ignore[attr-defined]
+    return ran, [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_the_runs_on_a_dask_cluster_write_what_the_local_pool_writes(tmp_path: Path) -> None:
+    """A real LocalCluster (2 worker processes, 1 thread each), reached at its tcp address as
+    a remote one is: DIR/montecarlo.json (it holds no timing field) is identical to the local
+    pool's, the per-run summary.json files too but for their solve times, and --keep-logs
+    brings every MCAP back to DIR. The workers that ran runs have one BLAS thread: the nanny's
+    OPENBLAS_NUM_THREADS=1 is turned off here, so it is the run's own limit that does it."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    args = ["thesis-sim2", "-n", "4", "--steps", "4", "--keep-logs"]
+    with (
+        dask.config.set({"distributed.nanny.pre-spawn-environ": {}}),
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster,
+        Client(cluster, set_as_default=False) as client,
+    ):
+        r = _fleet_montecarlo(
+            *args, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask")
+        )
+        assert r.returncode == 0, r.stderr
+        workers = client.run(_blas_threads)
+    ran = [blas for n, blas in workers.values() if n > 0]
+    assert sum(n for n, _ in workers.values()) == 4 and ran, workers
+    assert all(blas and set(blas) == {1} for blas in ran), workers
+    r = _fleet_montecarlo(*args, "--out", str(tmp_path / "local"))
+    assert r.returncode == 0, r.stderr
+    got, want = (
+        json.loads((tmp_path / d / "montecarlo.json").read_text()) for d in ("dask", "local")
+    )
+    assert got == want and got["runs"] == 4
+    for i in range(4):
+        d, loc = (tmp_path / w / "runs" / f"run-{i:04d}" for w in ("dask", "local"))
+        assert _without_solve_times(json.loads((d / "summary.json").read_text())) == (
+            _without_solve_times(json.loads((loc / "summary.json").read_text()))
+        )
+        assert (d / "run.mcap").stat().st_size > 0 and not list(d.glob("*.tmp"))
+
+
+def test_an_unreachable_scheduler_exits_2_naming_the_option(tmp_path: Path) -> None:
+    nobody = f"tcp://127.0.0.1:{free_tcp_port()}"
+    out = str(tmp_path / "mc")
+    r = _fleet_montecarlo(
+        "thesis-sim2", "-n", "2", "--steps", "2", "--out", out,
+        "--scheduler", nobody, "--scheduler-timeout", "1",
+    )  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --scheduler {nobody}: "), r.stderr
+    assert "cannot reach the scheduler" in lines[0] and "Traceback" not in r.stderr
+    assert not (tmp_path / "mc" / "montecarlo.json").exists()
+    r = _fleet_montecarlo(
+        "thesis-sim2", "-n", "2", "--out", out, "--scheduler", nobody, "--jobs", "2"
+    )
+    assert r.returncode == 2 and "--scheduler and --jobs > 1" in r.stderr, r.stderr
 
 
 PAIR = """

@@ -7,8 +7,8 @@ its truth wind and every agent stream differ, reproducibly. A run touches no fil
 it returns its summary document (and its MCAP's bytes with --keep-logs) and this process
 writes ``DIR/runs/run-XXXX/summary.json`` (atomically: a run whose file exists is done), so a
 killed Monte Carlo resumes where it stopped, and workers on other machines need no shared file
-system. Any ``concurrent.futures.Executor`` runs them: ProcessPoolExecutor(J) by default; a
-Dask cluster's ``Client.get_executor()`` spreads them over machines (docs/analysis.md).
+system. Any ``concurrent.futures.Executor`` runs them: ProcessPoolExecutor(J) by default, a
+Dask cluster with ``scheduler=`` (fleet/run/cluster.py, docs/analysis.md).
 
 Guarantee (5.32): with Np >= ln(beta) / ln(1 - eps_p) runs, hp = max over runs and steps of
 ||xi|| bounds ||xi|| with probability >= 1 - eps_p, at confidence >= 1 - beta. Per pair,
@@ -32,6 +32,7 @@ from agents.scenario_count import n_validation
 from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.separation import los_events, state_based
 from fleet.analysis.summary import summary_from_log
+from fleet.run.cluster import dask_executor
 from fleet.run.threads import single_blas_thread
 from fleet.scenario import Scenario, parse_scenario
 from fleet.world.plant import InitialStateError
@@ -186,13 +187,18 @@ def run_montecarlo(
     lookahead_s: float = 300.0,
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
+    scheduler_timeout_s: float = 10.0,
 ) -> dict:
     """The Monte Carlo document (DIR/montecarlo.json). Runs already in ``out`` are reused.
 
-    The runs go to ``executor``, else to ProcessPoolExecutor(jobs); every per-run file is
-    written here, whichever ran it."""
+    The runs go to ``executor``, else to the Dask scheduler at ``scheduler`` (SchedulerError
+    if it does not answer within ``scheduler_timeout_s``), else to ProcessPoolExecutor(jobs);
+    every per-run file is written here, whichever ran it."""
     if n < 1:
         raise ValueError(f"-n must be >= 1, got {n}")
+    if scheduler is not None and (jobs > 1 or executor is not None):
+        raise ValueError("a scheduler runs the runs: give neither jobs > 1 nor an executor")
     base = scenario.seed if seed is None else int(seed)
     out.mkdir(parents=True, exist_ok=True)
     sets = [("runs", True)] + ([("runs-no-wind", False)] if compare_no_wind else [])
@@ -212,7 +218,9 @@ def run_montecarlo(
         ex = executor
         if ex is None and todo:
             ex = stack.enter_context(
-                ProcessPoolExecutor(max_workers=jobs, initializer=single_blas_thread)
+                dask_executor(scheduler, scheduler_timeout_s)
+                if scheduler
+                else ProcessPoolExecutor(max_workers=jobs, initializer=single_blas_thread)
             )
         futs = {
             ex.submit(
