@@ -8,8 +8,7 @@
                                               token claiming aircraft <id>
     twfleet/<run>/ctl/session                 distributed runs: the world's queryable (the
                                               run's parameters, JSON)
-    twfleet/<run>/ctl/refused/<host>          distributed runs: world -> agent host, a claim
-                                              refused (JSON)
+    twfleet/<run>/ctl/world                   distributed runs: the world's liveliness token
     twfleet/<run>/**                          everything of a run (the recorder keeps the
                                               telemetry; mav/ and ctl/ are transport)
 
@@ -65,9 +64,9 @@ def session_key(run_id: str) -> str:
     return f"{ROOT}/{run_id}/{CTL}/session"
 
 
-def refused_key(run_id: str, host: str) -> str:
-    """Where the world tells agent host ``host`` that a claim of it is refused."""
-    return f"{ROOT}/{run_id}/{CTL}/refused/{host}"
+def world_key(run_id: str) -> str:
+    """The world's liveliness token (distributed runs): alive while the world is."""
+    return f"{ROOT}/{run_id}/{CTL}/world"
 
 
 def everything(run_id: str) -> str:
@@ -105,8 +104,8 @@ __all__ = [
     "mav_key",
     "parse_claim",
     "parse_key",
-    "refused_key",
     "run_key",
     "run_prefix",
     "session_key",
+    "world_key",
 ]

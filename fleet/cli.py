@@ -311,11 +311,25 @@ def _print_summary(doc: dict, wall_s: float) -> None:
 @click.option("--run-id", "run_id", help="Run id in the bus keys (default: <scenario>-<seed>).")
 @click.option(
     "--mode",
-    type=click.Choice(["inprocess", "processes"]),
+    type=click.Choice(["inprocess", "processes", "distributed"]),
     default="inprocess",
     show_default=True,
     help="inprocess: one process, the in-process bus; processes: each agent in its own OS "
-    "process, over Zenoh.",
+    "process, over Zenoh; distributed: the world and the recorder only, the agents hosted by "
+    "`fleet agent` on any machine that reaches --router.",
+)
+@click.option(
+    "--wait-agents-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=60.0,
+    show_default=True,
+    help="distributed: how long the agent hosts have to claim every aircraft.",
+)
+@click.option(
+    "--key-file",
+    type=click.Path(dir_okay=False),
+    help="The MAVLink signing key (64 hex digits or 32 bytes), shared with the agents; "
+    "turns signing on.",
 )
 @click.option(
     "--timeout-s",
@@ -350,7 +364,10 @@ def _print_summary(doc: dict, wall_s: float) -> None:
     default=None,
     help="MAVLink 2 signing with a fresh key per run (default: on with --mode processes).",
 )
-@click.option("--router", help="processes: a zenohd router endpoint, e.g. tcp/10.0.0.5:7447.")
+@click.option(
+    "--router",
+    help="processes, distributed: the Zenoh router (`fleet router`), e.g. tcp/10.0.0.5:7447.",
+)
 @click.option(
     "--zenoh-connect",
     "zenoh_connect",
@@ -395,6 +412,8 @@ def run_cmd(
     timeout_s: float,
     startup_timeout_s: float,
     workers: int | None,
+    wait_agents_s: float,
+    key_file: str | None,
     agents_per_process: int,
     signing: bool | None,
     router: str | None,
@@ -418,12 +437,17 @@ def run_cmd(
     from logs.recording import RecordingError
 
     sc = _load(scenario)
-    opts = RunOptions(
-        mode=mode, steps=steps, seed=seed, run_id=run_id, signing=signing, timeout_s=timeout_s,
-        startup_timeout_s=startup_timeout_s, agents_per_process=agents_per_process,
-        router=router, zenoh_connect=zenoh_connect, mavlink_udp=mavlink_udp,
-        wind_samples=wind_samples, traffic_log=traffic_log, chunk_s=chunk_s, workers=workers,
-    )  # fmt: skip
+    try:
+        opts = RunOptions(
+            mode=mode, steps=steps, seed=seed, run_id=run_id, signing=signing,
+            timeout_s=timeout_s, startup_timeout_s=startup_timeout_s,
+            agents_per_process=agents_per_process, router=router, zenoh_connect=zenoh_connect,
+            mavlink_udp=mavlink_udp, wind_samples=wind_samples, traffic_log=traffic_log,
+            chunk_s=chunk_s, workers=workers, key_file=Path(key_file) if key_file else None,
+            wait_agents_s=wait_agents_s,
+        )  # fmt: skip
+    except OptionError as exc:
+        raise click.BadParameter(str(exc), param_hint=exc.option) from None
     outdir = Path(out)
 
     def warn(t: float, aid: str, kind: str, reason: str) -> None:
@@ -464,6 +488,97 @@ def _read_log(path: str):  # noqa: ANN202
     if warning:
         click.echo(warning, err=True)
     return log
+
+
+@main.command("router")
+@click.option(
+    "--listen",
+    "listen",
+    multiple=True,
+    default=["tcp/0.0.0.0:7447"],
+    show_default=True,
+    help="Endpoint to listen on (repeatable).",
+)
+def router_cmd(listen: tuple[str, ...]) -> None:
+    """Run Zenoh's router (zenoh's own router mode) for runs across machines, until
+    interrupted (Ctrl-C, SIGTERM)."""
+    import signal
+    import threading
+
+    from comms.zenoh_bus import open_router
+
+    try:
+        session = open_router(list(listen))
+    except Exception as exc:  # zenoh.ZError: a bad endpoint, a port in use
+        raise click.BadParameter(f"{', '.join(listen)}: {exc}", param_hint="--listen") from None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    click.echo(f"router listening on {', '.join(listen)} (zid {session.zid()})", err=False)
+    sys.stdout.flush()
+    stop.wait()
+    session.close()
+
+
+@main.command("agent")
+@click.argument("scenario")
+@click.option("--router", required=True, help="The run's router, e.g. tcp/10.0.0.5:7447.")
+@click.option("--run-id", "run_id", required=True, help="The run to join.")
+@click.option("--aircraft", "aircraft", required=True, help="Aircraft to host: AC1,AC7,...")
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    help="Agent processes for these aircraft (default: the cores).",
+)
+@click.option(
+    "--key-file",
+    type=click.Path(dir_okay=False),
+    help="The run's MAVLink signing key (the world's --key-file).",
+)
+@click.option(
+    "--wait-s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=60.0,
+    show_default=True,
+    help="How long to wait for the world to accept the claims.",
+)
+@_bad_input
+def agent_cmd(
+    scenario: str,
+    router: str,
+    run_id: str,
+    aircraft: str,
+    workers: int | None,
+    key_file: str | None,
+    wait_s: float,
+) -> None:
+    """Host these aircraft's agents in a distributed run (`fleet run --mode distributed`)."""
+    from fleet.run.threads import single_blas_thread
+
+    single_blas_thread()
+    from fleet.run.agent_host import AgentHost, AgentHostError
+    from fleet.run.launch import OptionError, connect_router, read_key_file
+    from fleet.run.workers import cores
+    from logs.publisher import RUN_ID
+
+    path = resolve_scenario_path(scenario)
+    sc = load_scenario(path)
+    if not RUN_ID.match(run_id):
+        raise click.BadParameter(f"{run_id!r}: only letters, digits, '_', '.' and '-'",
+                                 param_hint="--run-id")  # fmt: skip
+    try:
+        key = read_key_file(Path(key_file)) if key_file else None
+        connect_router(router).close()  # reachable: say so now, not in the middle
+    except OptionError as exc:
+        raise click.BadParameter(str(exc), param_hint=exc.option) from None
+    ids = [a.strip() for a in aircraft.split(",") if a.strip()]
+    host = AgentHost(sc, path, router, run_id, ids, workers or cores(), key, wait_s)
+    try:
+        code = host.run()
+    except AgentHostError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    sys.exit(code)
 
 
 @main.command("summary")

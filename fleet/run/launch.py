@@ -20,8 +20,8 @@ from fleet.run.workers import cores, worker_count
 from fleet.scenario import Scenario
 from logs.publisher import RUN_ID
 
-Mode = Literal["inprocess", "processes"]
-MODES = ("inprocess", "processes")
+Mode = Literal["inprocess", "processes", "distributed"]
+MODES = ("inprocess", "processes", "distributed")
 
 
 class OptionError(ValueError):
@@ -52,12 +52,27 @@ class RunOptions:
     traffic_log: int = 10
     chunk_s: float = 5.0
     workers: int | None = None  # agent worker processes (in-process mode); default: the cores
+    key_file: Path | None = None  # the MAVLink signing key (64 hex digits or 32 bytes)
+    wait_agents_s: float = 60.0  # distributed: how long the agent hosts have to claim
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise OptionError("--mode", f"{self.mode!r}: one of {', '.join(MODES)}")
         if self.workers is not None and self.workers < 1:
             raise OptionError("--workers", f"must be >= 1, got {self.workers}")
+        if self.mode == "distributed":
+            if not self.router:
+                raise OptionError("--router", "a distributed run needs the router: tcp/HOST:PORT")
+            if not self.run_id:
+                raise OptionError(
+                    "--run-id", "a distributed run needs an explicit run id (the agents use it)"
+                )
+            if self.signed and self.key_file is None:
+                raise OptionError(
+                    "--key-file",
+                    "a distributed run signs MAVLink with a key its agents share: give the key "
+                    "file (or --no-signing)",
+                )
 
     @property
     def worker_processes(self) -> int:
@@ -65,7 +80,9 @@ class RunOptions:
 
     @property
     def signed(self) -> bool:
-        return self.signing if self.signing is not None else self.mode == "processes"
+        if self.signing is not None:
+            return self.signing
+        return self.mode != "inprocess" or self.key_file is not None
 
 
 def run_id_for(scenario: Scenario, options: RunOptions) -> str:
@@ -74,6 +91,34 @@ def run_id_for(scenario: Scenario, options: RunOptions) -> str:
     if not RUN_ID.match(rid):
         raise OptionError("--run-id", f"{rid!r}: only letters, digits, '_', '.' and '-'")
     return rid
+
+
+def connect_router(router: str, option: str = "--router") -> Bus:
+    """A ZenohBus, client of ``router``; OptionError naming the option when it is unreachable."""
+    from comms.zenoh_bus import ZenohBus
+
+    try:
+        return ZenohBus(router=router)
+    except Exception as exc:  # zenoh.ZError: no connection, a bad endpoint
+        raise OptionError(option, f"{router}: cannot connect: {exc}") from None
+
+
+def read_key_file(path: Path, option: str = "--key-file") -> bytes:
+    """A MAVLink signing key from a file: 64 hex digits (whitespace ignored) or 32 raw bytes;
+    OptionError naming the option and the file otherwise."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise OptionError(option, f"{path}: cannot read: {exc.strerror or exc}") from None
+    text = raw.decode("ascii", errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    if len(raw) == 32:
+        return raw
+    raise OptionError(option, f"{path}: a key is 64 hex digits or 32 bytes, got {len(raw)} bytes")
 
 
 def _bridge(options: RunOptions) -> Callable[[bytes], None] | None:
@@ -107,6 +152,16 @@ def _host(
     from fleet.run.processes import ProcessesHost
 
     router = options.router
+    if options.mode == "distributed":
+        from fleet.run.distributed import DistributedHost
+
+        bus = connect_router(router)
+        host = DistributedHost(
+            bus, wait_agents_s=options.wait_agents_s, key=key, timeout_s=options.timeout_s,
+            startup_timeout_s=options.startup_timeout_s, bridge=bridge,
+            wind_samples=options.wind_samples, traffic_log=options.traffic_log,
+        )  # fmt: skip
+        return host, bus
     bus = ZenohBus(
         listen=[] if router else [f"tcp/127.0.0.1:{free_tcp_port()}"],
         connect=list(options.zenoh_connect),
@@ -134,7 +189,10 @@ def launch(
     if options.seed is not None:
         scenario = dataclasses.replace(scenario, seed=int(options.seed))
     rid = run_id_for(scenario, options)
-    key = secrets.token_bytes(32) if options.signed else None
+    if options.key_file is not None:
+        key = read_key_file(options.key_file) if options.signed else None
+    else:
+        key = secrets.token_bytes(32) if options.signed else None
     bridge = _bridge(options)
     bus = None
     try:
@@ -155,4 +213,13 @@ def launch(
             bridge.close()  # type: ignore[attr-defined]
 
 
-__all__ = ["MODES", "Mode", "OptionError", "RunOptions", "launch", "run_id_for"]
+__all__ = [
+    "MODES",
+    "Mode",
+    "OptionError",
+    "RunOptions",
+    "launch",
+    "connect_router",
+    "read_key_file",
+    "run_id_for",
+]

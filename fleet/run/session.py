@@ -147,6 +147,9 @@ def run_to_directory(
     t0 = time.perf_counter()
     prep = prepare(scenario, steps, workers=plan_workers)
     rid = run_id or default_run_id(scenario.name, scenario.seed)
+    gather = getattr(host, "gather", None)
+    if gather is not None:  # a host that must assemble its agents first: nothing written yet
+        gather(prep, rid)
     out.mkdir(parents=True, exist_ok=True)
     with prep.recording(
         rid, bus=bus, path=out / "run.mcap", chunk_s=chunk_s, wind_samples=wind_samples,
