@@ -99,6 +99,7 @@ class McapRecorder:
         self._schemas: dict[type, int] = {}
         self._channels: dict[str, int] = {}
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified at each recorded message
         self._t_ns = 0
         self._chunk_ns = sim_ns(chunk_interval_s)
         self._last_flush_ns = 0
@@ -174,6 +175,13 @@ class McapRecorder:
             self._reached_ns = max(self._reached_ns, t)
             self._seq += 1
             self.recorded += 1
+            self._arrived.notify_all()
+
+    def wait_recorded(self, n: int, timeout_s: float) -> bool:
+        """Wait until ``n`` messages are recorded (those published elsewhere, or delivered on
+        a transport's threads, may still be on their way); False at the timeout."""
+        with self._arrived:
+            return self._arrived.wait_for(lambda: self.recorded >= n, timeout_s)
 
     def close(self) -> None:
         with self._lock:

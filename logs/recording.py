@@ -9,6 +9,8 @@ every message published reached the record.
 Messages published in other processes (agent processes over Zenoh) are counted by their
 publishers, who say so in their AgentReport: ``expect(n)`` adds them. When such an agent is
 lost its count is unknown; ``allow_short()`` then checks only that nothing counted is missing.
+A clean exit first waits (``drain``) for the messages still on their way: a bus such as Zenoh
+delivers on its own threads.
 """
 
 from __future__ import annotations
@@ -72,6 +74,12 @@ class Recording:
     def expected(self) -> int:
         return self.publisher.published + self.extra
 
+    def drain(self, timeout_s: float = 10.0) -> bool:
+        """Wait (up to ``timeout_s``) until the record holds every message published: a bus
+        such as Zenoh delivers on its own threads, so the last ones (the reports) may still be
+        on their way when the run ends. False at the timeout (``check`` then names the counts)."""
+        return self.recorder.wait_recorded(self.expected, timeout_s)
+
     def close(self) -> None:
         """Finish the file (its summary and indexes) and close an owned bus."""
         if self.closed:
@@ -101,6 +109,8 @@ class Recording:
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None and not self.closed:
+            self.drain()
         self.close()
         if exc_type is None:
             self.check()

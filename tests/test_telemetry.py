@@ -558,3 +558,43 @@ def test_a_log_from_before_the_applied_channel_reads_as_its_code_recorded_it() -
     doc = summary_from_log(log)
     assert [a["steps"] for a in doc["aircraft"]] == [10, 10]
     assert doc["aircraft"][1]["agent_lost_at_s"] is not None
+
+
+class _LateBus(InProcessBus):
+    """A bus delivering on its own thread, as Zenoh does: what is published is delivered only
+    after the publisher has finished (``go``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        import queue
+        import threading
+
+        self.go = threading.Event()
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=self._deliver, daemon=True).start()
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self.published += 1
+        self._q.put((key, bytes(payload)))
+
+    def _deliver(self) -> None:
+        self.go.wait()
+        while True:
+            key, payload = self._q.get()
+            InProcessBus.publish(self, key, payload)
+            self.published -= 1  # counted once, at the publish
+
+
+def test_a_recording_waits_for_the_messages_still_on_their_way(tmp_path: Path) -> None:
+    from logs.recording import Recording
+
+    bus = _LateBus()
+    path = tmp_path / "late.mcap"
+    with Recording(
+        "late", ["AC1"], (45.0, 9.0, 0.0), {}, scenario_text="", bus=bus, path=path
+    ) as rec:
+        for k in range(50):
+            rec.publisher.clock(float(k), k)
+        bus.go.set()  # delivery starts as the run ends: the exit must wait for all 50
+    assert rec.recorder.recorded == 50
+    assert len(read_mcap(path).messages["twfleet/late/clock"]) == 50
