@@ -69,7 +69,8 @@ def record_from_log(a: AircraftLog, events: list[dict] | None = None) -> RunReco
         inputs=a.inputs,
         u=a.u,
         xi=a.xi,
-        bounds=a.bounds[:, 0, :] if k else np.zeros((0, 3)),
+        # the first-step bounds; NaN where the agent sent none (lost from the start)
+        bounds=a.bounds[:, 0, :] if a.bounds.shape[1] else np.full((k, a.bounds.shape[2]), np.nan),
         solve_ms=a.solve_ms,
         fallbacks=[(i, r) for i, r in enumerate(a.fallback) if r],
         n_scenarios=int(plan.n_scenarios) if plan is not None else int(a.n_scenarios[0]),
