@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import queue
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -160,19 +161,33 @@ class WorkersHost:
             conns.append(mine)
             procs.append(p)
             owner.update({sc.aircraft[i].id: w for i in g})
-        send_lock = [threading.Lock() for _ in conns]
+        outbox: list[queue.SimpleQueue] = [queue.SimpleQueue() for _ in conns]
         done = [threading.Event() for _ in conns]
         count = threading.Lock()
 
         def to_worker(key: str, payload: bytes) -> None:
+            # queued, never blocking the world on a full pipe: every worker gets its agents'
+            # payloads while the others compute
             w = owner.get(parse_key(key).aircraft_id or "")
-            if w is None or done[w].is_set():
-                return
-            with send_lock[w]:
+            if w is not None and not done[w].is_set():
+                outbox[w].put((key, payload))
+
+        def sender(w: int) -> None:
+            while True:
+                item = outbox[w].get()
+                if item is None:
+                    return
+                batch = [item]
+                while not outbox[w].empty():  # whatever else is waiting goes in one write
+                    nxt = outbox[w].get()
+                    if nxt is None:
+                        outbox[w].put(None)
+                        break
+                    batch.append(nxt)
                 try:
-                    conns[w].send([(key, payload)])
+                    conns[w].send(batch)
                 except (BrokenPipeError, OSError):  # the worker died: alive() says so
-                    pass
+                    return
 
         def from_worker(w: int) -> None:
             while True:
@@ -197,7 +212,7 @@ class WorkersHost:
         sub = bus.subscribe(mav_key(run_id, "*", "state"), to_worker)
         readers = [
             threading.Thread(target=from_worker, args=(w,), daemon=True) for w in range(len(conns))
-        ]
+        ] + [threading.Thread(target=sender, args=(w,), daemon=True) for w in range(len(conns))]
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=run_id, telemetry=recording.publisher,
             key=self.key, timeout_s=self.timeout_s, bridge=self.bridge, alive=alive,
@@ -215,6 +230,8 @@ class WorkersHost:
         finally:
             lw.close()
             sub.undeclare()
+            for q in outbox:
+                q.put(None)
             for c in conns:
                 c.close()
             for p in procs:
