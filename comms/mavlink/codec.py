@@ -11,6 +11,7 @@ vy east, vz down), degE7, mm, cm/s, cdeg. Geodetic positions: comms.geodetic.
 
 from __future__ import annotations
 
+import math
 import time
 import zlib
 from dataclasses import KW_ONLY, dataclass, field
@@ -152,20 +153,28 @@ def aircraft_frames(
     alpha: float,
     origin: tuple[float, float, float],
     traffic_only: bool = False,
+    geodetic: tuple[float, float, float] | None = None,
 ) -> list[bytes]:
     """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft
     (with ``traffic_only`` the first two: what a ground station needs for the traffic).
 
     ADSB_VEHICLE: heading = psi from north; velocities over ground (air velocity plus the
     wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z. ATTITUDE: roll = phi,
-    pitch = gamma + alpha (alpha = 0 for the simple model), yaw = psi from north."""
-    x, y, z, v, psi, gam = (float(c) for c in state[:6])
-    lat, lon, alt = enu_to_geodetic(state[None, 0:3], origin)
-    lat_e7, lon_e7 = int(round(lat[0] * 1e7)), int(round(lon[0] * 1e7))
-    air = v * np.array([np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), np.sin(gam)])
-    gnd = air + np.asarray(wind, dtype=float)
+    pitch = gamma + alpha (alpha = 0 for the simple model), yaw = psi from north.
+
+    ``geodetic``: the aircraft's (lat [deg], lon [deg], alt [m]) if already known (a fleet's
+    positions convert in one call), else converted from ``state`` here."""
+    x, y, z, v, psi, gam = state[:6].tolist()
+    if geodetic is None:
+        la, lo, al = enu_to_geodetic(state[None, 0:3], origin)
+        geodetic = (float(la[0]), float(lo[0]), float(al[0]))
+    lat, lon, alt_m = geodetic
+    lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
+    w = np.asarray(wind, dtype=float).tolist()
+    cg = math.cos(gam)
+    gnd = (v * cg * math.cos(psi) + w[0], v * cg * math.sin(psi) + w[1], v * math.sin(gam) + w[2])
     hdg = float(heading_from_north_deg(psi))
-    gs = float(np.hypot(gnd[0], gnd[1]))
+    gs = math.hypot(gnd[0], gnd[1])
     ms = int(t * 1000) & 0xFFFFFFFF
     mav = enc.mav
     traffic = [
@@ -176,7 +185,7 @@ def aircraft_frames(
                 lat_e7,
                 lon_e7,
                 M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                int(round(alt[0] * 1000)),
+                int(round(alt_m * 1000)),
                 _clip(hdg * 100, 0, 35999),
                 _clip(gs * 100, 0, 65535),
                 _clip(gnd[2] * 100, -32768, 32767),
@@ -190,8 +199,8 @@ def aircraft_frames(
     ]
     if traffic_only:
         return traffic
-    yaw = np.radians(hdg)
-    yaw = yaw - 2 * np.pi if yaw > np.pi else yaw
+    yaw = math.radians(hdg)
+    yaw = yaw - 2 * math.pi if yaw > math.pi else yaw
     return [
         *traffic,
         enc.pack(
@@ -199,7 +208,7 @@ def aircraft_frames(
                 ms,
                 lat_e7,
                 lon_e7,
-                int(round(alt[0] * 1000)),
+                int(round(alt_m * 1000)),
                 int(round(z * 1000)),
                 _clip(gnd[1] * 100, -32768, 32767),
                 _clip(gnd[0] * 100, -32768, 32767),
@@ -210,7 +219,7 @@ def aircraft_frames(
         enc.pack(mav.attitude_encode(ms, bank, gam + alpha, yaw, 0.0, 0.0, 0.0)),
         enc.pack(
             mav.vfr_hud_encode(
-                v, gs, _clip(hdg, 0, 359), _clip(100 * thrust_ratio, 0, 100), alt[0], gnd[2]
+                v, gs, _clip(hdg, 0, 359), _clip(100 * thrust_ratio, 0, 100), alt_m, gnd[2]
             )
         ),
     ]

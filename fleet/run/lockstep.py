@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from agents.agent import lost_step
 from agents.trajectory import Trajectory
 from comms.bus import Bus
+from comms.geodetic import enu_to_geodetic
 from comms.keys import mav_key, parse_key
 from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
 from comms.mavlink.dialect import mavlink as M
@@ -131,6 +132,8 @@ class LockstepWorld:
         st = self.world.state
         wind = self.world.wind_at_aircraft()
         adsb = []
+        lat, lon, alt = enu_to_geodetic(st[:, 0:3], self.origin)  # the fleet in one call
+        geo = list(zip(lat.tolist(), lon.tolist(), alt.tolist(), strict=True))
         for i, ac in enumerate(self.sc.aircraft):
             tmax = ac.params.thrust_max_n
             frames = aircraft_frames(
@@ -143,6 +146,7 @@ class LockstepWorld:
                 float(roll[i]),
                 float(self._alpha[i]),
                 self.origin,
+                geodetic=geo[i],
             )
             adsb.append(frames[1])
             self.bus.publish(
@@ -162,6 +166,7 @@ class LockstepWorld:
                             0.0,
                             self.origin,
                             traffic_only=True,
+                            geodetic=geo[i],
                         )
                     )
                 )
@@ -222,17 +227,21 @@ class LockstepWorld:
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
         deadline = time.monotonic() + self.timeout_s
         dead: dict[int, str] = {}
+        checked = -np.inf
         with self._cond:
             while True:
-                pending = [i for i in live if i not in self._commands and i not in dead]
-                if self.alive is not None:
-                    for i in pending:
-                        why = self.alive(self.ids[i])
-                        if why:
-                            dead[i] = why
-                    pending = [i for i in pending if i not in dead]
+                # the agents' liveness every 50 ms at most, not at each command's wake-up; a
+                # wake-up itself costs O(1) (commands come only from live agents, for step k)
+                if self.alive is not None and time.monotonic() - checked >= 0.05:
+                    checked = time.monotonic()
+                    for i in live:
+                        if i not in self._commands and i not in dead:
+                            why = self.alive(self.ids[i])
+                            if why:
+                                dead[i] = why
                 left = deadline - time.monotonic()
-                if not pending or left <= 0:
+                late = sum(1 for i in dead if i in self._commands)  # a command, then gone
+                if len(self._commands) - late >= len(live) - len(dead) or left <= 0:
                     break
                 self._cond.wait(timeout=min(left, 0.05) if self.alive else left)
             missing = [i for i in live if i not in self._commands]
@@ -250,6 +259,8 @@ class LockstepWorld:
         n = len(self.ids)
         t_all = t0 + ts * np.arange(steps + 1)
         refs = [pl.reference(t_all) for pl in self.plans]
+        ref_pos = np.stack([r["position"] for r in refs])  # (n, steps + 1, 3)
+        ref_vel = np.stack([r["velocity"] for r in refs])
         planes: list[list[TWPlane]] = [tw_planes(pl) for pl in self.plans]
         states = np.empty((steps + 1, n, 7))
         states[0] = self.world.state
@@ -263,12 +274,7 @@ class LockstepWorld:
         self._thrust, self._alpha = np.zeros(n), np.zeros(n)
         for k in range(steps + 1):
             t = float(t_all[k])
-            for i in range(n):
-                xi[k, i] = xi_from_reference(
-                    refs[i]["position"][k : k + 1],
-                    refs[i]["velocity"][k : k + 1],
-                    states[k, i, 0:3][None],
-                )[0]
+            xi[k] = xi_from_reference(ref_pos[:, k], ref_vel[:, k], states[k, :, 0:3])
             if self.telemetry is not None:
                 self.telemetry.clock(t, k)
             with self._cond:
