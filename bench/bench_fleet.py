@@ -1,6 +1,11 @@
-"""Fleet throughput in-process (10 and 100 aircraft, Ts = 2 s) as sim-seconds per wall-second,
-and the processes mode: the lockstep's transport overhead per step for 10 agents, messages per
-second on the Zenoh bus, and message loss at 100 aircraft."""
+"""Fleet throughput (Ts = 2 s) as sim-seconds per wall-second: 10 and 100 aircraft in-process;
+100 generated aircraft, 150 steps end to end with the workers (planning, wind, flight and
+recording apart) against one worker in the same run; 1000 aircraft per step; the processes
+mode (the lockstep's transport overhead, messages per second, loss at 100 aircraft); the
+distributed mode through Zenoh's router (overhead and loss at 10 and 100 aircraft).
+
+Sizes: BENCH_FLEET_STEPS (10 aircraft), BENCH_FLEET_STEPS_100, BENCH_FLEET_E2E_STEPS (150),
+BENCH_FLEET_1000_STEPS (3; 0 skips the 1000-aircraft run), BENCH_FLEET_DIST_STEPS (20)."""
 
 from __future__ import annotations
 
@@ -19,6 +24,9 @@ from fleet.scenario.traffic import TrafficSpec, generate
 
 STEPS_10 = int(os.environ.get("BENCH_FLEET_STEPS", "100"))
 STEPS_100 = int(os.environ.get("BENCH_FLEET_STEPS_100", "10"))
+STEPS_E2E = int(os.environ.get("BENCH_FLEET_E2E_STEPS", "150"))
+STEPS_1000 = int(os.environ.get("BENCH_FLEET_1000_STEPS", "3"))
+STEPS_DIST = int(os.environ.get("BENCH_FLEET_DIST_STEPS", "20"))
 
 
 def _scenario(k: int, crossings: int, merges: int):  # noqa: ANN202
@@ -72,7 +80,167 @@ def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
         return host, world, timing, wall, rec.expected, r.recorded, moved
 
 
+def _timed_lockstep():  # noqa: ANN202
+    """Patch LockstepWorld.run to keep each world's per-step timing; (timing, restore)."""
+    import fleet.run.lockstep as ls
+
+    timing: list = []
+    orig = ls.LockstepWorld.run
+
+    def run_and_keep(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
+        try:
+            return orig(self, *a, **k)
+        finally:
+            timing.extend(self.timing)
+
+    ls.LockstepWorld.run = run_and_keep
+    return timing, lambda: setattr(ls.LockstepWorld, "run", orig)
+
+
+def _workers_flight(sc, steps: int, workers: int, path: Path | None):  # noqa: ANN001, ANN202
+    """(prep, wall of the flight, ms per step after the first, recorder busy s, close s)."""
+    from fleet.run.workers import WorkersHost
+
+    prep = prepare(sc, steps, workers=workers)
+    marks: list[float] = []
+    t0 = time.perf_counter()
+    rec = prep.recording("bench", path=path)
+    with rec:
+        fly(prep, WorkersHost(workers=workers), rec, lambda k, n: marks.append(time.perf_counter()))
+        t_fly = time.perf_counter()
+    t_end = time.perf_counter()
+    per = (marks[-1] - marks[0]) / max(1, len(marks) - 1)
+    return prep, t_fly - t0, per, rec.recorder.busy_s, t_end - t_fly
+
+
+def _end_to_end() -> None:
+    from fleet.run.workers import cores
+
+    n = cores()
+    print(
+        f"100 generated aircraft, {STEPS_E2E} steps ({2 * STEPS_E2E} s), end to end with "
+        f"--workers {n} (goal: >= 10 x real time, <= {STEPS_E2E * 0.2:g} s)"
+    )
+    t0 = time.perf_counter()
+    sc, t_gen = _scenario(100, 1, 1)
+    with tempfile.TemporaryDirectory() as d:
+        prep, fly_s, per, rec_s, close_s = _workers_flight(sc, STEPS_E2E, n, Path(d) / "r.mcap")
+    total = time.perf_counter() - t0 - t_gen
+    tm = prep.timing
+    print(
+        f"  total {total:.1f} s = {2 * STEPS_E2E / total:.1f} x real time "
+        f"({'ok' if total <= STEPS_E2E * 0.2 else 'MISSED'}): wind {tm['wind_s']:.2f} s, "
+        f"planning {tm['planning_s']:.2f} s, flight {fly_s:.1f} s ({per * 1e3:.0f} ms/step), "
+        f"of which recording {rec_s:.1f} s in the bus callbacks and {close_s:.2f} s to finish"
+    )
+    base_steps = max(5, STEPS_E2E // 5)
+    _, _, per1, _, _ = _workers_flight(sc, base_steps, 1, None)
+    print(
+        f"  baseline --workers 1 ({base_steps} steps, memory only): {per1 * 1e3:.0f} ms/step: "
+        f"{n} workers {per1 / per:.2f} x faster per step"
+    )
+
+
+def _thousand() -> None:
+    if STEPS_1000 <= 0:
+        return
+    from fleet.run.workers import cores
+
+    n = cores()
+    print(f"1000 generated aircraft, {STEPS_1000} steps, --workers {n} (goal: >= 1 x real time)")
+    sc, t_gen = _scenario(1000, 1, 1)
+    prep, fly_s, per, rec_s, _ = _workers_flight(sc, STEPS_1000, n, None)
+    print(
+        f"  {per:.2f} s per step = {2.0 / per:.2f} x real time "
+        f"({'ok' if per <= 2.0 else 'MISSED'}); generation {t_gen:.0f} s, planning "
+        f"{prep.timing['planning_s']:.1f} s, recording {rec_s / max(1, STEPS_1000):.2f} s per "
+        f"step; limits: the agents (MPC ~2 ms each, and each agent's traffic picture of the "
+        f"~K aircraft in range) and the world's K payloads of in-range ADSB_VEHICLEs"
+    )
+
+
+def _distributed(k: int, steps: int, hosts: int) -> None:
+    import subprocess
+    import sys
+
+    from comms.zenoh_bus import ZenohBus
+    from fleet.run.distributed import DistributedHost
+    from fleet.scenario import load_scenario
+
+    sc0, _ = _scenario(k, 1 if k < 100 else 10, 1 if k < 100 else 10)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "sc.toml"
+        path.write_text(sc0.text)
+        key_file = Path(d) / "run.key"
+        key = os.urandom(32)
+        key_file.write_text(key.hex() + "\n")
+        sc = load_scenario(path)
+        ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+        py = [sys.executable, "-m", "fleet"]
+        router = subprocess.Popen(
+            [*py, "router", "--listen", ep], stdout=subprocess.PIPE, text=True
+        )
+        agents = []
+        try:
+            assert "router listening" in router.stdout.readline()
+            ids = [ac.id for ac in sc.aircraft]
+            for h in range(hosts):
+                mine = ",".join(ids[h::hosts])
+                agents.append(
+                    subprocess.Popen(
+                        [
+                            *py,
+                            "agent",
+                            str(path),
+                            "--router",
+                            ep,
+                            "--run-id",
+                            "bench",
+                            "--aircraft",
+                            mine,
+                            "--key-file",
+                            str(key_file),
+                            "--workers",
+                            "1",
+                        ],
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL,
+                    )  # fmt: skip
+                )
+            bus = ZenohBus(router=ep)
+            prep = prepare(sc, steps)
+            host = DistributedHost(bus, key=key, timeout_s=60.0)
+            timing, restore = _timed_lockstep()
+            try:
+                host.gather(prep, "bench")
+                with prep.recording("bench", bus=bus, path=Path(d) / "run.mcap") as rec:
+                    world = fly(prep, host, rec)
+            finally:
+                restore()
+                bus.close()
+        finally:
+            for p in agents:
+                p.wait(60)
+            router.terminate()
+            router.wait(10)
+    rt = np.array([t for t, _ in timing[1:]])
+    over = (rt - np.array([a for _, a in timing[1:]])) * 1e3
+    r = rec.recorder
+    lost = rec.expected - r.recorded
+    print(
+        f"  {k} aircraft, {hosts} agent hosts, {steps} steps: lockstep overhead "
+        f"{np.median(over):.1f} ms median, {np.percentile(over, 95):.1f} ms p95 per step "
+        f"(round trip {np.median(rt) * 1e3:.0f} ms); messages lost {lost} "
+        f"({r.recorded} of {rec.expected} recorded), agents lost {len(world.lost)}"
+    )
+
+
 def main() -> None:
+    _end_to_end()
+    _thousand()
+    print("fleet --mode distributed: world, router and agent hosts on loopback (signed MAVLink)")
+    _distributed(10, STEPS_DIST, 2)
+    _distributed(100, STEPS_DIST, 2)
     print("fleet in-process, Ts = 2 s (sim-seconds per wall-second; goal: 100 aircraft >= 10)")
     for k, steps in ((10, STEPS_10), (100, STEPS_100)):
         sc, t_gen = _scenario(k, 1 if k < 100 else 10, 1 if k < 100 else 10)

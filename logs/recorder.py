@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import struct
 import threading
+import time
 from pathlib import Path
 from typing import BinaryIO
 
@@ -109,6 +110,7 @@ class McapRecorder:
         self.ignored = 0
         self.malformed = 0
         self.failed = 0  # messages whose recording raised
+        self.busy_s = 0.0  # wall time spent recording (in the bus callbacks), for reports
         self._mav = f"{self._prefix}mav/"
         self._ctl = f"{self._prefix}ctl/"
         self.closed = False
@@ -138,11 +140,14 @@ class McapRecorder:
         return cid
 
     def _on_message(self, key: str, payload: bytes) -> None:
+        t0 = time.perf_counter()
         try:
             self._record(key, payload)
         except Exception:
             self.failed += 1  # the bus counts it too; the recording's check names it
             raise
+        finally:
+            self.busy_s += time.perf_counter() - t0
 
     def _record(self, key: str, payload: bytes) -> None:
         if key.startswith(self._mav) or key.startswith(self._ctl):
@@ -190,8 +195,10 @@ class McapRecorder:
             self.closed = True
             self._sub.undeclare()
             if self._w is not None:
+                t0 = time.perf_counter()
                 self._w.finish()
                 self._file.close()
+                self.busy_s += time.perf_counter() - t0
 
     def contents(self) -> McapContents:
         """What was recorded, as logs.reader.read_mcap returns it from the file (minus the

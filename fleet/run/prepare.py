@@ -6,6 +6,7 @@ and what a host is (``Host``: flies a PreparedRun into a Recording)."""
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import KW_ONLY, dataclass
 from typing import Protocol
@@ -62,6 +63,7 @@ class PreparedRun:
     plans: list[Trajectory]
     plan_messages: list[tuple[str, object]]  # (aircraft id, Plan)
     events: list[tuple[str, str, str]]  # (aircraft id, kind, reason) at t0, before the flight
+    timing: dict[str, float] = dataclasses.field(default_factory=dict)  # wind_s, planning_s
 
     @property
     def ids(self) -> list[str]:
@@ -120,10 +122,13 @@ def prepare(
     if seed is not None:
         scenario = dataclasses.replace(scenario, seed=int(seed))
     ts, t0, k = lockstep_timing(scenario, steps)
+    t_start = time.perf_counter()
     wind = truth_wind if truth_wind is not None else build_truth_wind(scenario)
     world = world_from_scenario(scenario, wind)
+    t_wind = time.perf_counter()
     acs = scenario.aircraft
     plans = plan_all(acs, workers)
+    t_plans = time.perf_counter()
     messages = [
         (
             ac.id,
@@ -144,6 +149,7 @@ def prepare(
         plans=plans,
         plan_messages=messages,
         events=events,
+        timing={"wind_s": t_wind - t_start, "planning_s": t_plans - t_wind},
     )
 
 
