@@ -653,6 +653,12 @@ def test_a_shared_frame_cache_decodes_each_frame_once_and_still_catches_replays(
     assert cache.misses == 5 and cache.hits == 3 * 5  # decoded by the first receiver only
     assert all(d.counts.frames == 5 for d in decs)
     assert all(a is b for g in got[1:] for a, b in zip(got[0], g, strict=True))
+    # the replay check reads each stream's (system, component) from the frame's header bytes
+    assert (
+        [(f[5], f[6]) for f in frames]
+        == [(m.get_srcSystem(), m.get_srcComponent()) for m in got[0]]
+        == [system_ids(i) for i in range(5)]
+    )
     plain = MavDecoder(key)
     assert [m.ICAO_address for m in plain.decode(payload)] == [m.ICAO_address for m in got[0]]
     # the same frames again to one receiver: replays on its streams, dropped as pymavlink does

@@ -320,7 +320,9 @@ class MavDecoder:
         at most a minute behind)."""
         sig = self.mav.signing
         ts = int.from_bytes(frame[-12:-6], "little")
-        stream = (frame[-13], msg.get_srcSystem(), msg.get_srcComponent())
+        # (link id, system, component) read from the signed MAVLink 2 frame's own bytes: the
+        # header's bytes 5 and 6 are what msg.get_srcSystem() / get_srcComponent() return
+        stream = (frame[-13], frame[5], frame[6])
         last = sig.stream_timestamps.get(stream)
         if (last is not None and ts <= last) or (last is None and ts + 6_000_000 < sig.timestamp):
             return False
@@ -333,8 +335,13 @@ class MavDecoder:
         if frames is None:
             return self._parse(payload)
         cache, out = self.cache, []
+        known = cache._msgs
         for f in frames:
-            msg = cache.get(f)
+            msg = known.get(f)
+            if msg is None:
+                cache.misses += 1
+            else:
+                cache.hits += 1
             if msg is None or (self.signed and not f[2] & SIGNED):
                 got = self._parse(f)
                 if len(got) == 1:
