@@ -269,7 +269,7 @@ class FrameCache:
         self.key = None if key is None else bytes(key)
         self.max_frames = int(max_frames)
         self._msgs: dict[bytes, object] = {}
-        self._derived: dict[tuple[int, str], object] = {}
+        self._derived: dict[str, dict[int, object]] = {}  # tag -> id(message) -> value
         self.hits = 0
         self.misses = 0
 
@@ -284,16 +284,23 @@ class FrameCache:
     def put(self, frame: bytes, msg: object) -> None:
         if len(self._msgs) >= self.max_frames:
             self._msgs.clear()
-            self._derived.clear()
+            for table in self._derived.values():
+                table.clear()
         self._msgs[frame] = msg
+
+    def table(self, tag: str) -> dict[int, object]:
+        """The memo of ``tag``: id(cached message) -> what was derived from it. The messages
+        stay alive (and their ids unique) while the cache holds them; cleared with them."""
+        return self._derived.setdefault(tag, {})
 
     def derived(self, msg: object, tag: str) -> object | None:
         """What was stored for this cached message under ``tag``, or None."""
-        return self._derived.get((id(msg), tag))
+        return self.table(tag).get(id(msg))
 
     def set_derived(self, msg: object, tag: str, value: object) -> None:
-        if len(self._derived) < 4 * self.max_frames:
-            self._derived[(id(msg), tag)] = value
+        table = self.table(tag)
+        if len(table) < 2 * self.max_frames:
+            table[id(msg)] = value
 
 
 class MavDecoder:
@@ -314,44 +321,52 @@ class MavDecoder:
             raise ValueError("a FrameCache is shared by decoders of one signing key only")
         self.cache = cache
 
-    def _fresh(self, frame: bytes, msg: object) -> bool:
-        """The replay check pymavlink's check_signature makes, on this decoder's streams: the
-        frame's signing timestamp must be newer than the last seen on its stream (a new stream
-        at most a minute behind)."""
-        sig = self.mav.signing
-        ts = int.from_bytes(frame[-12:-6], "little")
-        # (link id, system, component) read from the signed MAVLink 2 frame's own bytes: the
-        # header's bytes 5 and 6 are what msg.get_srcSystem() / get_srcComponent() return
-        stream = (frame[-13], frame[5], frame[6])
-        last = sig.stream_timestamps.get(stream)
-        if (last is not None and ts <= last) or (last is None and ts + 6_000_000 < sig.timestamp):
-            return False
-        sig.stream_timestamps[stream] = ts
-        sig.timestamp = max(sig.timestamp, ts)
-        return True
-
     def decode(self, payload: bytes) -> list:
         frames = split_frames(payload) if self.cache is not None else None
         if frames is None:
             return self._parse(payload)
         cache, out = self.cache, []
-        known = cache._msgs
-        for f in frames:
+        known, signed = cache._msgs, self.signed
+        sig = self.mav.signing
+        streams, top = sig.stream_timestamps, sig.timestamp
+        hits = accepted = replays = 0
+        for f in frames:  # the hot loop of a fleet: every agent, every aircraft in range
             msg = known.get(f)
-            if msg is None:
-                cache.misses += 1
-            else:
-                cache.hits += 1
-            if msg is None or (self.signed and not f[2] & SIGNED):
+            if msg is None or (signed and not f[2] & SIGNED):
+                if msg is None:
+                    cache.misses += 1
+                else:
+                    hits += 1
+                sig.timestamp = top  # pymavlink's own check runs on the same streams
                 got = self._parse(f)
+                top = sig.timestamp
                 if len(got) == 1:
                     cache.put(f, got[0])
                 out += got
-            elif self.signed and not self._fresh(f, msg):
-                self.drop("bad_signature")  # a replay: what pymavlink's check says of it
-            else:
-                self.counts.frames += 1
-                out.append(msg)
+                continue
+            hits += 1
+            if signed:
+                # the replay check pymavlink's check_signature makes, on this decoder's
+                # streams: the signing timestamp must be newer than the last one of its
+                # stream (a new stream at most a minute behind the newest seen); the stream
+                # (link id, system, component) is read from the signed MAVLink 2 frame: the
+                # header's bytes 5 and 6 are msg.get_srcSystem() and get_srcComponent()
+                ts = int.from_bytes(f[-12:-6], "little")
+                stream = (f[-13], f[5], f[6])
+                last = streams.get(stream)
+                if (last is not None and ts <= last) or (last is None and ts + 6_000_000 < top):
+                    replays += 1  # a replay: what pymavlink's check says of it
+                    continue
+                streams[stream] = ts
+                if ts > top:
+                    top = ts
+            accepted += 1
+            out.append(msg)
+        sig.timestamp = top
+        cache.hits += hits
+        self.counts.frames += accepted
+        if replays:
+            self.counts.dropped["bad_signature"] += replays
         return out
 
     def drop(self, reason: str) -> None:

@@ -98,20 +98,34 @@ class AgentNode:
         aircraft's TWFLEET_STATE; step END ends the run."""
         todo = []
         with self._lock:
-            adsb = []
+            # the ADSB_VEHICLEs this process already took in come with their TrafficReport
+            # and ENU position (FrameCache "traffic" memo): one lookup each, in payload order
+            known = self.frame_cache.table("traffic") if self.frame_cache is not None else {}
+            own = self._own_icao
+            entries: list = []  # (TrafficReport, ENU) per other aircraft, None until made
+            new: list = []  # (index in entries, message) of the ADSB_VEHICLEs new here
             for m in self.dec.decode(payload):
+                v = known.get(id(m))
+                if v is not None:
+                    if v[0].icao != own:
+                        entries.append(v)
+                    continue
                 mid = m.get_msgId()
                 if mid == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
-                    if m.ICAO_address != self._own_icao:
-                        adsb.append(m)
+                    if m.ICAO_address != own:
+                        new.append((len(entries), m))
+                        entries.append(None)
                 elif mid == M.MAVLINK_MSG_ID_TWFLEET_STATE:
                     if m.get_srcSystem() != self.sysid:
                         self.dec.reject("wrong_source")
                     else:
                         todo.append(m)
             if todo:  # a step: its payload's traffic is the picture
-                reps = self._reports(adsb)
-                self.traffic = {m.ICAO_address: r for m, r in zip(adsb, reps, strict=True)}
+                if new:
+                    made = self._reports([m for _, m in new])
+                    for (j, _), r in zip(new, made, strict=True):
+                        entries[j] = r
+                self.traffic = {r.icao: (r, p) for r, p in entries}
         if todo:
             self.started.set()
         for m in todo:
