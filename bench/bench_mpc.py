@@ -13,7 +13,7 @@ import numpy as np
 from agents import agent as agent_mod
 from agents import statespace_mpc
 from bench.common import row
-from fleet import agent_setup
+from fleet.run import agents as agent_setup
 from fleet.run.session import run_single
 from fleet.scenario import load_scenario, resolve_scenario_path
 
