@@ -19,6 +19,7 @@ stricter than (2.6) for every admissible bank.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import KW_ONLY, dataclass
 
@@ -54,6 +55,14 @@ def velocity_map(m: int, ts: float) -> Array:
     """S (3M, 3M) with v_{1..M} = 1 (x) v_k + S u: S[i, j] = Ts I3 for j < i+1."""
     low = np.tril(np.ones((m, m)))
     return ts * np.kron(low, np.eye(3))
+
+
+def position_map(m: int, ts: float) -> Array:
+    """Phi (3M, 3M) with p_{1..M} = p_k + i Ts v_k + Phi u (3.32): Phi[i, l] = (Ts^2/2 +
+    (i - l) Ts^2) I3 for l <= i (0-based rows: position i + 1)."""
+    lag = np.subtract.outer(np.arange(m), np.arange(m))
+    coef = np.where(lag >= 0, ts**2 / 2 + lag * ts**2, 0.0)
+    return np.kron(coef, np.eye(3))
 
 
 _NO_LOWER_2 = np.full(2, -np.inf)
@@ -216,20 +225,19 @@ def step_limits(
         raise ValueError(f"thrust_simple must be one of {THRUST_RULES_SIMPLE}")
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    v_k, psi, gam, z, mass = (float(state[i]) for i in (V, PSI, GAMMA, Z, MASS))
-    d, lat = _frame(psi, gam)
+    x = state.tolist() if isinstance(state, np.ndarray) else [float(a) for a in state]
+    v_k, psi, gam, z, mass = x[V], x[PSI], x[GAMMA], x[Z], x[MASS]
+    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
+    d_l = [cg * cp, cg * sp, sg]  # d_k (first row of Ry Rz, (3.36)) and the lateral unit vector
+    lat_l = [-sp, cp, 0.0]
+    d, lat = np.array(d_l), np.array(lat_l)
     vk = v_k * d  # x4..x6 of (3.3)/(3.15)
-    if path_angle == "3.44":
-        vb = np.full(m, max(v_k - ts * p.a_l_ms2, p.v_min_ms))  # V^{wc-}_{k+1} (3.41)
-    elif path_angle == "3.40":
-        vb = np.full(m, v_k)
-    else:
-        vb = worst_case_speeds(v_k, m, ts, p)[0][1:]
+    vb0 = max(v_k - ts * p.a_l_ms2, p.v_min_ms)  # V^{wc-}_{k+1} (3.41): the bound of (3.44)
+    if path_angle == "3.40":
+        vb0 = v_k
+    vb = worst_case_speeds(v_k, m, ts, p)[0][1:] if path_angle == "3.43" else None
     thrust_v = G0 / v_k
-    x6_0 = thrust_v * vk[2]  # (g / V_k) x6_k: the thrust rows' constant at i = 0
-    first = np.zeros(m)
-    first[0] = x6_0
-    cg, sg = math.cos(gam), math.sin(gam)
+    x6_0 = thrust_v * (v_k * sg)  # (g / V_k) x6_k: the thrust rows' constant at i = 0
     if p.model == "simple":
         wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
         # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
@@ -242,32 +250,43 @@ def step_limits(
         else:  # (3.51): worst-case speeds along the horizon
             drag_hi = simple_kd(z, wc_plus[:m], p.phi_max_rad, mass, p) * wc_plus[:m] ** 2
             drag_lo = simple_kd(z, wc_minus[:m], 0.0, mass, p) * wc_minus[:m] ** 2
-        t_hi = (p.thrust_max_n - drag_hi) / mass - first
-        t_lo = (p.thrust_min_n - drag_lo) / mass - first
+        t_hi = (p.thrust_max_n - drag_hi) / mass
+        t_lo = (p.thrust_min_n - drag_lo) / mass
         thrust_name = thrust_simple
     else:
         # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
-        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step
+        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step, with
+        # u3 - sin(g) (d . u) = rhs . u and the side term cot(phi_max) cos(g) lat . u
         cot = math.cos(p.phi_max_rad) / math.sin(p.phi_max_rad)
-        rhs_u = np.array([0.0, 0.0, 1.0]) - sg * d  # u3 - sin(g) (d . u)
-        side = cot * cg * lat
-        bank_rows = np.stack([side - rhs_u, -side - rhs_u])
+        rhs_u = [0.0 - sg * d_l[0], 0.0 - sg * d_l[1], 1.0 - sg * d_l[2]]
+        side = [cot * cg * a for a in lat_l]
+        bank_rows = np.array([
+            [side[0] - rhs_u[0], side[1] - rhs_u[1], side[2] - rhs_u[2]],
+            [-side[0] - rhs_u[0], -side[1] - rhs_u[1], -side[2] - rhs_u[2]],
+        ])  # fmt: skip
         bank_hi = np.full(2, G0 * cg * cg)
         bank_lo, bank_name = _NO_LOWER_2, "3.48"
         # (3.54): alpha-robust thrust bounds
         a_lo, a_hi = alpha_range(state, p)
         t_min, t_max = thrust_bounds_354(z, v_k, a_lo, a_hi, p)
-        t_hi, t_lo = t_max / mass - first, t_min / mass - first
+        t_hi, t_lo = np.full(m, t_max / mass), np.full(m, t_min / mass)
         thrust_name = "3.54"
+    t_hi[0] -= x6_0  # x6_0 = x6_k folded into the bounds of step 0
+    t_lo[0] -= x6_0
     v_min, v_max = np.full(m, float(p.v_min_ms)), np.full(m, float(p.v_max_ms))
-    vz_lo, vz_hi = vb * np.sin(p.gamma_min_rad), vb * np.sin(p.gamma_max_rad)
+    s_lo, s_hi = _sin(p.gamma_min_rad), _sin(p.gamma_max_rad)
+    if vb is None:
+        vz_lo, vz_hi = np.full(m, vb0 * s_lo), np.full(m, vb0 * s_hi)
+    else:
+        vz_lo, vz_hi = vb * s_lo, vb * s_hi
+        vb0 = float(vb[0])
     if hold == "inputs":
         a_range = (a_lo, a_hi) if p.model == "complex" else (0.0, 0.0)
         hm = hold_margin(state, p, ts, *a_range)
         v_min[0] += hm.dv
         v_max[0] -= hm.dv
-        vz_lo[0] = (vb[0] - hm.dv) * np.sin(p.gamma_min_rad) + hm.dx6
-        vz_hi[0] = (vb[0] - hm.dv) * np.sin(p.gamma_max_rad) - hm.dx6
+        vz_lo[0] = (vb0 - hm.dv) * s_lo + hm.dx6
+        vz_hi[0] = (vb0 - hm.dv) * s_hi - hm.dx6
     return StepLimits(
         d=d,
         lat=lat,
@@ -288,6 +307,12 @@ def step_limits(
         thrust_name=thrust_name,
         path_name=path_angle,
     )
+
+
+@functools.lru_cache(maxsize=64)
+def _sin(angle: float) -> np.float64:
+    """np.sin of a parameter angle (the path-angle limits), once."""
+    return np.sin(angle)
 
 
 def horizon_rows(
@@ -352,6 +377,16 @@ def predicted_velocities(state: Array, u: Array, ts: float) -> Array:
     return (np.tile(vk, m) + velocity_map(m, ts) @ u).reshape(m, 3)
 
 
+@functools.lru_cache(maxsize=32)
+def ball_factors(m: int, rtol: float, rtol_rest: float | None = None) -> Array:
+    """1 + rtol for step 1 and 1 + rtol_rest (default rtol) for steps 2..M, (M,): a predicted
+    speed above v_max times these leaves the ball (3.34) (see :func:`ball_cut_steps`)."""
+    out = np.full(m, 1.0 + (rtol if rtol_rest is None else rtol_rest))
+    out[0] = 1.0 + rtol
+    out.flags.writeable = False
+    return out
+
+
 def ball_cut_steps(
     v: Array,
     v_max: float | Array,
@@ -367,9 +402,7 @@ def ball_cut_steps(
     too (fewer rounds of the cutting-plane loop). Returns (steps (k,), normals (k, 3)), steps
     0-based (step 0 is v_1)."""
     speed = np.sqrt(np.einsum("ma,ma->m", v, v))
-    factor = np.full(len(v), 1.0 + (rtol if rtol_rest is None else rtol_rest))
-    factor[0] = 1.0 + rtol
-    bad = np.flatnonzero(speed > v_max * factor)
+    bad = np.flatnonzero(speed > v_max * ball_factors(len(v), rtol, rtol_rest))
     if near is not None and bad.size:
         bad = np.flatnonzero(speed > near * v_max)
     return bad, v[bad] / speed[bad, None]

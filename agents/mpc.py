@@ -20,6 +20,7 @@ parts that depend on (psi_k, gamma_k, V_k), the reference and the scenarios, and
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -31,7 +32,14 @@ from numpy.typing import NDArray
 from scipy import sparse
 
 from agents.atmosphere import G0
-from agents.constraints import Rows, ball_cut_steps, ball_cuts, condensed_rows, step_limits
+from agents.constraints import (
+    Rows,
+    ball_cut_steps,
+    ball_cuts,
+    condensed_rows,
+    position_map,
+    step_limits,
+)
 from agents.models import PSI, linear_state
 from agents.params import AircraftParams
 
@@ -207,16 +215,30 @@ def rz(psi: Array) -> Array:
 SIM2_WEIGHTS = MPCWeights()
 
 
-def rotated_extremes(cum: Array, c: Array, s: Array) -> tuple[Array, Array]:
-    """max_j and min_j of W_i^(j) = Rz(psi_R,i) cum_ij over the scenarios, (M, 3) each, for
-    cum (N, M, 3) and cos/sin of psi_R,i (M,)."""
-    r = np.empty_like(cum)
-    np.multiply(cum[:, :, 0], c, out=r[:, :, 0])
-    r[:, :, 0] += cum[:, :, 1] * s
-    np.multiply(cum[:, :, 1], c, out=r[:, :, 1])
-    r[:, :, 1] -= cum[:, :, 0] * s
-    r[:, :, 2] = cum[:, :, 2]
-    return r.max(axis=0), r.min(axis=0)
+@functools.lru_cache(maxsize=16)
+def _cumulation(m: int, ts: float) -> Array:
+    """Ts L' (M, M), L lower triangular of ones: row l, column i is Ts where l <= i, so that
+    column i of w (., M) @ it is Ts (w_0 + ... + w_i)."""
+    out = ts * np.triu(np.ones((m, m)))
+    out.flags.writeable = False
+    return out
+
+
+def rotated_extremes(wind: Array, ts: float, c: Array, s: Array) -> tuple[Array, Array]:
+    """max_j and min_j over the scenarios of W_i^(j) = Rz(psi_R,i) Ts sum_{l<i} w_l^(j),
+    i = 1..M, (M, 3) each, for winds (N, M, 3) at k..k+M-1 and cos/sin of psi_R,i (M,). The
+    cumulation and the rotation are one product: per component block, the columns of Ts L'
+    scaled by the row of Rz(psi_R,i) (0-based: column i - 1 sums w_0..w_{i-1})."""
+    n, m = wind.shape[0], wind.shape[1]
+    lt = _cumulation(m, ts)
+    k = np.zeros((3 * m, 3 * m))  # rows (component b, step l), columns (component a, step i)
+    np.multiply(lt, c, out=k[:m, :m])
+    np.multiply(lt, c, out=k[m : 2 * m, m : 2 * m])
+    np.multiply(lt, s, out=k[m : 2 * m, :m])
+    np.multiply(lt, -s, out=k[:m, m : 2 * m])
+    k[2 * m :, 2 * m :] = lt
+    r = np.ascontiguousarray(wind.transpose(0, 2, 1)).reshape(n, 3 * m) @ k
+    return r.max(axis=0).reshape(3, m).T, r.min(axis=0).reshape(3, m).T
 
 
 def wind_extremes(
@@ -224,9 +246,9 @@ def wind_extremes(
 ) -> tuple[Array, Array]:
     """The right-hand sides of (5.29): max_j and min_j of W_i^(j) = Rz(psi_R,i) Ts sum_{l<i}
     w_l^(j), (M, 3) each; with ``wind_rest`` steps 2..M take those scenarios, (5.27)."""
-    wmax, wmin = rotated_extremes(ts * np.cumsum(wind, axis=1), c, s)
+    wmax, wmin = rotated_extremes(wind, ts, c, s)
     if wind_rest is not None:
-        rmax, rmin = rotated_extremes(ts * np.cumsum(wind_rest, axis=1), c, s)
+        rmax, rmin = rotated_extremes(wind_rest, ts, c, s)
         wmax[1:], wmin[1:] = rmax[1:], rmin[1:]
     return wmax, wmin
 
@@ -274,12 +296,7 @@ class ComponentwiseMPC:
         self.p, self.m, self.ts, self.w = params, int(horizon), float(ts), weights
         self.path_angle, self.hold = path_angle, hold
         m = self.m
-        # condensed position map: p_i - p_k - i Ts v_k = Phi[i] u, i = 1..M
-        coef = np.zeros((m, m))
-        for i in range(1, m + 1):
-            for l in range(i):
-                coef[i - 1, l] = ts**2 / 2 + (i - 1 - l) * ts**2
-        self.phi = np.kron(coef, np.eye(3))  # (3M, 3M)
+        self.phi = position_map(m, ts)  # condensed positions: p_i - p_k - i Ts v_k = Phi[i] u
         self.c_h = componentwise_bound_costs(weights, m).ravel()
         self.mu_u = weights.mu_ud ** np.arange(m)
 
