@@ -35,9 +35,13 @@ import numpy as np
 import piqp
 from numpy.typing import NDArray
 
-from agents.constraints import StepLimits, ball_cut_steps, step_limits
-from agents.discrete import predict
-from agents.models import PSI, linear_state
+from agents.constraints import (
+    StepLimits,
+    ball_factors,
+    position_map,
+    step_limits,
+)
+from agents.models import PSI
 from agents.mpc import (
     BALL_RTOL,
     MAX_ROUNDS,
@@ -180,6 +184,7 @@ class _StateSpaceProgram:
         self.retry_reason = ""
         self._seed_u: Array | None = None
         self._solver: piqp.SparseSolver | None = None
+        self._reuse = False  # the solver's preconditioner_reuse_on_update
         self._inputs: tuple = ()
         self._solver_s = 0.0  # wall time in piqp's update/setup and solve, this solve
         self.v_max = np.full(self.m, float(params.v_max_ms))
@@ -188,6 +193,11 @@ class _StateSpaceProgram:
             self.slots["scenario"] = CutSlots(self.m, scenario_slots)
         self._a_matrix = self._equalities()
         self._b = np.zeros(6 * self.m)
+        self._b_pos = self._b.reshape(self.m, 6)[:, 0:3]  # (M, 3) view: the position rows
+        self._tri_flat = np.ravel_multi_index(np.triu_indices(3), (3, 3))
+        self._mu_u2 = 2 * self.mu_u[:, None]
+        self._pos_map = position_map(self.m, self.ts)  # p_1..p_M = p_k + i Ts v_k + Phi u
+        self._i_ts = self.ts * np.arange(1, self.m + 1)
         self._build()
 
     # --- layout --------------------------------------------------------------------------
@@ -294,16 +304,43 @@ class _StateSpaceProgram:
         ])  # fmt: skip
         self._n_lim = int(self._r_vmin[-1]) + 1
         assert self._r_acc[0] == 0 and self._n_lim == (3 + nb) * m  # contiguous, in order
+        self._lim_vals = np.empty(n_vals)
+        # the limit rows' segments of h (slices: the blocks are contiguous, in order)
+        self._sl_acc = slice(0, m)
+        self._sl_bank = slice(m, (1 + nb) * m)
+        self._sl_thr = slice((1 + nb) * m, (2 + nb) * m)
+        self._sl_vmin = slice((2 + nb) * m, (3 + nb) * m)
         self._cu_z, self._cw_z = cu[:, 2].copy(), cw[:, 2].copy()
         self._cu_flat = cu.ravel()
-        self._after_first = np.r_[0.0, np.ones(m - 1)]
+        self._p_u_pos = pp.index[self._p_u]  # (M, 6)
+        self._p_u_vals = np.empty((m, 6))
+        # the slots' entries of G (every one, to clear them) and their rows (contiguous)
+        self._slot_idx = {name: tuple(None if b is None else idx[b] for b in self._g_slot[name])
+                          for name in self.slots}  # fmt: skip
+        self._slot_pos = {
+            name: np.concatenate([b.ravel() for b in ids if b is not None])
+            for name, ids in self._slot_idx.items()
+        }
+        self._slot_rows = {
+            name: slice(int(r.flat[0]), int(r.flat[-1]) + 1) for name, r in self._r_slot.items()
+        }
         self.h_l = np.full(rows, -np.inf)
         self.h_u = np.full(rows, UNUSED_SLOT_BOUND)
         self.x_l = np.full(self.n, -np.inf)
         self.x_u = np.full(self.n, np.inf)
         self._c = np.zeros(self.n)
+        # views of the limit rows' bounds written every step
+        self._hl_bank = self.h_l[self._sl_bank].reshape(nb, m)
+        self._hu_bank = self.h_u[self._sl_bank].reshape(nb, m)
+        self._hl_thr, self._hu_thr = self.h_l[self._sl_thr], self.h_u[self._sl_thr]
+        self._hl_vmin = self.h_l[self._sl_vmin]
+        self._written: dict[str, object] = {}  # the values of rarely changing entries written
+        self._after_build()
         self._fill_constant()
         self._solver = None
+
+    def _after_build(self) -> None:
+        """Index maps and views of the program's own rows (after every build)."""
 
     def _fill_constant(self) -> None:
         """Values that never change with the state (after every build)."""
@@ -339,44 +376,49 @@ class _StateSpaceProgram:
         """The rows of Sec. 3.3 at ``state``, the bounds, b and the input cost."""
         lim: StepLimits = step_limits(state, self.p, self.m, self.ts, self.path_angle,
                                       hold=self.hold)  # fmt: skip
-        d, m, ts = lim.d, self.m, self.ts
-        vk = lim.v_k
+        vk, ts = lim.v_k, self.ts
         self.v_max = lim.v_max
         self._v_k = vk
-        vals = np.concatenate([d, lim.bank_rows.ravel(), [lim.thrust_v]])
+        rule = self.ball_rule
+        self._ball_thr = lim.v_max * ball_factors(self.m, rule.rtol, rule.rtol_rest)
+        vals = self._lim_vals
+        vals[0:3] = lim.d
+        vals[3:-1] = lim.bank_rows.ravel()
+        vals[-1] = lim.thrust_v
         self._pat_g.data[self._lim_pos] = vals[self._lim_src]
-        x6k = self._after_first * (lim.thrust_v * vk[2])  # x6_i = x6_k + w_z,i, i >= 1
-        n_lim, a_l = self._n_lim, lim.a_l
-        self.h_l[:n_lim] = np.concatenate([
-            np.full(m, -a_l), np.repeat(lim.bank_lo, m), lim.thrust_lo - x6k, lim.v_min - d @ vk,
-        ])  # fmt: skip
-        self.h_u[:n_lim] = np.concatenate([
-            np.full(m, a_l), np.repeat(lim.bank_hi, m), lim.thrust_hi - x6k, np.full(m, np.inf),
-        ])  # fmt: skip
-        self.x_l[self._cu_z], self.x_u[self._cu_z] = -lim.a_z, lim.a_z
-        self.x_l[self._cw_z], self.x_u[self._cw_z] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
-        b = self._b.reshape(m, 6)
-        b[:, 0:3] = ts * vk - np.diff(ref_pos, axis=0, prepend=state[None, 0:3])
-        b[0, 0:3] = state[0:3] + ts * vk - ref_pos[0]
-        b[:, 3:6] = 0.0
+        h_l, h_u, x_l, x_u = self.h_l, self.h_u, self.x_l, self.x_u
+        written = self._written
+        if written.get("a") != (lim.a_l, lim.a_z):  # the same at every state
+            written["a"] = (lim.a_l, lim.a_z)
+            h_l[self._sl_acc], h_u[self._sl_acc] = -lim.a_l, lim.a_l
+            h_u[self._sl_vmin] = np.inf
+            x_l[self._cu_z], x_u[self._cu_z] = -lim.a_z, lim.a_z
+        if written.get("bank_lo") is not lim.bank_lo:  # (3.48)'s is one read-only constant
+            self._hl_bank[:] = lim.bank_lo[:, None]
+            written["bank_lo"] = lim.bank_lo if not lim.bank_lo.flags.writeable else None
+        self._hu_bank[:] = lim.bank_hi[:, None]
+        x6k = lim.thrust_v * vk[2]  # x6_i = x6_k + w_z,i, i >= 1 (step 0's is in the bounds)
+        self._hl_thr[:], self._hu_thr[:] = lim.thrust_lo, lim.thrust_hi
+        self._hl_thr[1:] -= x6k
+        self._hu_thr[1:] -= x6k
+        np.subtract(lim.v_min, lim.d @ vk, out=self._hl_vmin)
+        x_l[self._cw_z], x_u[self._cw_z] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
+        b = self._b_pos  # the position rows of b; the velocity rows stay 0
+        tv = ts * vk
+        np.subtract(ref_pos[:-1], ref_pos[1:], out=b[1:])
+        b[1:] += tv
+        b[0] = state[0:3] + tv - ref_pos[0]
         r = cost_block(self.p, rc, state[PSI])  # 2 mu_ud^i R(psi_k) (5.23), upper triangles
-        self._pat_p.data[self._pat_p.index[self._p_u]] = (
-            2 * self.mu_u[:, None] * r[self._tri][None, :]
-        )
+        np.multiply(self._mu_u2, r.take(self._tri_flat), out=self._p_u_vals)
+        self._pat_p.data[self._p_u_pos] = self._p_u_vals
         self._clear_slots()
 
     def _clear_slots(self) -> None:
         """Empty every slot: the rows used last step become zero rows with slack bounds."""
-        data, index = self._pat_g.data, self._pat_g.index
+        data = self._pat_g.data
         for name, s in self.slots.items():
-            used = s.in_use()
-            if not used.any():
-                continue
-            g_n, g_b = self._g_slot[name]
-            data[index[g_n][used]] = 0.0
-            if g_b is not None:
-                data[index[g_b][used]] = 0.0
-            self.h_u[self._r_slot[name][used]] = UNUSED_SLOT_BOUND
+            data[self._slot_pos[name]] = 0.0
+            self.h_u[self._slot_rows[name]] = UNUSED_SLOT_BOUND
             s.clear()
 
     def _write_slots(self) -> None:
@@ -405,11 +447,11 @@ class _StateSpaceProgram:
     def _write_rows(self, name: str, step_: Index, slot: Index) -> None:
         """Write the values of the given slots of one family into G and h_u."""
         s = self.slots[name]
-        g_n, g_b = self._g_slot[name]
-        data, index = self._pat_g.data, self._pat_g.index
-        data[index[g_n][step_, slot]] = s.normals[step_, slot]
-        if g_b is not None:
-            data[index[g_b][step_, slot]] = s.bound[step_, slot]
+        i_n, i_b = self._slot_idx[name]
+        data = self._pat_g.data
+        data[i_n[step_, slot]] = s.normals[step_, slot]
+        if i_b is not None:
+            data[i_b[step_, slot]] = s.bound[step_, slot]
         self.h_u[self._r_slot[name][step_, slot]] = s.rhs[step_, slot]
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
@@ -423,12 +465,21 @@ class _StateSpaceProgram:
             return
         s.normals[steps, slot], s.rhs[steps, slot] = normals, rhs
         s.used[steps] += 1
-        self._write_rows("ball", steps, slot)
+        self._pat_g.data[self._slot_idx["ball"][0][steps, slot]] = normals
+        self.h_u[self._r_slot["ball"][steps, slot]] = rhs
 
     def velocities(self, state: Array, u: Array) -> Array:
         """v_1..v_M (M, 3) of the linear model (3.32) from the stacked u (3M,) (the velocity
         part of agents.discrete.predict; v_k of this step's fill)."""
         return self._v_k + self.ts * np.cumsum(u.reshape(self.m, 3), axis=0)
+
+    def errors(self, state: Array, u: Array, ref_pos: Array) -> Array:
+        """e_1..e_M (M, 3) of the linear model (3.32) from the stacked u (3M,): p_k + i Ts v_k
+        + Phi u - p_R,i (v_k of this step's fill)."""
+        e = state[0:3] + self._i_ts[:, None] * self._v_k
+        e += (self._pos_map @ u).reshape(self.m, 3)
+        e -= ref_pos
+        return e
 
     # --- piqp ----------------------------------------------------------------------------
     def _run(self, cuts_only: bool = False) -> tuple[Array | None, int, float, str]:
@@ -440,6 +491,13 @@ class _StateSpaceProgram:
             return self._attempts(cuts_only)
         finally:
             self._solver_s += time.perf_counter() - t_call
+
+    def _reuse_scaling(self, reuse: bool) -> None:
+        """piqp's preconditioner_reuse_on_update, set only when it changes (a setting write
+        through the binding costs as much as a small update)."""
+        if self._reuse != reuse:
+            self._solver.settings.preconditioner_reuse_on_update = reuse
+            self._reuse = reuse
 
     def _attempts(self, cuts_only: bool) -> tuple[Array | None, int, float, str]:
         """The body of :meth:`_run`."""
@@ -454,21 +512,25 @@ class _StateSpaceProgram:
                     x_u=self.x_u,
                 )  # fmt: skip
                 self.setups += 1
-            elif cuts_only:  # a few rows more: keep this step's row scaling
-                self._solver.settings.preconditioner_reuse_on_update = True
-                self._solver.update(G=self._pat_g.matrix, h_u=self.h_u)
+                self._reuse = bool(self._solver.settings.preconditioner_reuse_on_update)
             else:
-                self._solver.settings.preconditioner_reuse_on_update = False
-                self._solver.update(
-                    P=self._pat_p.matrix, b=self._b, G=self._pat_g.matrix,
-                    h_l=self.h_l, h_u=self.h_u, x_l=self.x_l, x_u=self.x_u,
-                )  # fmt: skip
+                # cuts only (a few rows more): keep this step's row scaling
+                self._reuse_scaling(cuts_only)
+                if cuts_only:
+                    self._solver.update(G=self._pat_g.matrix, h_u=self.h_u)
+                else:
+                    self._solver.update(
+                        P=self._pat_p.matrix, b=self._b, G=self._pat_g.matrix,
+                        h_l=self.h_l, h_u=self.h_u, x_l=self.x_l, x_u=self.x_u,
+                    )  # fmt: skip
             st = self._solver.solve()
-            info = self._solver.result.info
-            iters += int(info.iter)
-            piqp_ms += 1e3 * float(info.solve_time)
+            result = self._solver.result
+            info = result.info
+            iters += info.iter
+            piqp_ms += 1e3 * info.solve_time
             if st == piqp.PIQP_SOLVED:
-                return np.array(self._solver.result.x), iters, piqp_ms, "solved"
+                # a read-only view of the solver's result: valid until its next solve
+                return result.x, iters, piqp_ms, "solved"
             status = f"piqp: {st}"
             if attempt == 0:
                 self.retries += 1
@@ -478,19 +540,20 @@ class _StateSpaceProgram:
 
     def _solve_rounds(
         self, state: Array, more: Callable[[Array], int] | None = None
-    ) -> tuple[Array | None, str, dict[str, float]]:
+    ) -> tuple[Array | None, Array | None, str, dict[str, float]]:
         """Solve, then add rows and solve again until none is needed: tangent cuts of (3.34)
         where a predicted velocity leaves the ball (the rule of agents.mpc.BallRule, the same
-        in both forms), and what ``more(x)`` adds (it returns how many rows)."""
-        rule, m = self.ball_rule, self.m
+        in both forms), and what ``more(x)`` adds (it returns how many rows). Returns (x, its
+        stacked u (3M,), status, counts); x and u None when unsolved."""
+        rule = self.ball_rule
         cuts, iters, piqp_ms = 0, 0, 0.0
-        status, x = "solved", None
+        status, x, u = "solved", None, None
         retries0 = self.retries
         self._solver_s = 0.0
-        cu = self.col_u(np.arange(m)).ravel()
+        cu = self._cu_flat
         if rule.seed and self._seed_u is not None:  # the last solution, shifted
-            steps, nrm = ball_cut_steps(self.velocities(state, self._seed_u), self.v_max,
-                                        rtol=rule.seed_cuts_rtol)  # fmt: skip
+            seed_thr = self.v_max * ball_factors(self.m, rule.seed_cuts_rtol)
+            steps, nrm = self._ball_steps(self._seed_u, seed_thr, None)
             if steps.size:
                 cuts += steps.size
                 self._add_ball_cuts(steps, nrm)
@@ -499,8 +562,9 @@ class _StateSpaceProgram:
             iters, piqp_ms = iters + it, piqp_ms + ms
             if x is None:
                 break
-            steps, nrm = rule.cuts(self.velocities(state, x[cu]), self.v_max)
-            added = int(steps.size) + (more(x) if more is not None else 0)
+            u = x[cu]
+            steps, nrm = self._ball_steps(u, self._ball_thr, rule.near)
+            added = steps.size + (more(x) if more is not None else 0)
             if not added:
                 break
             cuts += added
@@ -509,28 +573,38 @@ class _StateSpaceProgram:
         else:
             status, x = "cuts did not converge", None
         if x is None:
-            self._seed_u = None
+            self._seed_u = u = None
         else:
-            u = x[cu].reshape(m, 3)
-            self._seed_u = np.concatenate([u[1:], u[-1:]]).ravel()
+            self._seed_u = np.concatenate((u[3:], u[-3:]))
         self._shrink_idle_slots()
         counts = {"cuts": float(cuts), "iterations": float(iters), "piqp_ms": piqp_ms,
                   "solver_ms": 1e3 * self._solver_s,
                   "retries": float(self.retries - retries0)}  # fmt: skip
-        return x, status, counts
+        return x, u, status, counts
+
+    def _ball_steps(self, u: Array, thr: Array, near: float | None) -> tuple[Index, Array | None]:
+        """:func:`agents.constraints.ball_cut_steps` at the velocities of the stacked u, with
+        the thresholds ``thr`` = v_max (1 + rtol) of this step (written at the fill)."""
+        v = self._v_k + self.ts * np.cumsum(u.reshape(self.m, 3), axis=0)  # as velocities()
+        speed = np.sqrt(np.einsum("ma,ma->m", v, v))
+        bad = np.flatnonzero(speed > thr)
+        if not bad.size:
+            return bad, None
+        if near is not None:
+            bad = np.flatnonzero(speed > near * self.v_max)
+        return bad, v[bad] / speed[bad, None]
 
     def _result(
-        self, t0: float, x: Array | None, status: str, counts: dict[str, float], h: Array
+        self, t0: float, u: Array | None, status: str, counts: dict[str, float], h: Array
     ) -> MPCResult:
         m = self.m
-        ms = (time.perf_counter() - t0) * 1e3
         extra = {k: counts[k] for k in ("piqp_ms", "solver_ms", "retries")}
         cuts, iters = int(counts["cuts"]), int(counts["iterations"])
-        if x is None:
-            h = np.full((m, self.n_h), np.nan)
-            return MPCResult(np.zeros((m, 3)), h, status, ms, cuts=cuts, iterations=iters,
-                             extra=extra)  # fmt: skip
-        u = x[self._cu_flat].reshape(m, 3)
+        if u is None:
+            u, h = np.zeros((m, 3)), np.full((m, self.n_h), np.nan)
+        else:
+            u = u.reshape(m, 3)
+        ms = (time.perf_counter() - t0) * 1e3
         return MPCResult(u, h, status, ms, cuts=cuts, iterations=iters, extra=extra)
 
 
@@ -572,6 +646,19 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         self._g_pos_z = g.add(r[:, 2, :], ce[:, 2:3])
         self._g_pos_h = g.add(r, ch[:, :, None])
 
+    def _after_build(self) -> None:
+        # the entries of the L and l rows (M, L/l, sign, x/y) by value: (c, -c, s, -s) x 2 x M
+        gi = self._pat_g.index[self._g_pos_xy]
+        self._pos_xy = np.stack([
+            np.stack([gi[:, 0, 0, 0], gi[:, 1, 0, 1]]), np.stack([gi[:, 0, 1, 0], gi[:, 1, 1, 1]]),
+            np.stack([gi[:, 0, 0, 1], gi[:, 1, 1, 0]]), np.stack([gi[:, 0, 1, 1], gi[:, 1, 0, 0]]),
+        ])  # fmt: skip
+        # h_u of the +rows and of the -rows, (M, 3) views
+        row0 = int(self._r_pos[0, 0, 0])
+        rows = self.h_u[row0 : row0 + 6 * self.m]
+        self._hu_pos = (rows[0::2].reshape(self.m, 3), rows[1::2].reshape(self.m, 3))
+        assert all(np.shares_memory(v, self.h_u) for v in self._hu_pos)
+
     def _fill_constant(self) -> None:
         data, g = self._pat_g.data, self._pat_g.index
         data[g[self._g_pos_z]] = np.array([1.0, -1.0])
@@ -590,12 +677,10 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         c, s = np.cos(ref_psi), np.sin(ref_psi)
         wmax, wmin = wind_extremes(self.ts, wind, wind_rest, c, s)
         self._pos_terms = (c, s, wmax, wmin)
-        rxy = np.empty((self.m, 2, 2, 2))  # (M, L/l, sign, x/y): the rows of Rz(psi_R,i)
-        rxy[:, 0, 0, 0], rxy[:, 0, 0, 1], rxy[:, 1, 0, 0], rxy[:, 1, 0, 1] = c, s, -s, c
-        rxy[:, :, 1] = -rxy[:, :, 0]
-        self._pat_g.data[self._pat_g.index[self._g_pos_xy]] = rxy
-        self.h_u[self._r_pos[:, :, 0]] = -wmax
-        self.h_u[self._r_pos[:, :, 1]] = wmin
+        # the rows of +-Rz(psi_R,i) on (e_x, e_y): each entry is one of c, -c, s, -s
+        self._pat_g.data[self._pos_xy] = np.array((c, -c, s, -s))[:, None, :]
+        np.negative(wmax, out=self._hu_pos[0])
+        self._hu_pos[1][:] = wmin
 
     def solve(
         self,
@@ -608,12 +693,11 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         t0 = time.perf_counter()
         self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
         self._fill(*self._inputs)
-        x, status, counts = self._solve_rounds(state)
+        x, u, status, counts = self._solve_rounds(state)
         h = None
-        if x is not None:
-            e = predict(linear_state(state), x[self._cu_flat].reshape(self.m, 3), self.ts)[0]
-            h = certified_bounds(e - ref_pos, *self._pos_terms)
-        return self._result(t0, x, status, counts, h)
+        if u is not None:
+            h = certified_bounds(self.errors(state, u, ref_pos), *self._pos_terms)
+        return self._result(t0, u, status, counts, h)
 
 
 class StateSpaceTwoNormMPC(_StateSpaceProgram):
@@ -669,9 +753,7 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
 
     def _errors(self, x: Array) -> Array:
         """e_1..e_M (M, 3) of the solution's u by the linear model (3.32)."""
-        state, ref_pos = self._inputs[0], self._inputs[1]
-        u = x[self.col_u(np.arange(self.m))]
-        return predict(linear_state(state), u, self.ts)[0] - ref_pos
+        return self.errors(self._inputs[0], x[self._cu_flat], self._inputs[1])
 
     def _more_scenarios(self, x: Array) -> int:
         """The rows of the scenarios the solution's bounds leave out (the worst per step)."""
@@ -696,6 +778,6 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
         t0 = time.perf_counter()
         self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
         self._fill(*self._inputs)
-        x, status, counts = self._solve_rounds(state, self._more_scenarios)
-        h = None if x is None else self._scen.worst(self._errors(x))[0][:, None]
-        return self._result(t0, x, status, counts, h)
+        x, u, status, counts = self._solve_rounds(state, self._more_scenarios)
+        h = None if u is None else self._scen.worst(self._errors(x))[0][:, None]
+        return self._result(t0, u, status, counts, h)
