@@ -228,16 +228,18 @@ def rotated_extremes(wind: Array, ts: float, c: Array, s: Array) -> tuple[Array,
     """max_j and min_j over the scenarios of W_i^(j) = Rz(psi_R,i) Ts sum_{l<i} w_l^(j),
     i = 1..M, (M, 3) each, for winds (N, M, 3) at k..k+M-1 and cos/sin of psi_R,i (M,). The
     cumulation and the rotation are one product: per component block, the columns of Ts L'
-    scaled by the row of Rz(psi_R,i) (0-based: column i - 1 sums w_0..w_{i-1})."""
+    scaled by the row of Rz(psi_R,i) (0-based: column i - 1 sums w_0..w_{i-1}). The rows of
+    the product's matrix follow the winds' own layout (step l, component b), so the winds
+    enter as they are, (N, 3M), without a transposed copy."""
     n, m = wind.shape[0], wind.shape[1]
     lt = _cumulation(m, ts)
-    k = np.zeros((3 * m, 3 * m))  # rows (component b, step l), columns (component a, step i)
-    np.multiply(lt, c, out=k[:m, :m])
-    np.multiply(lt, c, out=k[m : 2 * m, m : 2 * m])
-    np.multiply(lt, s, out=k[m : 2 * m, :m])
-    np.multiply(lt, -s, out=k[:m, m : 2 * m])
-    k[2 * m :, 2 * m :] = lt
-    r = np.ascontiguousarray(wind.transpose(0, 2, 1)).reshape(n, 3 * m) @ k
+    k = np.zeros((m, 3, 3, m))  # rows (step l, component b), columns (component a, step i)
+    np.multiply(lt, c, out=k[:, 0, 0, :])
+    k[:, 1, 1, :] = k[:, 0, 0, :]
+    np.multiply(lt, s, out=k[:, 1, 0, :])
+    np.negative(k[:, 1, 0, :], out=k[:, 0, 1, :])
+    k[:, 2, 2, :] = lt
+    r = wind.reshape(n, 3 * m) @ k.reshape(3 * m, 3 * m)
     return r.max(axis=0).reshape(3, m).T, r.min(axis=0).reshape(3, m).T
 
 

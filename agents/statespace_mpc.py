@@ -381,6 +381,8 @@ class _StateSpaceProgram:
         self._v_k = vk
         rule = self.ball_rule
         self._ball_thr = lim.v_max * ball_factors(self.m, rule.rtol, rule.rtol_rest)
+        if rule.seed:
+            self._seed_thr = lim.v_max * ball_factors(self.m, rule.seed_cuts_rtol)
         vals = self._lim_vals
         vals[0:3] = lim.d
         vals[3:-1] = lim.bank_rows.ravel()
@@ -552,8 +554,7 @@ class _StateSpaceProgram:
         self._solver_s = 0.0
         cu = self._cu_flat
         if rule.seed and self._seed_u is not None:  # the last solution, shifted
-            seed_thr = self.v_max * ball_factors(self.m, rule.seed_cuts_rtol)
-            steps, nrm = self._ball_steps(self._seed_u, seed_thr, None)
+            steps, nrm = self._ball_steps(self._seed_u, self._seed_thr, None)
             if steps.size:
                 cuts += steps.size
                 self._add_ball_cuts(steps, nrm)
@@ -585,13 +586,15 @@ class _StateSpaceProgram:
     def _ball_steps(self, u: Array, thr: Array, near: float | None) -> tuple[Index, Array | None]:
         """:func:`agents.constraints.ball_cut_steps` at the velocities of the stacked u, with
         the thresholds ``thr`` = v_max (1 + rtol) of this step (written at the fill)."""
-        v = self._v_k + self.ts * np.cumsum(u.reshape(self.m, 3), axis=0)  # as velocities()
+        v = np.cumsum(u.reshape(self.m, 3), axis=0)  # as velocities(), in place
+        v *= self.ts
+        v += self._v_k
         speed = np.sqrt(np.einsum("ma,ma->m", v, v))
-        bad = np.flatnonzero(speed > thr)
+        bad = (speed > thr).nonzero()[0]
         if not bad.size:
             return bad, None
         if near is not None:
-            bad = np.flatnonzero(speed > near * self.v_max)
+            bad = (speed > near * self.v_max).nonzero()[0]
         return bad, v[bad] / speed[bad, None]
 
     def _result(
