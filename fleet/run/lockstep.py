@@ -178,11 +178,9 @@ class LockstepWorld:
         near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
         for i, others in zip(live, near, strict=True):
             # one payload: the traffic in ADS-B range, then the agent's own state
-            traffic = b"".join(adsb[j] for j in others)
-            self.bus.publish(
-                mav_key(self.run_id, self.ids[i], "state"),
-                traffic + self.enc[i].state(k, t, meas[i]),
-            )
+            frames = [adsb[j] for j in others]
+            frames.append(self.enc[i].state(k, t, meas[i]))
+            self.bus.publish(mav_key(self.run_id, self.ids[i], "state"), b"".join(frames))
 
     def stop_agents(self) -> None:
         """Tell every live agent the run is over (a signed TWFLEET_STATE with step = END)."""

@@ -17,6 +17,7 @@ import multiprocessing as mp
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
@@ -205,9 +206,17 @@ class WorkersHost:
                     bus.publish(key, payload)
             done[w].set()
 
+        seen: dict[int, tuple[float, str | None]] = {}  # worker -> (when, why it is gone)
+
         def alive(aid: str) -> str | None:
-            p = procs[owner[aid]]
-            return None if p.is_alive() else f"worker process exited with status {p.exitcode}"
+            # asked for every pending agent: each worker's process polled once per 20 ms
+            w, now = owner[aid], time.monotonic()
+            got = seen.get(w)
+            if got is None or now - got[0] > 0.02:
+                p = procs[w]
+                why = None if p.is_alive() else f"worker process exited with status {p.exitcode}"
+                seen[w] = got = (now, why)
+            return got[1]
 
         sub = bus.subscribe(mav_key(run_id, "*", "state"), to_worker)
         readers = [
