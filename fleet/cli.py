@@ -474,13 +474,20 @@ def run_cmd(
     )
 
 
-def _read_log(path: str):  # noqa: ANN202
+def _read_log(path: str, everything: bool = False):  # noqa: ANN202
     """The run log, or exit 2 with one line naming the file and the reason; a log cut short
-    prints a warning naming how far its data reaches."""
-    from logs.reader import LogError, read_run
+    prints a warning naming how far its data reaches. Unless ``everything``, only the channels
+    results need are read (logs.reader.RESULT_CHANNELS: not the Foxglove ones, the wind
+    samples, the traffic pictures)."""
+    import gc
 
+    from logs.reader import RESULT_CHANNELS, LogError, read_run
+
+    # a log command runs once and builds millions of objects without cycles (payloads, the
+    # analysis' events): the cyclic collector would only traverse them over and over
+    gc.disable()
     try:
-        log = read_run(path)
+        log = read_run(path, channels=None if everything else RESULT_CHANNELS)
     except LogError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
@@ -657,7 +664,7 @@ def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
     """PNG figures of a run like the thesis' (trajectory, states, inputs, error, wind)."""
     from logs.run_plots import plot_run
 
-    log = _read_log(mcap_file)
+    log = _read_log(mcap_file, everything=True)  # the wind samples too
     missing = [a for a in aircraft if a not in log.aircraft]
     if missing:
         raise click.BadParameter(

@@ -13,7 +13,9 @@ RUN_METADATA = "run"
 
 @dataclass
 class McapContents:
-    """Every record of a run by topic, in order, with its metadata and attachments."""
+    """Every record of a run by topic, in order, with its metadata and attachments. ``topics``
+    lists every channel of the file, ``messages`` those of ``channels`` (all when None);
+    ``count`` and ``reached_ns`` count every message read, kept or not."""
 
     path: Path
     metadata: dict[str, dict[str, str]]
@@ -26,6 +28,7 @@ class McapContents:
     complete: bool  # the footer was reached
     reached_ns: int  # largest log time read
     problem: str = ""  # why reading stopped early
+    channels: frozenset[str] | None = None  # the channels read (None: all of them)
 
     @property
     def reached_s(self) -> float:

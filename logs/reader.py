@@ -10,19 +10,19 @@ raises ``LogError``.
 
 from __future__ import annotations
 
-import struct
+from collections.abc import Iterable
 from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import EndOfFile
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 
 from comms.keys import aircraft_key, parse_key, run_key
 from comms.mavlink.drops import DROP_REASONS
+from logs import columns
 from logs import schema as S
+from logs.columns import Columns
 from logs.contents import RUN_METADATA, SCENARIO_ATTACHMENT, McapContents
+from logs.scan import MAGIC, CutShort, Damaged, scan
 
 Array = np.ndarray
 
@@ -31,78 +31,55 @@ class LogError(ValueError):
     """An unreadable run log; the message names the file and the reason."""
 
 
-def read_mcap(path: str | Path) -> McapContents:
-    """Every record of the file, in order, up to its end or its last complete record."""
+def _wanted(channels: frozenset[str] | None):  # noqa: ANN202
+    """The topic filter of ``channels`` (channel names: the last chunk of a key)."""
+    if channels is None:
+        return None
+    return lambda topic: topic.rsplit("/", 1)[-1] in channels
+
+
+def read_mcap(path: str | Path, channels: Iterable[str] | None = None) -> McapContents:
+    """Every record of the file, in order, up to its end or its last complete record; of the
+    messages, only those of ``channels`` (channel names such as ``state``, see
+    logs.schema.CHANNELS; all when None). ``count`` and ``reached_ns`` count every message."""
     path = Path(path)
+    chans = None if channels is None else frozenset(channels)
     try:
-        fh = open(path, "rb")  # noqa: SIM115 (closed below)
+        with open(path, "rb") as fh:
+            head = fh.read(8)
     except OSError as exc:
         raise LogError(f"{path}: cannot open: {exc.strerror or exc}") from exc
-    meta: dict[str, dict[str, str]] = {}
-    att: dict[str, bytes] = {}
-    topics: dict[str, str] = {}
-    by_id: dict[int, str] = {}
-    schemas: dict[int, str] = {}
-    msgs: dict[str, list[bytes]] = {}
-    times: dict[str, list[int]] = {}
-    count, reached, complete, problem = 0, 0, False, ""
+    if head != MAGIC:
+        raise LogError(f"{path}: not an MCAP file (bad magic {head[:8]!r})")
     try:
-        with fh:
-            head = fh.read(8)
-            if head != b"\x89MCAP0\r\n":
-                raise LogError(f"{path}: not an MCAP file (bad magic {head[:8]!r})")
-            fh.seek(0)
-            try:
-                for rec in StreamReader(fh, validate_crcs=True).records:
-                    if isinstance(rec, Message):
-                        topic = by_id.get(rec.channel_id)
-                        if topic is None:
-                            raise LogError(
-                                f"{path}: corrupted: message on unknown channel {rec.channel_id}"
-                            )
-                        msgs[topic].append(rec.data)
-                        times[topic].append(rec.log_time)
-                        count += 1
-                        reached = max(reached, rec.log_time)
-                    elif isinstance(rec, Channel):
-                        by_id[rec.id] = rec.topic
-                        topics[rec.topic] = schemas.get(rec.schema_id, "")
-                        msgs.setdefault(rec.topic, [])
-                        times.setdefault(rec.topic, [])
-                    elif isinstance(rec, Schema):
-                        schemas[rec.id] = rec.name
-                    elif isinstance(rec, Metadata):
-                        meta[rec.name] = dict(rec.metadata)
-                    elif isinstance(rec, Attachment):
-                        att[rec.name] = rec.data
-                    elif isinstance(rec, Footer):
-                        complete = True
-            except LogError:
-                raise
-            except (EndOfFile, EOFError, struct.error) as exc:  # cut short (a killed run): a
-                # record whose bytes end early (struct.error: a header read past the end)
-                problem = f"cut short ({type(exc).__name__})"
-            except Exception as exc:  # CRC, zstd, record errors: the bytes are damaged
-                why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-                raise LogError(
-                    f"{path}: corrupted after {count} messages, at t = {reached / 1e9:g} s ({why})"
-                ) from exc
-    except LogError:
-        raise
-    if count == 0:
-        why = f" ({problem})" if problem else ""
+        got = scan(path, _wanted(chans))
+    except CutShort as exc:  # a record whose bytes end early: a killed run
+        got = exc.args[0]
+        got.problem = "cut short (EndOfFile)"
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except Damaged as exc:  # CRC, zstd, record errors: the bytes are damaged
+        got, err = exc.args
+        why = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+        raise LogError(
+            f"{path}: corrupted after {got.count} messages, at t = {got.reached_ns / 1e9:g} s "
+            f"({why})"
+        ) from err
+    if got.count == 0:
+        why = f" ({got.problem})" if got.problem else ""
         raise LogError(f"{path}: no complete data chunk: the file holds no messages{why}")
     return McapContents(
         path,
-        meta,
-        att,
-        topics,
-        messages=msgs,
-        log_ns=times,
-        count=count,
-        complete=complete,
-        reached_ns=reached,
-        problem=problem,
+        got.metadata,
+        got.attachments,
+        got.topics,
+        messages=got.messages,
+        log_ns=got.log_ns,
+        count=got.count,
+        complete=got.complete,
+        reached_ns=got.reached_ns,
+        problem=got.problem,
+        channels=chans,
     )
 
 
@@ -221,6 +198,177 @@ def _control_inputs(c: object, model: str) -> tuple[float, float, float, float]:
 
 
 def _aircraft(cont: McapContents, run_id: str, aid: str, with_location: bool) -> AircraftLog:
+    """Bulk-decoded (logs.columns) where the channels allow it, else message by message: the
+    same arrays either way."""
+    fast = _aircraft_bulk(cont, run_id, aid, with_location)
+    return fast if fast is not None else _aircraft_each(cont, run_id, aid, with_location)
+
+
+STATE_FIELDS = ("x_m", "y_m", "z_m", "tas_ms", "heading_rad", "path_angle_rad", "mass_kg")
+
+
+def _fixed(c: Columns, name: str, width: int) -> Array | None:
+    """A repeated double field with ``width`` values in every message, as (n, width)."""
+    r = c.repeated(name)
+    if r is None or not np.all(r[1] == width):
+        return None
+    return r[0].reshape(-1, width)
+
+
+def _ragged(c: Columns, name: str, idx: Array, width: int) -> Array | None:
+    """Rows ``idx`` (-1: none) of a repeated double field as (len(idx), width), NaN where a
+    message has none or another count."""
+    r = c.repeated(name)
+    if r is None:
+        return None
+    vals, cnt = r
+    start = np.concatenate([[0], np.cumsum(cnt)])
+    out = np.full((len(idx), width), np.nan)
+    ok = np.flatnonzero((idx >= 0) & (cnt[np.maximum(idx, 0)] == width))
+    if len(ok) and width:
+        src = start[idx[ok]][:, None] + np.arange(width)
+        out[ok] = vals[src]
+    return out
+
+
+def _first_of_step(step: Array, k: int) -> Array:
+    """For steps 0..k-1 the index of the first message of the step, -1 where none (see
+    _by_step)."""
+    out = np.full(k, -1, dtype=np.int64)
+    sel = np.flatnonzero(step < k)
+    if len(sel):
+        steps, first = np.unique(step[sel], return_index=True)
+        out[steps] = sel[first]
+    return out
+
+
+def _aircraft_bulk(
+    cont: McapContents, run_id: str, aid: str, with_location: bool
+) -> AircraftLog | None:
+    """_aircraft_each's arrays from column-decoded channels, None where a channel cannot be
+    decoded in bulk or the log predates the applied record."""
+
+    def payloads(ch: str) -> list[bytes]:
+        return cont.messages.get(aircraft_key(run_id, aid, ch), [])
+
+    def msgs(ch: str) -> list:
+        return _decode(S.CHANNELS[ch], payloads(ch))
+
+    if not payloads("applied"):
+        return None
+    cs = columns.decode(S.AircraftState, payloads("state"))
+    ct = columns.decode(S.Tracking, payloads("tracking"))
+    ca = columns.decode(S.Applied, payloads("applied"))
+    cc = columns.decode(S.Control, payloads("control"))
+    ch = columns.decode(S.Horizon, payloads("horizon"))
+    if cs is None or ct is None or ca is None or cc is None or ch is None:
+        return None
+    true_c, meas_c = cs.message("true_state"), cs.message("measured")
+    true = [true_c.scalar(f) for f in STATE_FIELDS]
+    meas = [meas_c.scalar(f) for f in STATE_FIELDS]
+    wind = _fixed(cs, "wind_ms", 3)
+    t_s, st_step = cs.scalar("t_s"), cs.scalar("step")
+    refp, refv, xi = (_fixed(ct, f, 3) for f in ("ref_position_m", "ref_velocity_ms", "xi_m"))
+    a_step, a_in, a_u, a_src = (
+        ca.scalar("step"), _fixed(ca, "inputs", 4), _fixed(ca, "u", 3), ca.strings("source")
+    )  # fmt: skip
+    c_cols = {f: cc.scalar(f) for f in ("step", "n_scenarios", "solve_ms", "cuts", "iterations")}
+    c_status, c_fallback = cc.strings("status"), cc.strings("fallback")
+    h_step, h_cols = ch.scalar("step"), ch.scalar("bound_columns")
+    parts = [*true, *meas, wind, t_s, st_step, refp, refv, xi, a_step, a_in, a_u, a_src,
+             *c_cols.values(), c_status, c_fallback, h_step, h_cols]  # fmt: skip
+    if any(x is None for x in parts):
+        return None
+    plan = msgs("plan")
+    k1 = max(min(cs.n, ct.n) - 1, 0)
+    have = np.zeros(k1 + 1, dtype=bool)
+    have[a_step[a_step <= k1]] = True
+    missing = np.flatnonzero(~have)
+    k = int(missing[0]) if len(missing) else k1
+    ia = _first_of_step(a_step, k)
+    inputs, u = a_in[ia].reshape(k, 4), a_u[ia].reshape(k, 3)
+    source = [a_src[i] for i in ia.tolist()]
+    ic = _first_of_step(c_cols["step"], k)
+    has_c = ic >= 0
+    icc = np.maximum(ic, 0)
+
+    def ctrl(name: str, dtype: type) -> Array:
+        col = c_cols[name]
+        return np.where(has_c, col[icc] if len(col) else 0, 0).astype(dtype)
+
+    status = [c_status[i] if i >= 0 else "agent lost" for i in ic.tolist()]
+    ih = _first_of_step(h_step, k)
+    first = next((i for i in ih.tolist() if i >= 0), None)
+    cols = int(h_cols[first]) if first is not None else 3
+    n_b = ch.repeated("bounds")
+    if n_b is None:
+        return None
+    m = int(n_b[1][first]) // max(cols, 1) if first is not None else 0
+    bounds = _ragged(ch, "bounds", ih, m * cols)
+    predicted = _ragged(ch, "predicted_m", ih, 3 * m)
+    if bounds is None or predicted is None:
+        return None
+    lost_at = next((j for j, src in enumerate(source) if src == "lost"), None)
+    fallback = [
+        f"agent lost at step {lost_at}" if src == "lost" else (c_fallback[i] if i >= 0 else "")
+        for src, i in zip(source, ic.tolist(), strict=True)
+    ]
+    winds = _by_step(msgs("wind_samples"), k)
+    traffic = _by_step(msgs("traffic"), k)
+    report = msgs("report")
+    loc = None
+    if with_location:
+        fixes = msgs("location")[: k + 1]
+        loc = np.array([(f.latitude, f.longitude, f.altitude) for f in fixes]).reshape(-1, 3)
+    n1 = min(k + 1, cs.n)
+    t = t_s[:n1].astype(np.float64)
+    return AircraftLog(
+        id=aid,
+        plan=plan[0] if plan else None,
+        t=t,
+        step=st_step[:n1].astype(np.int64),
+        state=np.column_stack([c[:n1] for c in true]).reshape(-1, 7).astype(np.float64),
+        measured=np.column_stack([c[:n1] for c in meas]).reshape(-1, 7).astype(np.float64),
+        wind_truth=wind[:n1],
+        ref_position=refp[: k + 1],
+        ref_velocity=refv[: k + 1],
+        xi=xi[: k + 1],
+        t_control=t[:k],
+        inputs=inputs,
+        u=u,
+        source=source,
+        n_scenarios=ctrl("n_scenarios", np.int64),
+        solve_ms=ctrl("solve_ms", np.float64),
+        status=status,
+        fallback=fallback,
+        cuts=ctrl("cuts", np.int64),
+        iterations=ctrl("iterations", np.int64),
+        bounds=bounds.reshape(k, m, cols),
+        predicted=predicted.reshape(k, m, 3),
+        wind_samples=_wind_samples(winds),
+        tw_crossings=_crossings(msgs("tw_crossing"), k),
+        location=loc,
+        traffic_known=np.array([tr.known if tr else 0 for tr in traffic], dtype=np.int64),
+        traffic=traffic,
+        report=_report(report[0]) if report else None,
+    )
+
+
+def _crossings(msgs: list, k: int) -> list[dict]:
+    return [
+        {
+            "index": c.index,
+            "t_s": c.t_s,
+            "time_error_s": c.time_error_s,
+            "lateral_miss_m": c.lateral_miss_m,
+            "vertical_miss_m": c.vertical_miss_m,
+        }
+        for c in msgs
+        if c.step < k
+    ]
+
+
+def _aircraft_each(cont: McapContents, run_id: str, aid: str, with_location: bool) -> AircraftLog:
     def msgs(ch: str) -> list:
         return _decode(S.CHANNELS[ch], cont.messages.get(aircraft_key(run_id, aid, ch), []))
 
@@ -359,9 +507,29 @@ def run_log(cont: McapContents, with_location: bool = False) -> RunLog:
     )
 
 
-def read_run(path: str | Path, with_location: bool = False) -> RunLog:
-    """The run in ``path`` as typed arrays per aircraft (see AircraftLog)."""
-    return run_log(read_mcap(path), with_location)
+# what summaries, the analysis, the plots and the replay read: all but the Foxglove channels,
+# the wind samples and the traffic pictures (the channels a live run keeps in memory)
+RESULT_CHANNELS = frozenset(S.CHANNELS) - {"location", "pose", "wind_samples", "traffic"}
 
 
-__all__ = ["AircraftLog", "LogError", "McapContents", "RunLog", "read_mcap", "read_run", "run_log"]
+def read_run(
+    path: str | Path, with_location: bool = False, channels: Iterable[str] | None = None
+) -> RunLog:
+    """The run in ``path`` as typed arrays per aircraft (see AircraftLog). With ``channels``
+    (e.g. RESULT_CHANNELS) only those are read: the arrays of the others are empty, as in a
+    live run's Recording.log()."""
+    if channels is not None and with_location:
+        channels = {*channels, "location"}
+    return run_log(read_mcap(path, channels), with_location)
+
+
+__all__ = [
+    "RESULT_CHANNELS",
+    "AircraftLog",
+    "LogError",
+    "McapContents",
+    "RunLog",
+    "read_mcap",
+    "read_run",
+    "run_log",
+]

@@ -29,12 +29,15 @@ def write_synthetic_log(
     seed: int = 0,
     box_m: float = 300e3,
     run_id: str = "synthetic",
+    scenario_text: str = SCENARIO_TEXT,
 ) -> Path:
     """Write the log and return its path. Aircraft start on a circle of radius box_m / 2 and
-    fly towards the opposite side (so pairs meet), at 220-250 m/s and 5-11 km."""
+    fly towards the opposite side (so pairs meet), at 220-250 m/s and 5-11 km.
+    ``scenario_text`` is the attached scenario (a real scenario file's text lets ``fleet
+    summary`` read the log: aircraft it does not name get its first aircraft's limits)."""
     ids = [f"AC{i + 1}" for i in range(n_aircraft)]
     with Recording(
-        run_id, ids, ORIGIN, {"seed": str(seed)}, scenario_text=SCENARIO_TEXT, path=path,
+        run_id, ids, ORIGIN, {"seed": str(seed)}, scenario_text=scenario_text, path=path,
         wind_samples=wind_samples, memory_skips=EVERY_CHANNEL,
     ) as rec:  # fmt: skip
         _synthetic(rec.publisher, ids, steps, ts, horizon, wind_samples, seed, box_m)
