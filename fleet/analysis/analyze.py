@@ -14,6 +14,7 @@ from fleet.analysis.separation import (
     alert_quality,
     conflict_events,
     intent_based,
+    intent_based_run,
     los_events,
     min_separation,
     state_based,
@@ -76,6 +77,50 @@ def intent(a: AircraftLog, k: int, tau: np.ndarray) -> np.ndarray:
     return Intent(a).at(k, tau)
 
 
+def intent_detections(
+    intents: list[Intent],
+    t: np.ndarray,
+    tau: np.ndarray,
+    pos: np.ndarray,
+    h: float,
+    v: float,
+    lookahead_s: float,
+) -> list:
+    """intent_based at every sample t (T,) of positions pos (T, N, 3). On a uniform grid
+    (every real run's) through separation.intent_based_run: each intent's reference part is
+    sampled once on the grid; otherwise step by step."""
+    n_t, ts = len(t), float(tau[1] - tau[0]) if len(tau) > 1 else 1.0
+    grid = t[0] + ts * np.arange(n_t + len(tau) - 1)
+    if len(tau) < 2 or not np.allclose(t, grid[:n_t], rtol=0.0, atol=1e-6):
+        return [
+            intent_based(np.stack([it.at(k, tau) for it in intents]), tau, h, v, lookahead_s)
+            for k in range(n_t)
+        ]
+    ref = np.stack([it.reference(grid) for it in intents])  # (N, G, 3)
+    # the offsets an MPC horizon may replace: 1..M (the longest horizon)
+    m = max((it.a.predicted.shape[1] for it in intents), default=0)
+    ln = min(m, len(tau) - 1) + 1
+    steps = np.arange(1, ln)
+    preds = []
+    for it in intents:
+        a = it.a
+        p = np.full((n_t, ln - 1, 3), np.nan)
+        k, mi = min(len(a.predicted), n_t), a.predicted.shape[1]
+        take = min(mi, ln - 1)
+        if k and take:
+            ok = np.isfinite(a.predicted[:k]).all(axis=(1, 2))  # Intent.at's rule
+            p[:k][ok, :take] = a.predicted[:k][ok, :take]
+        preds.append(p)
+    pred = np.stack(preds, axis=1)  # (T, N, ln - 1, 3), NaN where the reference applies
+
+    def near(k: int) -> np.ndarray:
+        out = ref[:, k + steps] if ln > 1 else np.zeros((len(intents), 0, 3))
+        out = np.where(np.isnan(pred[k]), out, pred[k]) if ln > 1 else out
+        return np.concatenate([pos[k][:, None], out], axis=1)
+
+    return intent_based_run(near, ref, n_t, tau, h, v)
+
+
 def analyze_log(
     log: RunLog, h_nm: float = 5.0, v_ft: float = 1000.0, lookahead_s: float = 300.0
 ) -> dict:
@@ -99,10 +144,7 @@ def analyze_log(
     ts = float(t[1] - t[0])
     tau = ts * np.arange(int(np.floor(lookahead_s / ts + 1e-9)) + 1)
     intents = [Intent(a) for a in acs]
-    intent_det = []
-    for k in range(n_t):
-        traj = np.stack([it.at(k, tau) for it in intents])
-        intent_det.append(intent_based(traj, tau, h, v, lookahead_s))
+    intent_det = intent_detections(intents, t, tau, pos, h, v, lookahead_s)
     c_state = conflict_events(t, state_det, los, "state", lookahead_s)
     c_intent = conflict_events(t, intent_det, los, "intent", lookahead_s)
     mins = min_separation(t, pos, MIN_SEP_RANGE_NM * M_PER_NM)
@@ -171,4 +213,4 @@ def analyze_log(
     }
 
 
-__all__ = ["Intent", "analyze_log", "ground_velocity", "intent"]
+__all__ = ["Intent", "analyze_log", "ground_velocity", "intent", "intent_detections"]

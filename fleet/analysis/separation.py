@@ -17,6 +17,7 @@ then its reference trajectory, sampled over the look-ahead.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
@@ -70,6 +71,44 @@ def _pairs_near(p: Array, r: float) -> NDArray[np.intp]:
     if len(p) < 2:
         return np.zeros((0, 2), dtype=np.intp)
     return cKDTree(p[:, 0:2]).query_pairs(r, output_type="ndarray").astype(np.intp)
+
+
+def _key_pairs(keys: NDArray[np.int64], n: int) -> NDArray[np.intp]:
+    """Pair keys i * n + j as (P, 2) pairs."""
+    return np.column_stack([keys // n, keys % n]).astype(np.intp).reshape(-1, 2)
+
+
+def _union(keys: list[NDArray[np.int64]], n: int) -> NDArray[np.int64]:
+    """The sorted union of pair keys (< n * n): by marking an n x n table while it is small
+    (np.unique's hashing took most of the time of a dense fleet's search)."""
+    if n * n > 1 << 25:
+        return np.unique(np.concatenate(keys))
+    mark = np.zeros(n * n, dtype=bool)
+    for k in keys:
+        mark[k] = True
+    return np.flatnonzero(mark).astype(np.int64)
+
+
+SWEEP_PARTS = 10  # the look-ahead's parts in the state-based candidate search
+
+
+def _pairs_swept(p: Array, vel: Array, h_m: float, lookahead_s: float) -> NDArray[np.intp]:
+    """Pairs (i < j, sorted) whose linear extrapolations may come within h horizontally at
+    some time in [0, look-ahead]: the look-ahead in SWEEP_PARTS parts, in each the pairs whose
+    mid-part positions are within h + v_max x part (each aircraft is within |v| part / 2 of
+    its mid-part position throughout the part). A radius of h + 2 v_max look-ahead around
+    the current positions (~160 km for 300 s) made nearly every pair of a dense fleet a
+    candidate."""
+    n = len(p)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    vmax = float(np.max(np.linalg.norm(vel[:, 0:2], axis=1), initial=0.0))
+    part = lookahead_s / SWEEP_PARTS
+    keys = []
+    for b in range(SWEEP_PARTS):
+        pr = _pairs_near(p + (b + 0.5) * part * vel, h_m + vmax * part)
+        keys.append(pr[:, 0].astype(np.int64) * n + pr[:, 1])
+    return _key_pairs(_union(keys, n), n)
 
 
 @dataclass
@@ -164,8 +203,7 @@ class Detection:
 def state_based(p: Array, vel: Array, h_m: float, v_m: float, lookahead_s: float) -> Detection:
     """BlueSky-style state-based detection at one instant: p, vel (N, 3) ground positions and
     velocities."""
-    vmax = float(np.max(np.linalg.norm(vel[:, 0:2], axis=1), initial=0.0))
-    cand = _pairs_near(p, h_m + 2 * vmax * lookahead_s)
+    cand = _pairs_swept(p, vel, h_m, lookahead_s)
     if len(cand) == 0:
         z = np.zeros(0)
         return Detection(cand, z, z, z, t_out=z)
@@ -223,7 +261,118 @@ def intent_based(
     if len(cand) == 0:
         z = np.zeros(0)
         return Detection(cand, z, z, z, t_out=z)
-    d = traj[cand[:, 1]] - traj[cand[:, 0]]  # (P, L, 3)
+    return _intent_detection(cand, traj[cand[:, 1]] - traj[cand[:, 0]], tt, h_m, v_m)
+
+
+def _near_keys(p: Array, h_m: float, v_m: float) -> NDArray[np.int64]:
+    """Keys i * n + j (i < j) of the pairs of positions p (N, 3) within h horizontally
+    (< h) and v vertically (< v)."""
+    pr = _pairs_near(p, h_m)
+    if not len(pr):
+        return np.zeros(0, np.int64)
+    d = p[pr[:, 1]] - p[pr[:, 0]]
+    ok = (np.hypot(d[:, 0], d[:, 1]) < h_m) & (np.abs(d[:, 2]) < v_m)
+    return (pr[ok, 0].astype(np.int64) * len(p) + pr[ok, 1]).astype(np.int64)
+
+
+NEAR_BLOCK = 5  # offsets per KD-tree in the near part of the intent-based search
+
+
+def intent_based_run(
+    near: Callable[[int], Array],
+    ref: Array,
+    n_steps: int,
+    tau: Array,
+    h_m: float,
+    v_m: float,
+) -> list[Detection]:
+    """intent_based at every step k = 0..n_steps-1 of a run on a uniform time grid, without
+    building every step's intents: each aircraft's intent at step k is ``near(k)`` (N, Ln, 3)
+    for the offsets tau[:Ln] (its position, then the MPC horizon) and its reference beyond,
+    ``ref[:, k + l]`` for l >= Ln (ref (N, G, 3) on the grid, G >= n_steps + len(tau) - 1).
+
+    The reference part does not depend on k but through k + l, so the pairs in LoS there come
+    from one KD-tree per grid time (as the state-based search: one per sample), each valid
+    for the steps whose look-ahead reaches it; the near part's candidates from a KD-tree per
+    block of NEAR_BLOCK offsets on each aircraft's swept box there (radius h + twice the
+    largest half-diagonal). The result equals intent_based on the stacked intents (the tests
+    compare them with a brute-force search)."""
+    n, n_tau = ref.shape[0], len(tau)
+    out: list[Detection] = []
+    z = np.zeros(0)
+    first_near = near(0) if n_steps else np.zeros((n, 1, 3))
+    ln = first_near.shape[1]
+    if ref.shape[1] < n_steps + n_tau - 1:
+        raise ValueError(f"ref covers {ref.shape[1]} grid times, not {n_steps + n_tau - 1}")
+    far_keys, far_at = _far_pairs(ref, n_steps, ln, n_tau, h_m, v_m)
+    for k in range(n_steps):
+        cur = first_near if k == 0 else near(k)
+        keys = [far_keys[far_at[k] : far_at[k + 1]]]
+        for b in range(0, ln, NEAR_BLOCK):  # the near offsets in blocks, a KD-tree each
+            blk = cur[:, b : b + NEAR_BLOCK]
+            lo, hi = blk[:, :, 0:2].min(axis=1), blk[:, :, 0:2].max(axis=1)
+            half = 0.5 * np.hypot(*(hi - lo).T)
+            cand = _pairs_near(0.5 * (lo + hi), h_m + 2 * float(half.max(initial=0.0)))
+            if len(cand):
+                d = blk[cand[:, 1]] - blk[cand[:, 0]]
+                los = (np.hypot(d[..., 0], d[..., 1]) < h_m) & (np.abs(d[..., 2]) < v_m)
+                hit = cand[los.any(axis=1)]
+                keys.append(hit[:, 0].astype(np.int64) * n + hit[:, 1])
+        pairs = _key_pairs(_union(keys, n), n)
+        if not len(pairs):
+            out.append(Detection(pairs, z, z, z, t_out=z))
+            continue
+        far = (np.arange(ln, n_tau) + k)[None, :]
+        i, j = pairs[:, 0:1], pairs[:, 1:2]
+        d = np.concatenate([cur[j[:, 0]] - cur[i[:, 0]], ref[j, far] - ref[i, far]], axis=1)
+        out.append(_intent_detection(pairs, d, tau, h_m, v_m))
+    return out
+
+
+def _runs(key: NDArray[np.int64], seq: NDArray[np.int64]) -> tuple[Array, Array, Array]:
+    """Runs of consecutive ``seq`` values of each key: the order sorting by (key, seq), and
+    in that order each run's first and last position."""
+    order = np.lexsort((seq, key))
+    key, seq = key[order], seq[order]
+    new = np.ones(len(key), dtype=bool)
+    new[1:] = (key[1:] != key[:-1]) | (seq[1:] != seq[:-1] + 1)
+    start = np.flatnonzero(new)
+    return order, start, np.append(start[1:], len(key)) - 1
+
+
+def _far_pairs(
+    ref: Array, n_steps: int, ln: int, n_tau: int, h_m: float, v_m: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The pairs in LoS on the reference part of the intents, per step: keys (i * n + j) of
+    step k at [at[k], at[k + 1]). A pair in LoS at grid time g is so at the offset g - k of
+    the steps k = g - n_tau + 1 .. g - ln; consecutive grid times of a pair merge first."""
+    keys, gs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    if n_tau > ln:
+        for g in range(ln, n_steps + n_tau - 1):
+            kg = _near_keys(ref[:, g], h_m, v_m)
+            keys.append(kg)
+            gs.append(np.full(len(kg), g, dtype=np.int64))
+    key, g = np.concatenate(keys), np.concatenate(gs)
+    if not len(key):
+        return key, np.zeros(n_steps + 1, dtype=np.int64)
+    order, start, end = _runs(key, g)
+    key, g = key[order], g[order]
+    lo = np.maximum(g[start] - n_tau + 1, 0)
+    hi = np.minimum(g[end] - ln, n_steps - 1)
+    size = np.maximum(hi - lo + 1, 0)
+    total = int(size.sum())
+    first = np.cumsum(size) - size
+    steps = np.repeat(lo, size) + (np.arange(total) - np.repeat(first, size))
+    rows = np.repeat(key[start], size)
+    by = np.argsort(steps, kind="stable")
+    at = np.searchsorted(steps[by], np.arange(n_steps + 1))
+    return rows[by], at.astype(np.int64)
+
+
+def _intent_detection(
+    cand: NDArray[np.intp], d: Array, tt: Array, h_m: float, v_m: float
+) -> Detection:
+    """intent_based's result for candidate pairs with relative intents d (P, L, 3)."""
     dh = np.hypot(d[..., 0], d[..., 1])
     los = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
     hit = los.any(axis=1)
@@ -254,35 +403,44 @@ class ConflictEvent:
     t_out_s: float = float("nan")
 
 
+def _detection_runs(t: Array, detections: list[Detection], method: str) -> list[ConflictEvent]:
+    """The runs of consecutive samples in which a pair is detected, found on all detections at
+    once (sorted by pair, then sample), with the prediction of each run's first sample."""
+    sizes = np.array([len(d.pairs) for d in detections], dtype=np.int64)
+    if not sizes.sum():
+        return []
+    pairs = np.concatenate([d.pairs.reshape(-1, 2) for d in detections]).astype(np.int64)
+    step = np.repeat(np.arange(len(detections)), sizes)
+    n = int(pairs.max()) + 1
+    key = pairs[:, 0] * n + pairs[:, 1]
+    order, start, end = _runs(key, step)
+    key, step = key[order], step[order]
+    cols = [np.concatenate([getattr(d, f) for d in detections])[order][start]
+            for f in ("t_cpa", "d_cpa", "t_in", "t_out")]  # fmt: skip
+    tt = np.asarray(t, dtype=float)
+    rows = zip(
+        (key[start] // n).tolist(),
+        (key[start] % n).tolist(),
+        tt[step[start]].tolist(),
+        tt[step[end]].tolist(),
+        *(c.tolist() for c in cols),
+        strict=True,
+    )
+    return [
+        ConflictEvent(
+            i, j, method, t0, last_detected_s=t1, t_cpa_s=a, d_cpa_m=b, t_in_s=c, t_out_s=d
+        )  # fmt: skip
+        for i, j, t0, t1, a, b, c, d in rows
+    ]
+
+
 def conflict_events(
     t: Array, detections: list[Detection], los: list[LoSEvent], method: str, lookahead_s: float
 ) -> list[ConflictEvent]:
     """Runs of consecutive samples in which a pair is detected; each gets the LoS it warned of
     (the first LoS of the pair starting between its first detection and its last detection
     plus the look-ahead), or none."""
-    open_ev: dict[tuple[int, int], ConflictEvent] = {}
-    out: list[ConflictEvent] = []
-    for k, det in enumerate(detections):
-        now = {(int(a), int(b)): q for q, (a, b) in enumerate(det.pairs)}
-        for key in list(open_ev):
-            if key not in now:
-                out.append(open_ev.pop(key))
-        for key, q in now.items():
-            ev = open_ev.get(key)
-            if ev is None:
-                open_ev[key] = ConflictEvent(
-                    *key,
-                    method,
-                    float(t[k]),
-                    last_detected_s=float(t[k]),
-                    t_cpa_s=float(det.t_cpa[q]),
-                    d_cpa_m=float(det.d_cpa[q]),
-                    t_in_s=float(det.t_in[q]),
-                    t_out_s=float(det.t_out[q]),
-                )
-            else:
-                ev.last_detected_s = float(t[k])
-    out += open_ev.values()
+    out = _detection_runs(t, detections, method)
     by_pair: dict[tuple[int, int], list[LoSEvent]] = {}
     for e in los:
         by_pair.setdefault((e.i, e.j), []).append(e)
@@ -371,6 +529,7 @@ __all__ = [
     "alert_quality",
     "conflict_events",
     "intent_based",
+    "intent_based_run",
     "los_events",
     "min_separation",
     "state_based",
