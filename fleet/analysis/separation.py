@@ -142,41 +142,41 @@ def los_events(t: Array, pos: Array, h_m: float, v_m: float) -> list[LoSEvent]:
         else:
             hit = np.zeros(0, dtype=np.intp)
         seen = set()
-        for q in hit:
-            i, j = int(cand[q, 0]), int(cand[q, 1])
-            seen.add((i, j))
-            a, b = d0[q], d1[q] - d0[q]
+        if len(hit):  # the hits' closest approaches, all at once
+            la, ha = lo[hit], hi[hit]
+            a, b = d0[hit], d1[hit] - d0[hit]
             # the horizontal closest approach within the LoS part of the segment
-            bb = b[0] ** 2 + b[1] ** 2
-            s = -(a[0] * b[0] + a[1] * b[1]) / bb if bb > 0 else lo[q]
-            s = float(np.clip(s, lo[q], hi[q]))
-            dh = float(np.hypot(a[0] + b[0] * s, a[1] + b[1] * s))
-            zs = np.array([lo[q], hi[q]])
-            dz = np.abs(a[2] + b[2] * zs)
-            dv = (
-                float(dz.min())
-                if np.sign(a[2] + b[2] * lo[q]) == np.sign(a[2] + b[2] * hi[q])
-                else 0.0
+            bb = b[:, 0] ** 2 + b[:, 1] ** 2
+            safe = np.where(bb > 0, bb, 1.0)
+            sa = np.where(bb > 0, -(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]) / safe, la)
+            sa = np.clip(sa, la, ha)
+            dha = np.hypot(a[:, 0] + b[:, 0] * sa, a[:, 1] + b[:, 1] * sa)
+            zl, zh = a[:, 2] + b[:, 2] * la, a[:, 2] + b[:, 2] * ha
+            dva = np.where(np.sign(zl) == np.sign(zh), np.minimum(np.abs(zl), np.abs(zh)), 0.0)
+            rows = zip(
+                cand[hit, 0].tolist(),
+                cand[hit, 1].tolist(),
+                (t[k] + la * dt).tolist(),
+                (t[k] + ha * dt).tolist(),
+                dha.tolist(),
+                dva.tolist(),
+                (t[k] + sa * dt).tolist(),
+                strict=True,
             )
+        else:
+            rows = zip()
+        for i, j, t_lo, t_hi, dh, dv, t_min in rows:
+            seen.add((i, j))
             ev = open_ev.get((i, j))
-            t_lo, t_hi = t[k] + lo[q] * dt, t[k] + hi[q] * dt
             if ev is None or ev.end_s < t_lo - 1e-9:
                 if ev is not None:
                     done.append(ev)
-                ev = LoSEvent(
-                    i,
-                    j,
-                    float(t_lo),
-                    float(t_hi),
-                    min_h_m=dh,
-                    min_v_m=dv,
-                    t_min_s=float(t[k] + s * dt),
-                )
+                ev = LoSEvent(i, j, t_lo, t_hi, min_h_m=dh, min_v_m=dv, t_min_s=t_min)
                 open_ev[(i, j)] = ev
             else:
-                ev.end_s = float(t_hi)
+                ev.end_s = t_hi
                 if dh < ev.min_h_m:
-                    ev.min_h_m, ev.t_min_s = dh, float(t[k] + s * dt)
+                    ev.min_h_m, ev.t_min_s = dh, t_min
                 ev.min_v_m = min(ev.min_v_m, dv)
         for key in [kk for kk, ev in open_ev.items() if kk not in seen]:
             done.append(open_ev.pop(key))  # the LoS ended within or at the end of the segment
