@@ -8,6 +8,7 @@ single_blas_thread()
 from bench import (  # noqa: E402
     bench_analysis,
     bench_fleet,
+    bench_logs,
     bench_mpc,
     bench_plan,
     bench_telemetry,
@@ -23,6 +24,7 @@ for mod in (
     bench_telemetry,
     bench_fleet,
     bench_analysis,
+    bench_logs,
 ):
     mod.main()
     print()
