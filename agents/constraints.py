@@ -22,12 +22,13 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import KW_ONLY, dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.atmosphere import G0, isa_density_at
-from agents.hold_margin import hold_margin
+from agents.hold_margin import HoldMargin, hold_margin
 from agents.linearization import alpha_root, inverse_complex
 from agents.models import GAMMA, MASS, PSI, V, Z, linear_state, simple_kd
 from agents.params import AircraftParams
@@ -101,13 +102,14 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
     g_lat = G0 * cg * math.tan(p.phi_max_rad) * 1.2
     qs = 0.5 * isa_density_at(z) * p.wing_area_m2 * v * v
     alphas = []
+    a_z, g_c2, g_s, cg2, g_lat2 = p.a_z_ms2, G0 * cg * cg, G0 * sg, cg * cg, g_lat**2
     for tau in (-p.a_l_ms2, 0.0, p.a_l_ms2):
-        hi_nu1 = p.a_z_ms2 - tau * sg + G0 * cg * cg
-        lo_nu1 = -p.a_z_ms2 - tau * sg + G0 * cg * cg
+        hi_nu1 = a_z - tau * sg + g_c2
+        lo_nu1 = -a_z - tau * sg + g_c2
         if lo_nu1 <= 0:
             return _alpha_range_bracketed(state, p)
-        m_tau_g = mass * (tau + G0 * sg)
-        for lhs in (mass * math.sqrt(hi_nu1**2 / (cg * cg) + g_lat**2), mass * lo_nu1 / cg):
+        m_tau_g = mass * (tau + g_s)
+        for lhs in (mass * math.sqrt(hi_nu1**2 / cg2 + g_lat2), mass * lo_nu1 / cg):
             a = alpha_root(lhs, qs, m_tau_g, p)
             if a is None:
                 return _alpha_range_bracketed(state, p)
@@ -205,6 +207,84 @@ class StepLimits:
     path_name: str
 
 
+class LimitScalars(NamedTuple):
+    """The coefficients of Sec. 3.3's rows at one state as Python floats, where they are the
+    same at every horizon step (the fields of :class:`StepLimits` without the arrays): what
+    a program with preallocated bounds writes straight in. ``thrust_lo``/``thrust_hi`` are
+    the mass-scaled bounds of (3.50) (K_D at V_k, robust in phi) or (3.54) before the x6 term;
+    ``vb0`` the speed of the path-angle bounds, V^{wc-}_{k+1} (3.41) ((3.44), and step 1 of
+    (3.43)) or V_k (3.40); ``margin`` the drift of held original inputs (agents.hold_margin),
+    by which step 1 is tightened (None with the linearized hold)."""
+
+    d: tuple[float, float, float]  # unit velocity direction d_k (first row of Ry Rz, (3.36))
+    lat: tuple[float, float, float]  # lateral horizontal unit vector
+    v_k: float  # the speed V_k (x4..x6 = V_k d)
+    bank_rows: tuple[tuple[float, float, float], ...]
+    bank_lo: tuple[float, ...]
+    bank_hi: tuple[float, ...]
+    bank_name: str
+    thrust_v: float  # g / V_k
+    x6_0: float  # (g / V_k) x6_k: the thrust rows' constant at i = 0
+    thrust_lo: float
+    thrust_hi: float
+    vb0: float
+    s_lo: float  # sin(gamma_min), sin(gamma_max)
+    s_hi: float
+    margin: HoldMargin | None
+
+
+_NO_LOWER_2_T = (-math.inf, -math.inf)
+
+
+def limit_scalars(
+    state: Array, p: AircraftParams, ts: float, path_angle: str = "3.44", hold: str = "linearized"
+) -> LimitScalars:
+    """The horizon-uniform coefficients of :func:`step_limits` at ``state`` (7,), in scalar
+    arithmetic (the same operations, so the same values); (3.51)'s and (3.43)'s per-step
+    parts are left to it."""
+    x = state.tolist() if isinstance(state, np.ndarray) else [float(a) for a in state]
+    v_k, psi, gam, z, mass = x[V], x[PSI], x[GAMMA], x[Z], x[MASS]
+    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
+    d = (cg * cp, cg * sp, sg)  # d_k (first row of Ry Rz, (3.36)) and the lateral unit vector
+    lat = (-sp, cp, 0.0)
+    # V^{wc-}_{k+1} (3.41): the bound of (3.44)
+    vb0 = v_k if path_angle == "3.40" else max(v_k - ts * p.a_l_ms2, p.v_min_ms)
+    thrust_v = G0 / v_k
+    x6_0 = thrust_v * (v_k * sg)  # (g / V_k) x6_k: the thrust rows' constant at i = 0
+    a_range = (0.0, 0.0)
+    if p.model == "simple":
+        # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
+        b = G0 * cg * math.tan(p.phi_max_rad)
+        bank_rows, bank_lo, bank_hi, bank_name = (lat,), (-b,), (b,), "3.46"
+        # (3.50): Tmin <= m d.u_i + (m g / V_k) x6_i + K_D V^2 <= Tmax, K_D robust in phi
+        drag_hi = simple_kd(z, v_k, p.phi_max_rad, mass, p) * v_k**2
+        drag_lo = simple_kd(z, v_k, 0.0, mass, p) * v_k**2
+        t_hi = float((p.thrust_max_n - drag_hi) / mass)
+        t_lo = float((p.thrust_min_n - drag_lo) / mass)
+    else:
+        # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
+        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step, with
+        # u3 - sin(g) (d . u) = rhs . u and the side term cot(phi_max) cos(g) lat . u
+        cot = math.cos(p.phi_max_rad) / math.sin(p.phi_max_rad)
+        rhs_u = (0.0 - sg * d[0], 0.0 - sg * d[1], 1.0 - sg * d[2])
+        side = (cot * cg * lat[0], cot * cg * lat[1], cot * cg * lat[2])
+        bank_rows = (
+            (side[0] - rhs_u[0], side[1] - rhs_u[1], side[2] - rhs_u[2]),
+            (-side[0] - rhs_u[0], -side[1] - rhs_u[1], -side[2] - rhs_u[2]),
+        )
+        bank_hi = (G0 * cg * cg,) * 2
+        bank_lo, bank_name = _NO_LOWER_2_T, "3.48"
+        # (3.54): alpha-robust thrust bounds
+        a_range = alpha_range(state, p)
+        t_min, t_max = thrust_bounds_354(z, v_k, *a_range, p)
+        t_hi, t_lo = t_max / mass, t_min / mass
+    margin = hold_margin(state, p, ts, *a_range) if hold == "inputs" else None
+    return LimitScalars(
+        d, lat, v_k, bank_rows, bank_lo, bank_hi, bank_name, thrust_v, x6_0, t_lo, t_hi, vb0,
+        float(_sin(p.gamma_min_rad)), float(_sin(p.gamma_max_rad)), margin,
+    )  # fmt: skip
+
+
 def step_limits(
     state: Array,
     p: AircraftParams,
@@ -214,7 +294,8 @@ def step_limits(
     thrust_simple: str = "3.50",
     hold: str = "linearized",
 ) -> StepLimits:
-    """The row coefficients of Sec. 3.3 for one aircraft at its current state (7,).
+    """The row coefficients of Sec. 3.3 for one aircraft at its current state (7,): the
+    coefficients of :func:`limit_scalars`, step by step.
 
     ``hold`` is how the world applies the control over [kTs, (k+1)Ts): "linearized" (u, the
     double integrator exactly) or "inputs" (the original inputs held: step 1 tightened by
@@ -225,71 +306,38 @@ def step_limits(
         raise ValueError(f"thrust_simple must be one of {THRUST_RULES_SIMPLE}")
     if hold not in HOLDS:
         raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
-    x = state.tolist() if isinstance(state, np.ndarray) else [float(a) for a in state]
-    v_k, psi, gam, z, mass = x[V], x[PSI], x[GAMMA], x[Z], x[MASS]
-    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
-    d_l = [cg * cp, cg * sp, sg]  # d_k (first row of Ry Rz, (3.36)) and the lateral unit vector
-    lat_l = [-sp, cp, 0.0]
-    d, lat = np.array(d_l), np.array(lat_l)
-    vk = v_k * d  # x4..x6 of (3.3)/(3.15)
-    vb0 = max(v_k - ts * p.a_l_ms2, p.v_min_ms)  # V^{wc-}_{k+1} (3.41): the bound of (3.44)
-    if path_angle == "3.40":
-        vb0 = v_k
-    vb = worst_case_speeds(v_k, m, ts, p)[0][1:] if path_angle == "3.43" else None
-    thrust_v = G0 / v_k
-    x6_0 = thrust_v * (v_k * sg)  # (g / V_k) x6_k: the thrust rows' constant at i = 0
-    if p.model == "simple":
-        wc_minus, wc_plus = worst_case_speeds(v_k, m, ts, p)
-        # (3.46): |-u1 sin(psi) + u2 cos(psi)| <= g cos(gamma) tan(phi_max)
-        b = G0 * cg * math.tan(p.phi_max_rad)
-        bank_rows, bank_lo, bank_hi, bank_name = lat[None], np.array([-b]), np.array([b]), "3.46"
-        # (3.50)/(3.51): Tmin <= m d.u_i + (m g / V_k) x6_i + K_D V^2 <= Tmax, K_D robust in phi
-        if thrust_simple == "3.50":
-            drag_hi = simple_kd(z, v_k, p.phi_max_rad, mass, p) * v_k**2 * np.ones(m)
-            drag_lo = simple_kd(z, v_k, 0.0, mass, p) * v_k**2 * np.ones(m)
-        else:  # (3.51): worst-case speeds along the horizon
-            drag_hi = simple_kd(z, wc_plus[:m], p.phi_max_rad, mass, p) * wc_plus[:m] ** 2
-            drag_lo = simple_kd(z, wc_minus[:m], 0.0, mass, p) * wc_minus[:m] ** 2
+    sc = limit_scalars(state, p, ts, path_angle, hold)
+    d = np.array(sc.d)
+    vk = sc.v_k * d  # x4..x6 of (3.3)/(3.15)
+    if p.model == "simple" and thrust_simple == "3.51":
+        # (3.51): worst-case speeds along the horizon, K_D robust in phi
+        z, mass = float(state[Z]), float(state[MASS])
+        wc_minus, wc_plus = worst_case_speeds(sc.v_k, m, ts, p)
+        drag_hi = simple_kd(z, wc_plus[:m], p.phi_max_rad, mass, p) * wc_plus[:m] ** 2
+        drag_lo = simple_kd(z, wc_minus[:m], 0.0, mass, p) * wc_minus[:m] ** 2
         t_hi = (p.thrust_max_n - drag_hi) / mass
         t_lo = (p.thrust_min_n - drag_lo) / mass
-        thrust_name = thrust_simple
     else:
-        # (3.48): |lat . u| cos(phi)/sin(phi) cos(g) <= u3 + g cos^2 g - sin g cos g (d.u)/cos g
-        # (d . u = cos g (u1 cos psi + u2 sin psi + u3 tan g)); two rows per step, with
-        # u3 - sin(g) (d . u) = rhs . u and the side term cot(phi_max) cos(g) lat . u
-        cot = math.cos(p.phi_max_rad) / math.sin(p.phi_max_rad)
-        rhs_u = [0.0 - sg * d_l[0], 0.0 - sg * d_l[1], 1.0 - sg * d_l[2]]
-        side = [cot * cg * a for a in lat_l]
-        bank_rows = np.array([
-            [side[0] - rhs_u[0], side[1] - rhs_u[1], side[2] - rhs_u[2]],
-            [-side[0] - rhs_u[0], -side[1] - rhs_u[1], -side[2] - rhs_u[2]],
-        ])  # fmt: skip
-        bank_hi = np.full(2, G0 * cg * cg)
-        bank_lo, bank_name = _NO_LOWER_2, "3.48"
-        # (3.54): alpha-robust thrust bounds
-        a_lo, a_hi = alpha_range(state, p)
-        t_min, t_max = thrust_bounds_354(z, v_k, a_lo, a_hi, p)
-        t_hi, t_lo = np.full(m, t_max / mass), np.full(m, t_min / mass)
-        thrust_name = "3.54"
-    t_hi[0] -= x6_0  # x6_0 = x6_k folded into the bounds of step 0
-    t_lo[0] -= x6_0
+        t_hi, t_lo = np.full(m, sc.thrust_hi), np.full(m, sc.thrust_lo)
+    t_hi[0] -= sc.x6_0  # x6_0 = x6_k folded into the bounds of step 0
+    t_lo[0] -= sc.x6_0
     v_min, v_max = np.full(m, float(p.v_min_ms)), np.full(m, float(p.v_max_ms))
     s_lo, s_hi = _sin(p.gamma_min_rad), _sin(p.gamma_max_rad)
-    if vb is None:
-        vz_lo, vz_hi = np.full(m, vb0 * s_lo), np.full(m, vb0 * s_hi)
-    else:
+    vb0 = sc.vb0
+    if path_angle == "3.43":
+        vb = worst_case_speeds(sc.v_k, m, ts, p)[0][1:]
         vz_lo, vz_hi = vb * s_lo, vb * s_hi
-        vb0 = float(vb[0])
-    if hold == "inputs":
-        a_range = (a_lo, a_hi) if p.model == "complex" else (0.0, 0.0)
-        hm = hold_margin(state, p, ts, *a_range)
+    else:
+        vz_lo, vz_hi = np.full(m, vb0 * s_lo), np.full(m, vb0 * s_hi)
+    hm = sc.margin
+    if hm is not None:
         v_min[0] += hm.dv
         v_max[0] -= hm.dv
         vz_lo[0] = (vb0 - hm.dv) * s_lo + hm.dx6
         vz_hi[0] = (vb0 - hm.dv) * s_hi - hm.dx6
     return StepLimits(
         d=d,
-        lat=lat,
+        lat=np.array(sc.lat),
         v_k=vk,
         a_l=float(p.a_l_ms2),
         a_z=float(p.a_z_ms2),
@@ -297,14 +345,14 @@ def step_limits(
         v_max=v_max,
         vz_lo=vz_lo,
         vz_hi=vz_hi,
-        bank_rows=bank_rows,
-        bank_lo=bank_lo,
-        bank_hi=bank_hi,
-        bank_name=bank_name,
-        thrust_v=float(thrust_v),
+        bank_rows=np.array(sc.bank_rows),
+        bank_lo=_NO_LOWER_2 if sc.bank_lo is _NO_LOWER_2_T else np.array(sc.bank_lo),
+        bank_hi=np.array(sc.bank_hi),
+        bank_name=sc.bank_name,
+        thrust_v=float(sc.thrust_v),
         thrust_lo=t_lo,
         thrust_hi=t_hi,
-        thrust_name=thrust_name,
+        thrust_name="3.54" if p.model == "complex" else thrust_simple,
         path_name=path_angle,
     )
 

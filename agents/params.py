@@ -7,6 +7,7 @@ Every field is SI (kg, m^2, m/s, m/s^2, N, rad). A field may also hold a numpy a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import KW_ONLY, dataclass
 from typing import Literal
@@ -47,12 +48,13 @@ class AircraftParams:
     gamma_min_rad: float
     gamma_max_rad: float
 
-    @property
+    @functools.cached_property
     def a_z_ms2(self) -> float:
         """Vertical acceleration bound aZ = aN - aL sin(gamma_max), Sec. 2.3 below (2.10).
 
         The guarantee behind it needs the largest |sin(gamma)|, so with |gamma_min| > gamma_max
-        the bound uses gamma_min (the thesis' values, -3/+5 deg, give its printed formula)."""
+        the bound uses gamma_min (the thesis' values, -3/+5 deg, give its printed formula).
+        Computed once per instance (the fields are frozen; the control step reads it often)."""
         g = np.maximum(np.sin(self.gamma_max_rad), -np.sin(self.gamma_min_rad))
         return self.a_n_ms2 - self.a_l_ms2 * g
 

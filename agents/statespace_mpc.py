@@ -36,10 +36,10 @@ import piqp
 from numpy.typing import NDArray
 
 from agents.constraints import (
-    StepLimits,
     ball_factors,
+    limit_scalars,
     position_map,
-    step_limits,
+    worst_case_speeds,
 )
 from agents.models import PSI
 from agents.mpc import (
@@ -334,6 +334,10 @@ class _StateSpaceProgram:
         self._hu_bank = self.h_u[self._sl_bank].reshape(nb, m)
         self._hl_thr, self._hu_thr = self.h_l[self._sl_thr], self.h_u[self._sl_thr]
         self._hl_vmin = self.h_l[self._sl_vmin]
+        w_z = int(self._cw_z[0])  # x_l, x_u of w_z,i: strided views
+        self._xl_wz = self.x_l[w_z :: self.stage]
+        self._xu_wz = self.x_u[w_z :: self.stage]
+        assert len(self._xl_wz) == m and np.shares_memory(self._xl_wz, self.x_l)
         self._written: dict[str, object] = {}  # the values of rarely changing entries written
         self._after_build()
         self._fill_constant()
@@ -373,38 +377,59 @@ class _StateSpaceProgram:
         raise NotImplementedError
 
     def _fill_limits(self, state: Array, ref_pos: Array, rc: tuple[float, float, float]) -> None:
-        """The rows of Sec. 3.3 at ``state``, the bounds, b and the input cost."""
-        lim: StepLimits = step_limits(state, self.p, self.m, self.ts, self.path_angle,
-                                      hold=self.hold)  # fmt: skip
-        vk, ts = lim.v_k, self.ts
-        self.v_max = lim.v_max
-        self._v_k = vk
-        rule = self.ball_rule
-        self._ball_thr = lim.v_max * ball_factors(self.m, rule.rtol, rule.rtol_rest)
-        if rule.seed:
-            self._seed_thr = lim.v_max * ball_factors(self.m, rule.seed_cuts_rtol)
-        vals = self._lim_vals
-        vals[0:3] = lim.d
-        vals[3:-1] = lim.bank_rows.ravel()
-        vals[-1] = lim.thrust_v
+        """The rows of Sec. 3.3 at ``state``, the bounds, b and the input cost. The limits are
+        the same at every horizon step but the first (agents.constraints.limit_scalars: the
+        values of step_limits without its arrays): written straight into the bounds."""
+        sc = limit_scalars(state, self.p, self.ts, self.path_angle, self.hold)
+        ts, v_k = self.ts, sc.v_k
+        vals = self._lim_vals  # (d, bank rows, g/V_k): d is vals[0:3]
+        vals[:] = (*sc.d, *[a for r in sc.bank_rows for a in r], sc.thrust_v)
         self._pat_g.data[self._lim_pos] = vals[self._lim_src]
-        h_l, h_u, x_l, x_u = self.h_l, self.h_u, self.x_l, self.x_u
+        vk = v_k * vals[0:3]  # x4..x6 of (3.3)/(3.15)
+        self._v_k = vk
+        vk2 = float(vk[2])
+        hm = sc.margin
+        v_max0 = self.p.v_max_ms if hm is None else self.p.v_max_ms - hm.dv
         written = self._written
-        if written.get("a") != (lim.a_l, lim.a_z):  # the same at every state
-            written["a"] = (lim.a_l, lim.a_z)
-            h_l[self._sl_acc], h_u[self._sl_acc] = -lim.a_l, lim.a_l
+        if written.get("v_max0") != v_max0:  # the ball's radii and the cut thresholds
+            written["v_max0"] = v_max0
+            self.v_max = np.full(self.m, float(self.p.v_max_ms))
+            self.v_max[0] = v_max0
+            rule = self.ball_rule
+            self._ball_thr = self.v_max * ball_factors(self.m, rule.rtol, rule.rtol_rest)
+            if rule.seed:
+                self._seed_thr = self.v_max * ball_factors(self.m, rule.seed_cuts_rtol)
+        h_l, h_u, x_l, x_u = self.h_l, self.h_u, self.x_l, self.x_u
+        a_l, a_z = float(self.p.a_l_ms2), float(self.p.a_z_ms2)
+        if written.get("a") != (a_l, a_z):  # the same at every state
+            written["a"] = (a_l, a_z)
+            h_l[self._sl_acc], h_u[self._sl_acc] = -a_l, a_l
             h_u[self._sl_vmin] = np.inf
-            x_l[self._cu_z], x_u[self._cu_z] = -lim.a_z, lim.a_z
-        if written.get("bank_lo") is not lim.bank_lo:  # (3.48)'s is one read-only constant
-            self._hl_bank[:] = lim.bank_lo[:, None]
-            written["bank_lo"] = lim.bank_lo if not lim.bank_lo.flags.writeable else None
-        self._hu_bank[:] = lim.bank_hi[:, None]
-        x6k = lim.thrust_v * vk[2]  # x6_i = x6_k + w_z,i, i >= 1 (step 0's is in the bounds)
-        self._hl_thr[:], self._hu_thr[:] = lim.thrust_lo, lim.thrust_hi
-        self._hl_thr[1:] -= x6k
-        self._hu_thr[1:] -= x6k
-        np.subtract(lim.v_min, lim.d @ vk, out=self._hl_vmin)
-        x_l[self._cw_z], x_u[self._cw_z] = lim.vz_lo - vk[2], lim.vz_hi - vk[2]
+            x_l[self._cu_z], x_u[self._cu_z] = -a_z, a_z
+        for lo_row, hi_row, lo, hi in zip(
+            self._hl_bank, self._hu_bank, sc.bank_lo, sc.bank_hi, strict=True
+        ):
+            if lo_row[0] != lo:  # (3.48)'s is -inf at every state
+                lo_row.fill(lo)
+            hi_row.fill(hi)
+        x6k = sc.thrust_v * vk2  # x6_i = x6_k + w_z,i, i >= 1 (x6_0 = x6_k, the same value)
+        self._hl_thr.fill(sc.thrust_lo - x6k)
+        self._hu_thr.fill(sc.thrust_hi - x6k)
+        v_min, vb0, s_lo, s_hi = float(self.p.v_min_ms), sc.vb0, sc.s_lo, sc.s_hi
+        dvk = float(vals[0:3] @ vk)
+        self._hl_vmin.fill(v_min - dvk)
+        xl_wz, xu_wz = self._xl_wz, self._xu_wz
+        if self.path_angle == "3.43":  # V^{wc-}_{k+i} along the horizon
+            vb = worst_case_speeds(v_k, self.m, ts, self.p)[0][1:]
+            np.subtract(vb * s_lo, vk2, out=xl_wz)
+            np.subtract(vb * s_hi, vk2, out=xu_wz)
+        else:
+            xl_wz.fill(vb0 * s_lo - vk2)
+            xu_wz.fill(vb0 * s_hi - vk2)
+        if hm is not None:  # step 1 tightened by the drift of the held inputs
+            self._hl_vmin[0] = (v_min + hm.dv) - dvk
+            xl_wz[0] = ((vb0 - hm.dv) * s_lo + hm.dx6) - vk2
+            xu_wz[0] = ((vb0 - hm.dv) * s_hi - hm.dx6) - vk2
         b = self._b_pos  # the position rows of b; the velocity rows stay 0
         tv = ts * vk
         np.subtract(ref_pos[:-1], ref_pos[1:], out=b[1:])
