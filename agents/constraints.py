@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from agents.atmosphere import G0, isa_density_at
 from agents.hold_margin import HoldMargin, hold_margin
-from agents.linearization import alpha_root, inverse_complex
+from agents.linearization import alpha_coefficients, alpha_root, inverse_complex
 from agents.models import GAMMA, MASS, PSI, V, Z, linear_state, simple_kd
 from agents.params import AircraftParams
 
@@ -101,6 +101,7 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
     cg, sg = math.cos(gam), math.sin(gam)
     g_lat = G0 * cg * math.tan(p.phi_max_rad) * 1.2
     qs = 0.5 * isa_density_at(z) * p.wing_area_m2 * v * v
+    coefs = alpha_coefficients(qs, p)
     alphas = []
     a_z, g_c2, g_s, cg2, g_lat2 = p.a_z_ms2, G0 * cg * cg, G0 * sg, cg * cg, g_lat**2
     for tau in (-p.a_l_ms2, 0.0, p.a_l_ms2):
@@ -110,7 +111,7 @@ def alpha_range(state: Array, p: AircraftParams) -> tuple[float, float]:
             return _alpha_range_bracketed(state, p)
         m_tau_g = mass * (tau + g_s)
         for lhs in (mass * math.sqrt(hi_nu1**2 / cg2 + g_lat2), mass * lo_nu1 / cg):
-            a = alpha_root(lhs, qs, m_tau_g, p)
+            a = alpha_root(lhs, qs, m_tau_g, p, coefs=coefs)
             if a is None:
                 return _alpha_range_bracketed(state, p)
             alphas.append(a)

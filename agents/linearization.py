@@ -205,17 +205,30 @@ def inverse(state: Array, u: Array, p: AircraftParams) -> InverseResult:
     return inverse_complex(state, u, p)
 
 
+def alpha_coefficients(qs: float, p: AircraftParams) -> tuple[float, float, float, float, float]:
+    """(A, B, qs Cd, E, F) of :func:`alpha_root`'s form of (3.27) at one value of qs (C is m tau
+    + m g sin(gamma) + qs Cd): what every root at the same state shares."""
+    qcd = qs * p.cd
+    return qs * p.cl, qs * p.cl * p.a, qcd, qcd * p.b1, qcd * p.b2
+
+
 def alpha_root(
-    lhs: float, qs: float, m_tau_g: float, p: AircraftParams, start: float | None = None
+    lhs: float,
+    qs: float,
+    m_tau_g: float,
+    p: AircraftParams,
+    start: float | None = None,
+    coefs: tuple[float, float, float, float, float] | None = None,
 ) -> float | None:
     """alpha solving (3.27) by plain Newton steps with the slope (3.29), in scalar arithmetic,
     from ``start`` or the linearization of (3.27) at alpha = 0, for points well inside the
     flight envelope (the convexified rows' acceleration box). With t = tan(alpha), (3.27)
     reads A + B alpha + (C + E alpha + F alpha^2) t = lhs, A = qs Cl, B = qs Cl a, C = m tau +
     m g sin(gamma) + qs Cd, E = qs Cd b1, F = qs Cd b2. None where the step does not fall
-    below 1e-15 rad inside the bracket of :func:`inverse_complex` (which then decides)."""
-    a0, b0 = qs * p.cl, qs * p.cl * p.a
-    c0, e0, f0 = m_tau_g + qs * p.cd, qs * p.cd * p.b1, qs * p.cd * p.b2
+    below 1e-15 rad inside the bracket of :func:`inverse_complex` (which then decides).
+    ``coefs``: :func:`alpha_coefficients` at this qs, if already at hand."""
+    a0, b0, qcd, e0, f0 = alpha_coefficients(qs, p) if coefs is None else coefs
+    c0 = m_tau_g + qcd
     rhs = lhs - a0
     alpha = rhs / (b0 + c0) if start is None else start
     for _ in range(NEWTON_ITERS):

@@ -264,19 +264,29 @@ def certified_bounds(e: Array, c: Array, s: Array, wmax: Array, wmin: Array) -> 
     return np.maximum(er + wmax, -(er + wmin))
 
 
-def cost_block(p: AircraftParams, rc: tuple[float, float, float], psi: float) -> Array:
-    """R = Rrot' Rnor' Rc Rnor Rrot of (5.23), Sec. 5.1: the input weight of one step (3, 3),
-    Rc in the aircraft's frame at heading psi_k, normalized by the acceleration limits."""
-    # Rnor' Rc Rnor = diag(w) with w_c = rc_c / nor_c^2, nor = (aL, g tan(phi_max), aN); its
-    # rotation about z by Rrot = Rz(psi) in closed form
+def cost_weights(p: AircraftParams, rc: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Rnor' Rc Rnor = diag(w) of (5.23), Sec. 5.1: w_c = rc_c / nor_c^2, nor = (aL, g
+    tan(phi_max), aN) (the same at every state)."""
     w1 = rc[0] / p.a_l_ms2**2
     w2 = rc[1] / (G0 * math.tan(p.phi_max_rad)) ** 2
     w3 = rc[2] / p.a_n_ms2**2
+    return w1, w2, w3
+
+
+def cost_upper(w: tuple[float, float, float], psi: float) -> tuple[float, ...]:
+    """The upper triangle (r00, r01, r02, r11, r12, r22) of :func:`cost_block` from the weights
+    of :func:`cost_weights`: diag(w) rotated about z by Rrot = Rz(psi), in closed form."""
+    w1, w2, w3 = w
     c, s = math.cos(psi), math.sin(psi)
     cs = c * s * (w1 - w2)
-    return np.array(
-        [[c * c * w1 + s * s * w2, cs, 0.0], [cs, s * s * w1 + c * c * w2, 0.0], [0.0, 0.0, w3]]
-    )
+    return c * c * w1 + s * s * w2, cs, 0.0, s * s * w1 + c * c * w2, 0.0, w3
+
+
+def cost_block(p: AircraftParams, rc: tuple[float, float, float], psi: float) -> Array:
+    """R = Rrot' Rnor' Rc Rnor Rrot of (5.23), Sec. 5.1: the input weight of one step (3, 3),
+    Rc in the aircraft's frame at heading psi_k, normalized by the acceleration limits."""
+    r00, r01, r02, r11, r12, r22 = cost_upper(cost_weights(p, rc), psi)
+    return np.array([[r00, r01, r02], [r01, r11, r12], [r02, r12, r22]])
 
 
 class ComponentwiseMPC:

@@ -58,7 +58,8 @@ from agents.mpc import (
     certified_bounds,
     componentwise_bound_costs,
     configure_piqp,
-    cost_block,
+    cost_upper,
+    cost_weights,
     norm_rows,
     wind_extremes,
 )
@@ -194,7 +195,6 @@ class _StateSpaceProgram:
         self._a_matrix = self._equalities()
         self._b = np.zeros(6 * self.m)
         self._b_pos = self._b.reshape(self.m, 6)[:, 0:3]  # (M, 3) view: the position rows
-        self._tri_flat = np.ravel_multi_index(np.triu_indices(3), (3, 3))
         self._mu_u2 = 2 * self.mu_u[:, None]
         self._pos_map = position_map(self.m, self.ts)  # p_1..p_M = p_k + i Ts v_k + Phi u
         self._i_ts = self.ts * np.arange(1, self.m + 1)
@@ -339,6 +339,7 @@ class _StateSpaceProgram:
         self._xu_wz = self.x_u[w_z :: self.stage]
         assert len(self._xl_wz) == m and np.shares_memory(self._xl_wz, self.x_l)
         self._written: dict[str, object] = {}  # the values of rarely changing entries written
+        self._slots_written = True  # a slot row may be in use (or the slots not yet cleared)
         self._after_build()
         self._fill_constant()
         self._solver = None
@@ -435,20 +436,28 @@ class _StateSpaceProgram:
         np.subtract(ref_pos[:-1], ref_pos[1:], out=b[1:])
         b[1:] += tv
         b[0] = state[0:3] + tv - ref_pos[0]
-        r = cost_block(self.p, rc, state[PSI])  # 2 mu_ud^i R(psi_k) (5.23), upper triangles
-        np.multiply(self._mu_u2, r.take(self._tri_flat), out=self._p_u_vals)
+        if written.get("rc") != rc:  # the cost's weights, once per program
+            written["rc"], written["cost_w"] = rc, cost_weights(self.p, rc)
+        # 2 mu_ud^i R(psi_k) (5.23), upper triangles
+        np.multiply(self._mu_u2, cost_upper(written["cost_w"], float(state[PSI])),
+                    out=self._p_u_vals)  # fmt: skip
         self._pat_p.data[self._p_u_pos] = self._p_u_vals
         self._clear_slots()
 
     def _clear_slots(self) -> None:
-        """Empty every slot: the rows used last step become zero rows with slack bounds."""
+        """Empty every slot: the rows used last step become zero rows with slack bounds (when
+        a slot was written since the last clear)."""
+        if not self._slots_written:
+            return
         data = self._pat_g.data
         for name, s in self.slots.items():
             data[self._slot_pos[name]] = 0.0
             self.h_u[self._slot_rows[name]] = UNUSED_SLOT_BOUND
             s.clear()
+        self._slots_written = False
 
     def _write_slots(self) -> None:
+        self._slots_written = True
         data, g = self._pat_g.data, self._pat_g.index
         for name, s in self.slots.items():
             g_n, g_b = self._g_slot[name]
@@ -473,6 +482,7 @@ class _StateSpaceProgram:
 
     def _write_rows(self, name: str, step_: Index, slot: Index) -> None:
         """Write the values of the given slots of one family into G and h_u."""
+        self._slots_written = True
         s = self.slots[name]
         i_n, i_b = self._slot_idx[name]
         data = self._pat_g.data
@@ -490,6 +500,7 @@ class _StateSpaceProgram:
         if slot.max() >= s.k:
             self._add_rows("ball", steps, normals, rhs)
             return
+        self._slots_written = True
         s.normals[steps, slot], s.rhs[steps, slot] = normals, rhs
         s.used[steps] += 1
         self._pat_g.data[self._slot_idx["ball"][0][steps, slot]] = normals
@@ -702,11 +713,14 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         """Limits, cost and (5.29): +-Rz(psi_R,i) e_i - h_i <= -max_j W_i^(j) (and min_j),
         W_i^(j) = Rz Ts sum_{l<i} w_l^(j)."""
         self._fill_limits(state, ref_pos, self.w.rc)
-        c, s = np.cos(ref_psi), np.sin(ref_psi)
+        cs = np.empty((4, self.m))  # c, -c, s, -s
+        c, s = np.cos(ref_psi, out=cs[0]), np.sin(ref_psi, out=cs[2])
+        np.negative(c, out=cs[1])
+        np.negative(s, out=cs[3])
         wmax, wmin = wind_extremes(self.ts, wind, wind_rest, c, s)
         self._pos_terms = (c, s, wmax, wmin)
         # the rows of +-Rz(psi_R,i) on (e_x, e_y): each entry is one of c, -c, s, -s
-        self._pat_g.data[self._pos_xy] = np.array((c, -c, s, -s))[:, None, :]
+        self._pat_g.data[self._pos_xy] = cs[:, None, :]
         np.negative(wmax, out=self._hu_pos[0])
         self._hu_pos[1][:] = wmin
 
