@@ -622,7 +622,7 @@ class _StateSpaceProgram:
     def _ball_steps(self, u: Array, thr: Array, near: float | None) -> tuple[Index, Array | None]:
         """:func:`agents.constraints.ball_cut_steps` at the velocities of the stacked u, with
         the thresholds ``thr`` = v_max (1 + rtol) of this step (written at the fill)."""
-        v = np.cumsum(u.reshape(self.m, 3), axis=0)  # as velocities(), in place
+        v = np.add.accumulate(u.reshape(self.m, 3), axis=0)  # as velocities() (cumsum), in place
         v *= self.ts
         v += self._v_k
         speed = np.sqrt(np.einsum("ma,ma->m", v, v))
