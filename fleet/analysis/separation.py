@@ -305,28 +305,127 @@ def intent_based_run(
     if ref.shape[1] < n_steps + n_tau - 1:
         raise ValueError(f"ref covers {ref.shape[1]} grid times, not {n_steps + n_tau - 1}")
     far_keys, far_at = _far_pairs(ref, n_steps, ln, n_tau, h_m, v_m)
-    for k in range(n_steps):
-        cur = first_near if k == 0 else near(k)
-        keys = [far_keys[far_at[k] : far_at[k + 1]]]
-        for b in range(0, ln, NEAR_BLOCK):  # the near offsets in blocks, a KD-tree each
-            blk = cur[:, b : b + NEAR_BLOCK]
-            lo, hi = blk[:, :, 0:2].min(axis=1), blk[:, :, 0:2].max(axis=1)
-            half = 0.5 * np.hypot(*(hi - lo).T)
-            cand = _pairs_near(0.5 * (lo + hi), h_m + 2 * float(half.max(initial=0.0)))
-            if len(cand):
-                d = blk[cand[:, 1]] - blk[cand[:, 0]]
-                los = (np.hypot(d[..., 0], d[..., 1]) < h_m) & (np.abs(d[..., 2]) < v_m)
-                hit = cand[los.any(axis=1)]
-                keys.append(hit[:, 0].astype(np.int64) * n + hit[:, 1])
-        pairs = _key_pairs(_union(keys, n), n)
-        if not len(pairs):
-            out.append(Detection(pairs, z, z, z, t_out=z))
-            continue
-        far = (np.arange(ln, n_tau) + k)[None, :]
-        i, j = pairs[:, 0:1], pairs[:, 1:2]
-        d = np.concatenate([cur[j[:, 0]] - cur[i[:, 0]], ref[j, far] - ref[i, far]], axis=1)
-        out.append(_intent_detection(pairs, d, tau, h_m, v_m))
+    w = n_tau - ln  # the reference part's offsets
+    block = max(1, min(INTENT_BLOCK, w))
+    for k0 in range(0, n_steps, block):
+        ks = range(k0, min(k0 + block, n_steps))
+        curs, step_keys = [], []
+        for k in ks:
+            cur = first_near if k == 0 else near(k)
+            keys = [far_keys[far_at[k] : far_at[k + 1]]]
+            for b in range(0, ln, NEAR_BLOCK):  # the near offsets in blocks, a KD-tree each
+                blk = cur[:, b : b + NEAR_BLOCK]
+                lo, hi = blk[:, :, 0:2].min(axis=1), blk[:, :, 0:2].max(axis=1)
+                half = 0.5 * np.hypot(*(hi - lo).T)
+                cand = _pairs_near(0.5 * (lo + hi), h_m + 2 * float(half.max(initial=0.0)))
+                if len(cand):
+                    d = blk[cand[:, 1]] - blk[cand[:, 0]]
+                    los = (np.hypot(d[..., 0], d[..., 1]) < h_m) & (np.abs(d[..., 2]) < v_m)
+                    hit = cand[los.any(axis=1)]
+                    keys.append(hit[:, 0].astype(np.int64) * n + hit[:, 1])
+            curs.append(cur)
+            step_keys.append(_union(keys, n))
+        every = _union(step_keys, n)
+        far = _FarWindows(ref, _key_pairs(every, n), k0 + ln, len(ks), w, h_m, v_m) if w else None
+        for s, (cur, key) in enumerate(zip(curs, step_keys, strict=True)):
+            pairs = _key_pairs(key, n)
+            if not len(pairs):
+                out.append(Detection(pairs, z, z, z, t_out=z))
+                continue
+            i, j = pairs[:, 0], pairs[:, 1]
+            dn = cur[j] - cur[i]
+            if far is None:
+                out.append(_intent_detection(pairs, dn, tau, h_m, v_m))
+            else:
+                u = np.searchsorted(every, key)
+                out.append(_intent_split(pairs, dn, far, u, s, tau, h_m, v_m))
     return out
+
+
+INTENT_BLOCK = 32  # steps whose reference parts share one (pairs, grid times) array
+
+
+class _FarWindows:
+    """The reference part of the intents of pairs over a block of nb steps: the horizontal
+    distance and LoS of each pair at the grid times g0 .. g0 + nb + w - 2, once, and per step
+    s < nb of the block its window g0 + s .. g0 + s + w - 1 (the offsets ln .. ln + w - 1):
+    the first and last LoS and the first horizontal minimum, from running minima and maxima
+    (each window is a suffix of [0, w - 1] and a prefix of [w, nb + w - 2]; nb <= w). The
+    values equal those of the window's own arrays (the same differences, the first minimum)."""
+
+    def __init__(
+        self, ref: Array, pairs: NDArray[np.intp], g0: int, nb: int, w: int, h_m: float, v_m: float
+    ) -> None:
+        g = np.arange(g0, g0 + nb + w - 1)
+        i, j = pairs[:, 0:1], pairs[:, 1:2]
+        d = ref[j, g] - ref[i, g]  # (U, S, 3)
+        dh = np.hypot(d[..., 0], d[..., 1])
+        los = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
+        idx = np.arange(dh.shape[1])
+        big = dh.shape[1]
+        # the first LoS at or after each index, the last at or before it
+        self.nxt = np.minimum.accumulate(np.where(los, idx, big)[:, ::-1], axis=1)[:, ::-1]
+        self.prv = np.maximum.accumulate(np.where(los, idx, -1), axis=1)
+        c = w - 1
+        left = dh[:, : c + 1]
+        sufmin = np.minimum.accumulate(left[:, ::-1], axis=1)[:, ::-1]
+        first = np.where(left == sufmin, idx[: c + 1], big)
+        self.sufmin = sufmin[:, :nb]
+        self.sufarg = np.minimum.accumulate(first[:, ::-1], axis=1)[:, ::-1][:, :nb]
+        right = dh[:, c + 1 : c + nb]
+        premin = np.minimum.accumulate(right, axis=1)
+        rec = np.ones(right.shape, dtype=bool)
+        rec[:, 1:] = right[:, 1:] < premin[:, :-1]
+        self.premin = premin
+        self.prearg = np.maximum.accumulate(np.where(rec, idx[: right.shape[1]], -1), axis=1)
+        self.prearg += c + 1
+        self.w = w
+
+    def window(self, u: NDArray[np.intp], s: int) -> tuple[Array, Array, Array, Array]:
+        """For the pairs u at step s: the first LoS, the last LoS (offsets from the window's
+        start; w if none, -1 if none) and the first horizontal minimum's offset and value."""
+        w = self.w
+        first = self.nxt[u, s] - s
+        last = self.prv[u, s + w - 1] - s
+        last = np.where(last >= 0, last, -1)
+        vmin, amin = self.sufmin[u, s], self.sufarg[u, s]
+        if s:
+            pm, pa = self.premin[u, s - 1], self.prearg[u, s - 1]
+            take = pm < vmin  # ties to the earlier offset
+            vmin, amin = np.where(take, pm, vmin), np.where(take, pa, amin)
+        return first, last, amin - s, vmin
+
+
+def _intent_split(
+    pairs: NDArray[np.intp],
+    dn: Array,
+    far: _FarWindows,
+    u: NDArray[np.intp],
+    s: int,
+    tt: Array,
+    h_m: float,
+    v_m: float,
+) -> Detection:
+    """_intent_detection's result from the near part's relative intents dn (P, Ln, 3) and the
+    reference part's windows (far, the pairs' rows u, the block's step s)."""
+    ln, w = dn.shape[1], far.w
+    dh = np.hypot(dn[..., 0], dn[..., 1])
+    los = (dh < h_m) & (np.abs(dn[..., 2]) < v_m)
+    n_hit = los.any(axis=1)
+    n_first = np.argmax(los, axis=1)
+    n_last = ln - 1 - np.argmax(los[:, ::-1], axis=1)
+    n_arg = np.argmin(dh, axis=1)
+    n_min = dh[np.arange(len(dh)), n_arg]
+    f_first, f_last, f_arg, f_min = far.window(u, s)
+    f_hit = f_first < w
+    hit = n_hit | f_hit
+    first = np.where(n_hit, n_first, ln + f_first)
+    last = np.where(f_hit, ln + f_last, n_last)
+    use_near = n_min <= f_min  # np.argmin over the whole intent: the first minimum
+    kmin = np.where(use_near, n_arg, ln + f_arg)
+    dmin = np.where(use_near, n_min, f_min)
+    sel = np.flatnonzero(hit)
+    return Detection(pairs[sel], tt[kmin[sel]], dmin[sel], tt[first[sel]], t_out=tt[last[sel]])
 
 
 def _runs(key: NDArray[np.int64], seq: NDArray[np.int64]) -> tuple[Array, Array, Array]:
