@@ -261,7 +261,7 @@ class FrameCache:
     """Frames decoded once per process: every decoder with this cache (and the same key) that
     meets a frame another one already accepted takes that decoding, after its own check that
     the frame is not a replay on its signing stream. In a fleet every agent receives every
-    other aircraft's ADSB_VEHICLE: K decodes per step instead of K^2. ``derived`` memoizes
+    other aircraft's ADSB_VEHICLE: K decodes per step instead of K^2. ``table(tag)`` memoizes
     what receivers compute from a decoded message (the TrafficReport, its ENU position). The
     cache forgets everything once it holds ``max_frames`` (frames are unique per step)."""
 
@@ -272,14 +272,6 @@ class FrameCache:
         self._derived: dict[str, dict[int, object]] = {}  # tag -> id(message) -> value
         self.hits = 0
         self.misses = 0
-
-    def get(self, frame: bytes) -> object | None:
-        msg = self._msgs.get(frame)
-        if msg is None:
-            self.misses += 1
-        else:
-            self.hits += 1
-        return msg
 
     def put(self, frame: bytes, msg: object) -> None:
         if len(self._msgs) >= self.max_frames:
@@ -292,10 +284,6 @@ class FrameCache:
         """The memo of ``tag``: id(cached message) -> what was derived from it. The messages
         stay alive (and their ids unique) while the cache holds them; cleared with them."""
         return self._derived.setdefault(tag, {})
-
-    def derived(self, msg: object, tag: str) -> object | None:
-        """What was stored for this cached message under ``tag``, or None."""
-        return self.table(tag).get(id(msg))
 
     def set_derived(self, msg: object, tag: str, value: object) -> None:
         table = self.table(tag)

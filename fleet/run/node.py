@@ -143,24 +143,20 @@ class AgentNode:
             self.published += 1
 
     def _reports(self, msgs: list) -> list[tuple[TrafficReport, np.ndarray]]:
-        """The TrafficReport of each ADSB_VEHICLE and its ENU position: made once per frame and
-        process when a FrameCache is shared, the positions of a step's new ones in one call."""
-        cache = self.frame_cache
-        out = [None if cache is None else cache.derived(m, "traffic") for m in msgs]
-        new = [j for j, v in enumerate(out) if v is None]
-        if new:
-            reps = [traffic_report(msgs[j]) for j in new]
-            enu = geodetic_to_enu(
-                np.array([r.lat_deg for r in reps]),
-                np.array([r.lon_deg for r in reps]),
-                np.array([r.alt_m for r in reps]),
-                self.origin,
-            )
-            for j, r, p in zip(new, reps, np.asarray(enu, dtype=float), strict=True):
-                out[j] = (r, p)
-                if cache is not None:
-                    cache.set_derived(msgs[j], "traffic", out[j])
-        return out  # type: ignore[return-value]
+        """The TrafficReport and ENU position of each ADSB_VEHICLE new to this process (their
+        positions in one call), kept in the FrameCache's "traffic" memo for its other nodes."""
+        reps = [traffic_report(m) for m in msgs]
+        enu = geodetic_to_enu(
+            np.array([r.lat_deg for r in reps]),
+            np.array([r.lon_deg for r in reps]),
+            np.array([r.alt_m for r in reps]),
+            self.origin,
+        )
+        out = list(zip(reps, np.asarray(enu, dtype=float), strict=True))
+        if self.frame_cache is not None:
+            for m, v in zip(msgs, out, strict=True):
+                self.frame_cache.set_derived(m, "traffic", v)
+        return out
 
     def _log_traffic(self, t: float, k: int, state: np.ndarray) -> None:
         if self.telemetry is None:
