@@ -137,21 +137,33 @@ class ZenohBus:
         finally:
             listener.undeclare()
 
+    def _guarded(self, handler: Callable[[object], None]) -> Callable[[object], None]:
+        """``handler`` as a Zenoh callback: an error it raises is counted in ``errors`` (and
+        kept in ``last_error``), never let escape into Zenoh, which would print and drop it."""
+
+        def call(arg: object) -> None:
+            try:
+                handler(arg)
+            except Exception as exc:
+                self.errors += 1
+                self.last_error = exc
+
+        return call
+
+    def _kept(self, handle: object) -> _ZenohSubscription:
+        """A declared subscriber or queryable, undeclared with the bus at the latest."""
+        with self._lock:
+            self._subs.append(handle)
+        return _ZenohSubscription(self, handle)
+
     def subscribe(self, pattern: str, callback: Callback) -> _ZenohSubscription:
         _chunks(pattern)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
-                self.delivered += 1
-            except Exception as exc:  # never let a subscriber's error escape into Zenoh
-                self.errors += 1
-                self.last_error = exc
+            callback(str(sample.key_expr), sample.payload.to_bytes())
+            self.delivered += 1
 
-        sub = self.session.declare_subscriber(pattern, on_sample)
-        with self._lock:
-            self._subs.append(sub)
-        return _ZenohSubscription(self, sub)
+        return self._kept(self.session.declare_subscriber(pattern, self._guarded(on_sample)))
 
     # -- the control plane of distributed runs (Zenoh's liveliness and queries) -------------
 
@@ -167,16 +179,13 @@ class ZenohBus:
         _chunks(pattern)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
-            except Exception as exc:
-                self.errors += 1
-                self.last_error = exc
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        sub = self.session.liveliness().declare_subscriber(pattern, on_sample, history=True)
-        with self._lock:
-            self._subs.append(sub)
-        return _ZenohSubscription(self, sub)
+        return self._kept(
+            self.session.liveliness().declare_subscriber(
+                pattern, self._guarded(on_sample), history=True
+            )
+        )
 
     def tokens(self, pattern: str, timeout_s: float = 2.0) -> set[str]:
         """The keys of the tokens matching ``pattern`` alive now."""
@@ -189,16 +198,9 @@ class ZenohBus:
         validate_key(key)
 
         def on_query(query: zenoh.Query) -> None:
-            try:
-                query.reply(key, answer())
-            except Exception as exc:
-                self.errors += 1
-                self.last_error = exc
+            query.reply(key, answer())
 
-        q = self.session.declare_queryable(key, on_query)
-        with self._lock:
-            self._subs.append(q)
-        return _ZenohSubscription(self, q)
+        return self._kept(self.session.declare_queryable(key, self._guarded(on_query)))
 
     def query(self, key: str, timeout_s: float = 2.0) -> bytes | None:
         """The first answer of a queryable on ``key``, or None when none answers in time."""
