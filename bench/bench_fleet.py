@@ -47,39 +47,6 @@ def _inprocess(sc, steps: int) -> tuple[float, float, float]:  # noqa: ANN001
     return wall, setup, float(sum(r.solve_ms.sum() for r in recs) / 1e3)
 
 
-def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
-    with tempfile.TemporaryDirectory() as d:
-        bus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
-        host = ProcessesHost(
-            Path(d) / "agents", key=os.urandom(32), timeout_s=60.0,
-            agents_per_process=per_process,
-        )  # fmt: skip
-        timing: list = []
-        import fleet.run.lockstep as ls
-
-        orig = ls.LockstepWorld.run
-
-        def run_and_keep(self, *a, **k):  # noqa: ANN001, ANN002, ANN003
-            try:
-                return orig(self, *a, **k)
-            finally:
-                timing.extend(self.timing)
-
-        ls.LockstepWorld.run = run_and_keep
-        prep = prepare(sc, steps)
-        try:
-            t0 = time.perf_counter()
-            with prep.recording("bench", bus=bus, path=Path(d) / "run.mcap") as rec:
-                world = fly(prep, host, rec)
-            wall = time.perf_counter() - t0
-        finally:
-            ls.LockstepWorld.run = orig
-            bus.close()
-        r = rec.recorder
-        moved = r.recorded + r.ignored  # every message on the run's keys the world saw
-        return host, world, timing, wall, rec.expected, r.recorded, moved
-
-
 def _timed_lockstep():  # noqa: ANN202
     """Patch LockstepWorld.run to keep each world's per-step timing; (timing, restore)."""
     import fleet.run.lockstep as ls
@@ -95,6 +62,28 @@ def _timed_lockstep():  # noqa: ANN202
 
     ls.LockstepWorld.run = run_and_keep
     return timing, lambda: setattr(ls.LockstepWorld, "run", orig)
+
+
+def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
+    with tempfile.TemporaryDirectory() as d:
+        bus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
+        host = ProcessesHost(
+            Path(d) / "agents", key=os.urandom(32), timeout_s=60.0,
+            agents_per_process=per_process,
+        )  # fmt: skip
+        timing, restore = _timed_lockstep()
+        prep = prepare(sc, steps)
+        try:
+            t0 = time.perf_counter()
+            with prep.recording("bench", bus=bus, path=Path(d) / "run.mcap") as rec:
+                world = fly(prep, host, rec)
+            wall = time.perf_counter() - t0
+        finally:
+            restore()
+            bus.close()
+        r = rec.recorder
+        moved = r.recorded + r.ignored  # every message on the run's keys the world saw
+        return host, world, timing, wall, rec.expected, r.recorded, moved
 
 
 def _workers_flight(sc, steps: int, workers: int, path: Path | None):  # noqa: ANN001, ANN202

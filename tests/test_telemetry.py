@@ -574,15 +574,12 @@ class _LateBus(InProcessBus):
         threading.Thread(target=self._deliver, daemon=True).start()
 
     def publish(self, key: str, payload: bytes) -> None:
-        self.published += 1
         self._q.put((key, bytes(payload)))
 
     def _deliver(self) -> None:
         self.go.wait()
         while True:
-            key, payload = self._q.get()
-            InProcessBus.publish(self, key, payload)
-            self.published -= 1  # counted once, at the publish
+            InProcessBus.publish(self, *self._q.get())
 
 
 def test_a_recording_waits_for_the_messages_still_on_their_way(tmp_path: Path) -> None:

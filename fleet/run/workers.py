@@ -219,16 +219,18 @@ class WorkersHost:
             return got[1]
 
         sub = bus.subscribe(mav_key(run_id, "*", "state"), to_worker)
-        readers = [
-            threading.Thread(target=from_worker, args=(w,), daemon=True) for w in range(len(conns))
-        ] + [threading.Thread(target=sender, args=(w,), daemon=True) for w in range(len(conns))]
+        pumps = [  # per worker: its messages out, its payloads in
+            threading.Thread(target=fn, args=(w,), daemon=True)
+            for w in range(len(conns))
+            for fn in (from_worker, sender)
+        ]
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=run_id, telemetry=recording.publisher,
             key=self.key, timeout_s=self.timeout_s, bridge=self.bridge, alive=alive,
         )  # fmt: skip
         try:
-            for r in readers:
-                r.start()
+            for th in pumps:
+                th.start()
             for aid in lw.wait_ready(self.timeout_s):
                 recording.publisher.event(prep.t0, 0, aid, "agent_lost", lw.lost[aid][1])
             wr = lw.run(prep.steps, prep.t0, prep.ts, progress)
@@ -248,8 +250,8 @@ class WorkersHost:
                 if p.is_alive():
                     p.kill()
                     p.join()
-            for r in readers:
-                r.join(1.0)
+            for th in pumps:
+                th.join(1.0)
         self.exit_codes = [p.exitcode for p in procs]
         recording.expect(self.forwarded)
         if wr.lost:
