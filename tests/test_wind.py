@@ -297,3 +297,42 @@ def test_box_mean_of_the_forecast_equals_the_mean_of_its_samples():
         np.testing.assert_allclose(
             fc.mean_times(pts, t), fc.sample_times(pts, t).mean(axis=1), atol=1e-12
         )
+
+
+def _two_truths(g, step_s=3.7):
+    """Two identical truth winds (forecast with several times, stochastic field)."""
+    jet = JetParams.random(np.random.default_rng(3))
+    out = []
+    for _ in range(2):
+        fc = synthetic_forecast(g, np.array([0.0, 40.0, 80.0]), jet)
+        out.append(TruthWind(g, fc, StochasticField(g, THESIS, step_s, np.random.default_rng(4))))
+    return out
+
+
+def test_the_point_sampler_is_the_grid_interpolation_to_1e_12(small_grid):
+    """sample_point (a few points, Python floats, one table of the four parts) against
+    sample_parts (numpy, each part interpolated on its own), at times across forecast times
+    (40 s) and field snapshots (3.7 s apart, hit exactly too), also outside the grid."""
+    a, b = _two_truths(small_grid)
+    rng = np.random.default_rng(9)
+    times = np.sort(np.concatenate([rng.uniform(0.0, 100.0, 60), [0.0, 3.7, 7.4, 40.0, 80.0]]))
+    worst = 0.0
+    for t in times:
+        pos = rng.uniform([-130e3, -130e3, -500.0], [130e3, 130e3, 17000.0], (3, 3))
+        want = sum(a.sample_parts(pos, float(t)))
+        got = np.array([b.sample_point(*p, float(t)) for p in pos.tolist()])
+        worst = max(worst, float(np.abs(got - want).max()))
+        np.testing.assert_array_equal(b.sample(pos, float(t)), got)  # sample: the same path
+    assert worst < 1e-12  # another summation order: equal to rounding
+
+
+def test_the_point_weights_are_the_vectorized_ones_bit_for_bit(small_grid):
+    g = small_grid
+    rng = np.random.default_rng(2)
+    pos = rng.uniform([-130e3, -130e3, -500.0], [130e3, 130e3, 17000.0], (500, 3))
+    pos[:5, 2] = g.z_m[[0, 3, 10, -1, -2]]  # on levels
+    idx, w = g.weights(pos)
+    for k, p in enumerate(pos.tolist()):
+        base, wk = g.cell(*p)
+        np.testing.assert_array_equal(base + g.corner_offsets, idx[k])
+        np.testing.assert_array_equal(wk, w[k])

@@ -8,8 +8,10 @@ which the covariance factorizes as R = Rxy (x) Rz (Kronecker product).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import KW_ONLY, dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,8 +111,7 @@ class WindGrid:
         fz = mn(mx((pos[:, 2] - z[iz]) / (z[iz + 1] - z[iz]), 0.0), 1.0)
         nz, ny = self.nz, self.ny
         base = (ix * ny + iy) * nz + iz
-        offs = np.array([0, 1, nz, nz + 1, ny * nz, ny * nz + 1, ny * nz + nz, ny * nz + nz + 1])
-        idx = base[:, None] + offs[None, :]
+        idx = base[:, None] + self.corner_offsets[None, :]
         k = len(pos)
         wx = np.empty((k, 2))
         wx[:, 0], wx[:, 1] = 1 - fx, fx
@@ -120,6 +121,38 @@ class WindGrid:
         wz[:, 0], wz[:, 1] = 1 - fz, fz
         w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
         return idx, w
+
+    @cached_property
+    def corner_offsets(self) -> NDArray[np.intp]:
+        """Flat offsets (8,) of a cell's corners from its base index, in ``weights``' order."""
+        nz, nyz = self.nz, self.ny * self.nz
+        return np.array([0, 1, nz, nz + 1, nyz, nyz + 1, nyz + nz, nyz + nz + 1])
+
+    @cached_property
+    def _z_list(self) -> list[float]:
+        return self.z_m.tolist()
+
+    def cell(self, x: float, y: float, z: float) -> tuple[int, list[float]]:
+        """``weights`` of one position in Python floats: the cell's base flat index and its
+        8 weights, bit for bit the same operations (for one point numpy's per-call cost is
+        most of the work; the truth wind's RK4 samples one aircraft 40 times a step)."""
+        gx = (x - self.x0_m) / self.spacing_m
+        gy = (y - self.y0_m) / self.spacing_m
+        ix = min(max(math.floor(gx), 0), self.nx - 2)
+        iy = min(max(math.floor(gy), 0), self.ny - 2)
+        fx = min(max(gx - ix, 0.0), 1.0)
+        fy = min(max(gy - iy, 0.0), 1.0)
+        zs = self._z_list
+        iz = min(max(bisect.bisect_right(zs, z) - 1, 0), len(zs) - 2)
+        fz = min(max((z - zs[iz]) / (zs[iz + 1] - zs[iz]), 0.0), 1.0)
+        base = (ix * self.ny + iy) * len(zs) + iz
+        w = []
+        for a in (1 - fx, fx):
+            for b in (1 - fy, fy):
+                ab = a * b
+                w.append(ab * (1 - fz))
+                w.append(ab * fz)
+        return base, w
 
 
 def interpolate(values: Array, idx: NDArray[np.intp], w: Array) -> Array:

@@ -14,6 +14,9 @@ from fleet.world.wind.forecast import Forecast
 from fleet.world.wind.grid import Array, WindGrid, interpolate
 from fleet.world.wind.stochastic import StochasticField
 
+FEW_POINTS = 4  # up to this many points, ``sample`` works point by point (``_sample_few``)
+N_SLOTS = 4  # the parts of ``_table``: forecast at two times, field at two snapshots
+
 
 class TruthWind:
     def __init__(
@@ -23,6 +26,10 @@ class TruthWind:
         field: StochasticField | None,
     ) -> None:
         self.grid, self.forecast, self.field = grid, forecast, field
+        self._table_span = (np.inf, -np.inf, -np.inf)  # [lo, hi) and <= hi: no table yet
+        self._table_values = np.zeros((0, 0))
+        self._table_pairs: list[tuple[float, float | None, int, int]] = []
+        self._slot_keys: list[object] = [None] * N_SLOTS
         if field is not None:
             self._prev = field.values
             self._prev_t = field.time_s
@@ -67,5 +74,86 @@ class TruthWind:
 
     def sample(self, pos: Array, t: float) -> Array:
         """Total truth wind (K, 3) [m/s]."""
+        pos = np.asarray(pos, dtype=float)
+        if pos.ndim == 2 and len(pos) <= FEW_POINTS:
+            return self._sample_few(pos, t)
         fc, st = self.sample_parts(pos, t)
         return fc + st
+
+    def _table(self, t: float) -> tuple[Array, list[float]]:
+        """The grid values every part of the wind interpolates, side by side in four slots of
+        3 columns (n_points, 12): the forecast's two bracketing times in slots 0-1, the field's
+        two snapshots in slots 2-3; and the slots' time weights at t (4,), 0 for a slot not in
+        use. One gather and one product per point. When t leaves the bracketing times, only
+        the part that changed is copied in (each field step, the new snapshot into the slot
+        of the one dropped)."""
+        lo, hi_open, hi_closed = self._table_span
+        if not (lo <= t < hi_open and t <= hi_closed):
+            self._build_table(t)
+        coef = [0.0] * N_SLOTS
+        for t_a, span, sa, sb in self._table_pairs:
+            if span is None:
+                coef[sa] = 1.0
+            else:
+                f = (t - t_a) / span
+                coef[sa], coef[sb] = 1.0 - f, f
+        return self._table_values, coef
+
+    def _place(self, group: int, parts: list[tuple[object, Array]]) -> list[int]:
+        """The slots (of ``group``'s two) holding ``parts`` (key, values), copying in those not
+        there yet."""
+        own = (2 * group, 2 * group + 1)
+        held = self._slot_keys
+        slots = [next((s for s in own if held[s] == key), -1) for key, _ in parts]
+        free = [s for s in own if s not in slots]
+        for i, (key, values) in enumerate(parts):
+            if slots[i] < 0:
+                s = slots[i] = free.pop(0)
+                self._table_values[:, 3 * s : 3 * s + 3] = values
+                held[s] = key
+        return slots
+
+    def _build_table(self, t: float) -> None:
+        if self._table_values.shape != (self.grid.n_points, 3 * N_SLOTS):
+            self._table_values = np.zeros((self.grid.n_points, 3 * N_SLOTS))
+        pairs: list[tuple[float, float | None, int, int]] = []
+        lo, hi_open, hi_closed = -np.inf, np.inf, np.inf
+        fc = self.forecast
+        if fc is not None:
+            ts = fc.times_s
+            i0, i1, _ = fc._time_weights(t)
+            if i0 == i1:  # before the first or after the last forecast time: one field
+                (s0,) = self._place(0, [(("fc", i0), fc.wind[i0])])
+                pairs.append((0.0, None, s0, s0))
+                lo, hi_open = (-np.inf, float(ts[0])) if i0 == 0 else (float(ts[-1]), np.inf)
+                hi_open = np.nextafter(hi_open, np.inf)  # t == ts[0] still takes field 0 alone
+            else:
+                s0, s1 = self._place(0, [(("fc", i0), fc.wind[i0]), (("fc", i1), fc.wind[i1])])
+                pairs.append((float(ts[i0]), float(ts[i1] - ts[i0]), s0, s1))
+                lo, hi_open = float(ts[i0]), float(ts[i1])
+        if self.field is not None:
+            self._sync(t)
+            nxt = self.field.time_s
+            s0, s1 = self._place(1, [(self._prev_t, self._prev), (nxt, self._next)])
+            pairs.append((self._prev_t, self.field.step_s, s0, s1))
+            lo, hi_closed = max(lo, self._prev_t), nxt
+        self._table_pairs = pairs
+        self._table_span = (lo, hi_open, hi_closed)
+
+    def sample_point(self, x: float, y: float, z: float, t: float) -> tuple[float, float, float]:
+        """``sample`` at one point, in Python floats (the RK4 of a small fleet samples 40 times
+        a step and numpy's per-call cost was most of it). The same interpolation as
+        ``sample_parts``, summed in another order: equal to ~1e-14 m/s."""
+        table, coef = self._table(t)
+        base, w = self.grid.cell(x, y, z)
+        r = np.dot(w, table[base + self.grid.corner_offsets]).tolist()
+        c0, c1, c2, c3 = coef
+        return (
+            c0 * r[0] + c1 * r[3] + c2 * r[6] + c3 * r[9],
+            c0 * r[1] + c1 * r[4] + c2 * r[7] + c3 * r[10],
+            c0 * r[2] + c1 * r[5] + c2 * r[8] + c3 * r[11],
+        )
+
+    def _sample_few(self, pos: Array, t: float) -> Array:
+        """``sample`` point by point (``sample_point``)."""
+        return np.array([self.sample_point(x, y, z, t) for x, y, z in pos.tolist()]).reshape(-1, 3)
