@@ -225,3 +225,37 @@ def test_a_ground_velocity_needing_a_tas_above_vmax_is_refused_by_name(tmp_path)
     assert r.exit_code == 2, r.output
     assert str(bad) in r.stderr and "aircraft[0].initial.velocity_frame" in r.stderr
     assert "outside [Vmin, Vmax]" in r.stderr
+
+
+def test_a_small_fleets_scalar_step_is_the_vectorized_one(monkeypatch):
+    """World.step_linearized for a few aircraft (Python floats: the RK4 through
+    TruthWind.sample_point, the inverse FL by agents.linearization.inverse_one) against the
+    numpy path, under a forecast plus a field whose snapshots (3.7 s) fall inside sub-steps,
+    3 aircraft, 40 steps."""
+    import fleet.world.plant as plant
+    from fleet.world.wind.forecast import JetParams, synthetic_forecast
+    from fleet.world.wind.grid import WindGrid
+    from fleet.world.wind.stochastic import THESIS, StochasticField
+
+    g = WindGrid.covering(-100e3, 100e3, -100e3, 100e3)
+    p = preset("thesis-sim2")
+    s0 = np.repeat(level_state(), 3, axis=0)
+    s0[:, 1] = [0.0, 20e3, -20e3]
+    s0[:, 4] = [0.3, 1.5, 3.0]
+
+    def world() -> World:
+        fc = synthetic_forecast(g, np.array([0.0, 50.0, 100.0]), JetParams(core_speed_ms=30.0))
+        f = StochasticField(g, THESIS, 3.7, np.random.default_rng(4))
+        return World([p] * 3, s0, TruthWind(g, fc, f), hold="linearized")
+
+    u = np.array([[0.2, -0.1, 0.05], [0.0, 0.3, -0.02], [-0.1, 0.0, 0.0]])
+    scalar, vec = world(), world()
+    for _ in range(40):
+        a = scalar.advance(u, TS)
+        with monkeypatch.context() as m:
+            m.setattr(plant, "FEW_AIRCRAFT", 0)
+            b = vec.advance(u, TS)
+        np.testing.assert_allclose(a[:, 0:3], b[:, 0:3], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(a[:, 3:6], b[:, 3:6], rtol=1e-12)
+        np.testing.assert_allclose(a[:, 6], b[:, 6], rtol=1e-12)
+    assert not np.array_equal(a[:, 0:3], s0[:, 0:3])

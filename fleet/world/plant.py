@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.linearization import inverse
+from agents.linearization import inverse, inverse_one
 from agents.models import GAMMA, MASS, N_INPUT, N_STATE, PSI, linear_state, rhs
 from agents.models import speed_heading_path_angle as from_linear
 from agents.params import AircraftParams, stack
@@ -29,6 +29,7 @@ from fleet.world.wind.truth import TruthWind
 
 Array = NDArray[np.float64]
 MIN_SUBSTEPS = 10
+FEW_AIRCRAFT = 4  # up to this many, the inverse FL runs aircraft by aircraft in scalars
 HOLDS = ("inputs", "linearized")
 
 
@@ -94,6 +95,10 @@ class World:
     def fl_inputs(self, state: Array, u: Array) -> Array:
         """Original inputs realizing the accelerations u at ``state`` (inverse FL, Sec. 3.1-3.2)."""
         out = np.zeros((len(state), N_INPUT))
+        if len(state) <= FEW_AIRCRAFT:  # numpy's per-call cost was most of a small fleet's
+            for i, p in enumerate(self.params):
+                out[i] = inverse_one(state[i], u[i], p)[0]
+            return out
         for idx, p in self._groups:
             out[idx] = inverse(state[idx], u[idx], p).inputs
         return out
@@ -137,10 +142,14 @@ class World:
         t = self.time_s
         p = x0[:, 0:3].copy()
 
-        def pdot(pp: Array, tau: float) -> Array:
-            return v0 + u * tau + self.wind.sample(pp, t + tau)
+        if len(p) <= FEW_AIRCRAFT:
+            p = self._positions_few(p, v0, u, t, dt)
+        else:
 
-        p = self._rk4(pdot, p, 0.0, dt)  # tau from 0: the wind is sampled at t + tau
+            def pdot(pp: Array, tau: float) -> Array:
+                return v0 + u * tau + self.wind.sample(pp, t + tau)
+
+            p = self._rk4(pdot, p, 0.0, dt)  # tau from 0: the wind is sampled at t + tau
 
         def state_at(pp: Array, tau: float, m: Array) -> Array:
             out = np.empty_like(s0)
@@ -163,6 +172,43 @@ class World:
         self.state = state_at(p, dt, m_new)
         self.time_s = self.time_s + dt
         return self.measure()
+
+    def _positions_few(self, p: Array, v0: Array, u: Array, t: float, dt: float) -> Array:
+        """The RK4 of ``step_linearized`` for a few aircraft in Python floats, the same
+        operations in the same order as :meth:`_rk4` on its pdot (a small fleet's world step
+        was numpy's per-call cost), stage by stage for every aircraft, so that the truth wind
+        is queried at non-decreasing times as by :meth:`_rk4` (it keeps only the snapshots
+        around the latest): positions (K, 3) after dt."""
+        sample = self.wind.sample_point
+        vel = [(*vi, *ui) for vi, ui in zip(v0.tolist(), u.tolist(), strict=True)]
+        pos = [tuple(pi) for pi in p.tolist()]
+        h = dt / self.substeps
+        hh, h6, tau = 0.5 * h, h / 6.0, 0.0
+
+        def f(pts: list, d: float) -> list[tuple[float, float, float]]:
+            out, s = [], tau + d  # the stage's time from t, as _rk4 hands it to pdot
+            for (x, y, z), (a, b, c, ux, uy, uz) in zip(pts, vel, strict=True):
+                wx, wy, wz = sample(x, y, z, t + s)
+                out.append((a + ux * s + wx, b + uy * s + wy, c + uz * s + wz))
+            return out
+
+        def ahead(q: list, s: float) -> list:
+            return [
+                (x + s * k[0], y + s * k[1], z + s * k[2])
+                for (x, y, z), k in zip(pos, q, strict=True)
+            ]
+
+        for _ in range(self.substeps):
+            k1 = f(pos, 0.0)
+            k2 = f(ahead(k1, hh), hh)
+            k3 = f(ahead(k2, hh), hh)
+            k4 = f(ahead(k3, h), h)
+            pos = [
+                tuple(pc + h6 * (a + 2 * b + 2 * c + d) for pc, a, b, c, d in zip(*q, strict=True))
+                for q in zip(pos, k1, k2, k3, k4, strict=True)
+            ]
+            tau += h
+        return np.array(pos).reshape(-1, 3)
 
     def _checked(self, a: Array, width: int, dt: float) -> Array:
         a = np.asarray(a, dtype=float)

@@ -135,6 +135,8 @@ class StochasticField:
         self.fh, self.fz = factors if factors is not None else self.build_factors(grid, params)
         self.a = float(np.exp(-params.sigma1 * step_s))
         self.az = float(np.exp(-params.sigma1z * step_s))
+        self._decay = np.array([self.a, self.a, self.az])
+        self._innov_coef = np.sqrt(1 - self._decay**2)
         self.time_s = 0.0
         self.step_index = 0
         self.values = self._draw()  # W(0) = Q0 e
@@ -158,9 +160,9 @@ class StochasticField:
     def advance(self) -> Array:
         """W(t+Ts) = a W(t) + Q e with Q Q^T = (1 - a^2) R0, (2.13); returns the new values."""
         innov = self._draw()
-        new = np.empty_like(self.values)
-        new[:, 0:2] = self.a * self.values[:, 0:2] + np.sqrt(1 - self.a**2) * innov[:, 0:2]
-        new[:, 2] = self.az * self.values[:, 2] + np.sqrt(1 - self.az**2) * innov[:, 2]
+        # per column (a, a, az) and (sqrt(1 - a^2), .., sqrt(1 - az^2)): contiguous products
+        new = innov * self._innov_coef
+        new += self.values * self._decay
         self.values = new
         self.step_index += 1
         self.time_s = self.step_index * self.step_s
