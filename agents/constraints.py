@@ -465,8 +465,10 @@ def ball_cuts(
     rtol: float = 1e-9,
     near: float | None = None,
     rtol_rest: float | None = None,
+    inset: float = 0.0,
 ) -> Rows:
-    """The tangent cuts of :func:`ball_cut_steps` as rows on the stacked inputs u (3M,)."""
+    """The tangent cuts of :func:`ball_cut_steps` as rows on the stacked inputs u (3M,),
+    tangent to the ball of radius (1 - inset) v_max."""
     m = len(u) // 3
     v = predicted_velocities(state, u, ts)
     bad, nrm = ball_cut_steps(v, v_max, rtol, near, rtol_rest)
@@ -475,5 +477,5 @@ def ball_cuts(
     vk = linear_state(state)[3:6]
     S = velocity_map(m, ts)
     g = np.array([n @ S[3 * i : 3 * i + 3] for i, n in zip(bad, nrm, strict=True)])
-    radius = np.broadcast_to(v_max, (m,))[bad]
+    radius = np.broadcast_to(v_max, (m,))[bad] * (1.0 - inset)
     return Rows(g, radius - nrm @ vk, tuple("3.34" for _ in bad))

@@ -50,6 +50,13 @@ BALL_NEAR = 0.98  # once a step leaves the ball, cut every step above 0.98 Vmax
 # cutting-plane rounds at the Vmax-bound steps (Sim 2, 150 steps: p95 30 -> 18 ms, mean 9.3 ->
 # 7.6 ms) and leaves the applied u_0 the same to 3e-10 m/s^2.
 BALL_RTOL_REST = 1e-6
+# The component-wise programs' cuts are tangent to the ball of radius (1 - 1e-4) Vmax, not
+# Vmax: a re-solve slides along a cut, and on the exact tangent plane any slide leaves the ball
+# (by ~theta^2 / 2, above the 1e-9 of step 1 for theta > 5e-5 rad), so it took another round.
+# Inset, a cut covers slides up to sqrt(2e-4) = 0.014 rad. Sim 2, 500 steps: 894 -> 714
+# solves, 3.13 -> 2.64 s per run; the speed where a cut binds is 2.5 cm/s (at 910 km/h) below
+# Vmax. Both forms cut alike (the same rule).
+BALL_INSET = 1e-4
 BALL_RTOL = 1e-10  # the 2-norm programs: (3.34) to 1e-10 on every step
 PIQP_MAX_ITER = 500
 # piqp's tolerances for both forms. The far horizon steps weigh little in (5.23) (mu_d^19 ~
@@ -80,12 +87,14 @@ class BallRule:
     ``seed``: start from the cuts of the last solution, shifted one step (tangent planes of the
     ball are valid anywhere: they change no optimum, they only save re-solves). A predicted
     velocity is cut when it leaves the ball by more than ``rtol`` (step 1) or ``rtol_rest``
-    (steps 2..M); with ``near``, once any step leaves it every step above near * Vmax is cut."""
+    (steps 2..M); with ``near``, once any step leaves it every step above near * Vmax is cut.
+    A cut is tangent to the ball of radius (1 - ``inset``) Vmax (valid for the ball too)."""
 
     seed: bool = True
     near: float | None = BALL_NEAR
     rtol: float = 1e-9
     rtol_rest: float | None = BALL_RTOL_REST
+    inset: float = BALL_INSET
 
     @property
     def seed_cuts_rtol(self) -> float:
@@ -414,7 +423,8 @@ class ComponentwiseMPC:
 
         seed = getattr(self, "_seed_u", None)
         if rule.seed and seed is not None:  # the last solution, shifted
-            add(ball_cuts(state, seed, self.ts, v_max, rtol=rule.seed_cuts_rtol))
+            add(ball_cuts(state, seed, self.ts, v_max, rtol=rule.seed_cuts_rtol,
+                          inset=rule.inset))  # fmt: skip
         for _ in range(MAX_ROUNDS):
             res = self._solve_qp(P, c, G, hu, x_l)
             iters += int(res.info.iter)
@@ -423,7 +433,8 @@ class ComponentwiseMPC:
                 break
             z = np.asarray(res.x).copy()
             cut = ball_cuts(state, off + z[: 3 * m], self.ts, v_max, rtol=rule.rtol,
-                            near=rule.near, rtol_rest=rule.rtol_rest)  # fmt: skip
+                            near=rule.near, rtol_rest=rule.rtol_rest,
+                            inset=rule.inset)  # fmt: skip
             extra = more(z) if more is not None else None
             if cut.G.shape[0] == 0 and (extra is None or extra.G.shape[0] == 0):
                 break
@@ -513,7 +524,7 @@ class TwoNormMPC(ComponentwiseMPC):
 
     dense_qp = True  # the condensed scenario rows are dense
     piqp_settings = TWO_NORM_PIQP
-    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None)
+    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None, inset=0.0)
 
     def __init__(
         self,

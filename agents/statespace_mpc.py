@@ -492,9 +492,9 @@ class _StateSpaceProgram:
         self.h_u[self._r_slot[name][step_, slot]] = s.rhs[step_, slot]
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
-        """n . (v_k + w_i) <= Vmax_i: the tangent cuts of (3.34). The steps are unique and
-        sorted: where they fit, the slots are filled directly."""
-        rhs = self.v_max[steps] - normals @ self._v_k
+        """n . (v_k + w_i) <= (1 - inset) Vmax_i: the tangent cuts of (3.34) (BallRule). The
+        steps are unique and sorted: where they fit, the slots are filled directly."""
+        rhs = self.v_max[steps] * (1.0 - self.ball_rule.inset) - normals @ self._v_k
         s = self.slots["ball"]
         slot = s.used[steps]
         if slot.max() >= s.k:
@@ -748,7 +748,7 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
     rows 2 cw_ij . e_i - s_i <= -|cw_ij|^2 of the scenarios that can bind, in slots."""
 
     n_h = 1
-    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None)
+    ball_rule = BallRule(seed=False, near=None, rtol=BALL_RTOL, rtol_rest=None, inset=0.0)
 
     def __init__(
         self,
