@@ -111,10 +111,18 @@ class Publisher:
         self._pub(self._keys[aircraft_id]["plan"], msg)
 
     def states(
-        self, t: float, k: int, true: Array, measured: Array, wind: Array, roll: Array
+        self,
+        t: float,
+        k: int,
+        true: Array,
+        measured: Array,
+        wind: Array,
+        roll: Array,
+        geodetic: tuple[Array, Array, Array] | None = None,
     ) -> None:
-        """State, LocationFix and PoseInFrame of every aircraft at step k (roll = applied phi)."""
-        lat, lon, alt = enu_to_geodetic(true[:, 0:3], self.origin)
+        """State, LocationFix and PoseInFrame of every aircraft at step k (roll = applied phi).
+        ``geodetic``: (lat, lon, alt) of ``true``'s positions, if the caller has them."""
+        lat, lon, alt = enu_to_geodetic(true[:, 0:3], self.origin) if geodetic is None else geodetic
         heading = heading_from_north_deg(true[:, 4])
         rot = Rotation.from_euler("ZYX", np.column_stack([true[:, 4], -true[:, 5], roll]))
         quat = rot.as_quat()

@@ -171,7 +171,7 @@ class LockstepWorld:
                     )
                 )
         if self.telemetry is not None:
-            self.telemetry.states(t, k, st, meas, wind, roll)
+            self.telemetry.states(t, k, st, meas, wind, roll, geodetic=(lat, lon, alt))
         if not to_agents:
             return
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
