@@ -211,6 +211,31 @@ class MPCResult:
     extra: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SeparationRows:
+    """Separating half-spaces for the scenario program (agents.avoidance makes them): row r
+    asks n_r . (p^(j)(t_r) - o_r) >= 0 for every wind scenario j, with o_r folded into
+    ``offsets``: n_r . p^(j)(t_r) >= offsets_r - sigma, sigma >= 0 the step's exact-penalty
+    slack. p^(j)(t_r) is the own ground position at the horizon step ``steps``_r (0-based:
+    step 0 is k+1) continued straight for ``tau``_r >= 0 seconds at that step's ground
+    velocity (tau = 0 inside the horizon; a conflict beyond it is asked at its own time).
+    ``normals`` (R, 3) are unit vectors, horizontal or vertical; offsets [m] in ENU."""
+
+    steps: NDArray[np.intp]
+    tau: Array
+    normals: Array
+    offsets: Array
+
+    def __post_init__(self) -> None:
+        r = len(self.steps)
+        if self.normals.shape != (r, 3) or self.tau.shape != (r,) or self.offsets.shape != (r,):
+            raise ValueError("SeparationRows: steps (R,), tau (R,), normals (R, 3), offsets (R,)")
+
+    @classmethod
+    def none(cls) -> SeparationRows:
+        return cls(np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 3)), np.zeros(0))
+
+
 def rz(psi: Array) -> Array:
     """Rz(psi) of Sec. 5.1 for an array of headings: (..., 3, 3)."""
     c, s = np.cos(psi), np.sin(psi)

@@ -54,6 +54,7 @@ from agents.mpc import (
     MPCResult,
     MPCWeights,
     ScenarioOffsets,
+    SeparationRows,
     TwoNormWeights,
     certified_bounds,
     componentwise_bound_costs,
@@ -89,6 +90,10 @@ RETRY_KKT = {"sparse_ldlt_ineq_cond": "sparse_ldlt", "sparse_ldlt": "sparse_ldlt
 TWO_NORM_GAP: dict[str, object] = {"eps_duality_gap_abs": 1e-13, "eps_duality_gap_rel": 1e-14}
 SHRINK_AFTER = 50  # solves without use before a family's idle slots are given back
 UNUSED_SLOT_BOUND = 1.0  # 0 <= 1: an unused slot is a zero row that never binds
+# The exact penalty of the separation slack, per metre: above any multiplier a separation row
+# can have while it is feasible (the bounds cost at most mu_c = 8 per metre, 29 summed over
+# the horizon's mu_d^i), so sigma = 0 whenever the half-spaces can be met.
+SEPARATION_PENALTY = 1e4
 H_REG = 1e-9  # the condensed program's regularization of h (strictly convex in h)
 
 
@@ -155,6 +160,36 @@ class CutSlots:
         return np.arange(self.k)[None, :] < self.used[:, None]
 
 
+class SeparationSlots(CutSlots):
+    """CutSlots whose rows also hold a 3-vector on w_i (``normals_w``): the separating
+    half-spaces of agents.mpc.SeparationRows, -n . e_i - tau n . w_i - sigma_i <= rhs."""
+
+    def __init__(self, m: int, k: int, k_min: int | None = None) -> None:
+        super().__init__(m, k, k_min)
+        self.normals_w = np.zeros((m, self.k, 3))
+
+    def clear(self) -> None:
+        super().clear()
+        self.normals_w[:] = 0.0
+
+    def copy(self, k: int | None = None) -> SeparationSlots:
+        out = SeparationSlots(len(self.used), self.k if k is None else k, self.k_min)
+        out.peaks = list(self.peaks)
+        out.normals[:, : self.k], out.rhs[:, : self.k] = self.normals, self.rhs
+        out.bound[:, : self.k], out.normals_w[:, : self.k] = self.bound, self.normals_w
+        out.used[:] = self.used
+        return out
+
+    def add_rows(
+        self, steps: Index, normals: Array, normals_w: Array, rhs: Array, bound: float
+    ) -> tuple[Index, Index]:
+        st, slot = self.add(steps, normals, rhs, bound)
+        # add() wrote the rows in step order: the same order for the w part
+        order = np.argsort(steps, kind="stable") if steps.size > 1 else slice(None)
+        self.normals_w[st, slot] = normals_w[order]
+        return st, slot
+
+
 class _StateSpaceProgram:
     """Layout, limit rows, cut slots, the Vmax-ball loop and the piqp solver of both programs."""
 
@@ -172,13 +207,16 @@ class _StateSpaceProgram:
         kkt_solver: str = DEFAULT_KKT,
         ball_slots: int = 1,
         scenario_slots: int = 0,
+        separation_slots: int = 0,
     ) -> None:
         if kkt_solver not in KKT_SOLVERS:
             raise ValueError(f"kkt_solver must be one of {tuple(KKT_SOLVERS)}, got {kkt_solver!r}")
         self.p, self.m, self.ts = params, int(horizon), float(ts)
         self.path_angle, self.hold, self.kkt = path_angle, hold, kkt_solver
         self.stage = 9 + self.n_h
-        self.n = self.stage * self.m
+        # with separation rows, one exact-penalty slack sigma_i per step after the stages
+        self.n_sigma = self.m if separation_slots else 0
+        self.n = self.stage * self.m + self.n_sigma
         self.retries = 0  # fresh setups on the other backend after a failed solve
         self.setups = 0
         self.settings: dict[str, object] = dict(STATE_SPACE_PIQP)  # further piqp settings
@@ -192,6 +230,8 @@ class _StateSpaceProgram:
         self.slots = {"ball": CutSlots(self.m, ball_slots)}
         if scenario_slots:
             self.slots["scenario"] = CutSlots(self.m, scenario_slots)
+        if separation_slots:
+            self.slots["separation"] = SeparationSlots(self.m, separation_slots)
         self._a_matrix = self._equalities()
         self._b = np.zeros(6 * self.m)
         self._b_pos = self._b.reshape(self.m, 6)[:, 0:3]  # (M, 3) view: the position rows
@@ -216,6 +256,10 @@ class _StateSpaceProgram:
     def col_h(self, i: Array | int) -> Index:
         """Columns of h_i, i = 1..M: (..., n_h)."""
         return self.stage * (np.asarray(i)[..., None] - 1) + 9 + np.arange(self.n_h)
+
+    def col_sigma(self, i: Array | int) -> Index:
+        """Columns of the separation slack sigma_i, i = 1..M (programs with separation)."""
+        return self.stage * self.m + np.asarray(i) - 1
 
     def _equalities(self):  # noqa: ANN202
         """A of (3.32) in error coordinates: constant."""
@@ -276,11 +320,17 @@ class _StateSpaceProgram:
         self._g_thr_u = g.add(self._r_thr[:, None], cu)  # (M, 3)
         self._g_thr_w = g.add(self._r_thr[1:], cw[:-1, 2])  # (M-1,): x6_i, i = 1..M-1
         self._g_vmin = g.add(self._r_vmin[:, None], cw)  # (M, 3)
-        on = {"ball": cw, "scenario": ce}
+        on = {"ball": cw, "scenario": ce, "separation": ce}
+        # per family: the 3-vector entries (M, K, 3), the bound's (M, K): s_i of the scenario
+        # rows, sigma_i of the separation rows, and the separation rows' entries on w_i
+        bound_col = {"scenario": ch[:, :1]}
+        if self.n_sigma:
+            bound_col["separation"] = self.col_sigma(i1)[:, None]
         self._g_slot = {
             name: (
-                g.add(r[:, :, None], on[name][:, None, :]),  # (M, K, 3)
-                g.add(r, ch[:, :1]) if name == "scenario" else None,  # (M, K): s_i
+                g.add(r[:, :, None], on[name][:, None, :]),
+                g.add(r, bound_col[name]) if name in bound_col else None,
+                g.add(r[:, :, None], cw[:, None, :]) if name == "separation" else None,
             )
             for name, r in self._r_slot.items()
         }
@@ -329,14 +379,18 @@ class _StateSpaceProgram:
         self.x_l = np.full(self.n, -np.inf)
         self.x_u = np.full(self.n, np.inf)
         self._c = np.zeros(self.n)
+        if self.n_sigma:  # sigma_i >= 0 at the exact-penalty cost
+            self._c[self.col_sigma(i1)] = SEPARATION_PENALTY
+            self.x_l[self.col_sigma(i1)] = 0.0
         # views of the limit rows' bounds written every step
         self._hl_bank = self.h_l[self._sl_bank].reshape(nb, m)
         self._hu_bank = self.h_u[self._sl_bank].reshape(nb, m)
         self._hl_thr, self._hu_thr = self.h_l[self._sl_thr], self.h_u[self._sl_thr]
         self._hl_vmin = self.h_l[self._sl_vmin]
         w_z = int(self._cw_z[0])  # x_l, x_u of w_z,i: strided views
-        self._xl_wz = self.x_l[w_z :: self.stage]
-        self._xu_wz = self.x_u[w_z :: self.stage]
+        end = self.stage * m  # the stages (the separation slacks come after them)
+        self._xl_wz = self.x_l[w_z : end : self.stage]
+        self._xu_wz = self.x_u[w_z : end : self.stage]
         assert len(self._xl_wz) == m and np.shares_memory(self._xl_wz, self.x_l)
         self._written: dict[str, object] = {}  # the values of rarely changing entries written
         self._slots_written = True  # a slot row may be in use (or the slots not yet cleared)
@@ -460,10 +514,12 @@ class _StateSpaceProgram:
         self._slots_written = True
         data, g = self._pat_g.data, self._pat_g.index
         for name, s in self.slots.items():
-            g_n, g_b = self._g_slot[name]
+            g_n, g_b, g_w = self._g_slot[name]
             data[g[g_n]] = s.normals
             if g_b is not None:
                 data[g[g_b]] = s.bound
+            if g_w is not None:
+                data[g[g_w]] = s.normals_w
             self.h_u[self._r_slot[name]] = np.where(s.in_use(), s.rhs, UNUSED_SLOT_BOUND)
 
     def _add_rows(
@@ -484,12 +540,46 @@ class _StateSpaceProgram:
         """Write the values of the given slots of one family into G and h_u."""
         self._slots_written = True
         s = self.slots[name]
-        i_n, i_b = self._slot_idx[name]
+        i_n, i_b, i_w = self._slot_idx[name]
         data = self._pat_g.data
         data[i_n[step_, slot]] = s.normals[step_, slot]
         if i_b is not None:
             data[i_b[step_, slot]] = s.bound[step_, slot]
+        if i_w is not None:
+            data[i_w[step_, slot]] = s.normals_w[step_, slot]
         self.h_u[self._r_slot[name][step_, slot]] = s.rhs[step_, slot]
+
+    def _add_separation(self, rows: SeparationRows, ref_pos: Array, wind: Array,
+                        wind_rest: Array | None) -> None:  # fmt: skip
+        """The separating half-spaces ``rows`` for every wind scenario j, row-wise worst case
+        as the rows of (5.29): n . (p_R,i + e_i + W_i^(j) + tau (v_k + w_i + w_{i-1}^(j))) >=
+        offset - sigma_i, i.e. -n . e_i - tau n . w_i - sigma_i <= n . p_R,i + tau n . v_k +
+        min_j n . (W_i^(j) + tau w_{i-1}^(j)) - offset (W_i^(j) = Ts sum_{l<i} w_l^(j); the
+        straight continuation beyond the horizon keeps the last step's scenario wind)."""
+        if not len(rows.steps):
+            return
+        if "separation" not in self.slots:
+            raise ValueError("this program was set up without separation rows")
+        st, tau, n = rows.steps, rows.tau, rows.normals
+
+        def worst(w: Array, sel: NDArray[np.bool_]) -> Array:  # min_j n . (W_i + tau w_i-1)
+            off = self.ts * np.cumsum(w, axis=1)[:, st[sel]] + tau[sel, None] * w[:, st[sel]]
+            return np.einsum("nrc,rc->nr", off, n[sel]).min(axis=0)
+
+        worst_j = np.empty(len(st))
+        first = st == 0 if wind_rest is not None else np.ones(len(st), dtype=bool)
+        worst_j[first] = worst(wind, first)
+        if not first.all():  # the multi-chance (5.27): steps 2..M take the other scenarios
+            worst_j[~first] = worst(wind_rest, ~first)
+        rhs = np.einsum("rc,rc->r", n, ref_pos[st] + tau[:, None] * self._v_k) + worst_j
+        rhs -= rows.offsets
+        s = self.slots["separation"]
+        need = s.needed(st)
+        if need > s.k:
+            self._grow("separation", int(2 ** np.ceil(np.log2(need))))
+            s = self.slots["separation"]
+        step_, slot = s.add_rows(st, -n, -tau[:, None] * n, rhs, -1.0)
+        self._write_rows("separation", step_, slot)
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
         """n . (v_k + w_i) <= (1 - inset) Vmax_i: the tangent cuts of (3.34) (BallRule). The
@@ -633,6 +723,16 @@ class _StateSpaceProgram:
             bad = (speed > near * self.v_max).nonzero()[0]
         return bad, v[bad] / speed[bad, None]
 
+    def _with_slack(
+        self, res: MPCResult, x: Array | None, separation: SeparationRows | None
+    ) -> MPCResult:
+        """``res`` with extra["separation_slack_m"]: the largest sigma_i of the solution (0
+        where separation is met in every scenario), when separation rows were asked."""
+        if separation is not None and len(separation.steps) and x is not None:
+            sig = np.asarray(x)[self.col_sigma(np.arange(1, self.m + 1))]
+            res.extra["separation_slack_m"] = max(float(sig.max()), 0.0)
+        return res
+
     def _result(
         self, t0: float, u: Array | None, status: str, counts: dict[str, float], h: Array
     ) -> MPCResult:
@@ -663,13 +763,14 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         path_angle: str = "3.44",
         hold: str = "linearized",
         kkt_solver: str = DEFAULT_KKT,
+        separation_slots: int = 0,
     ) -> None:
         self.w = weights
         m = int(horizon)
         self.c_h = componentwise_bound_costs(weights, m)  # (M, 3)
         self.mu_u = weights.mu_ud ** np.arange(m)
         super().__init__(params, horizon, ts, path_angle=path_angle, hold=hold,
-                         kkt_solver=kkt_solver)  # fmt: skip
+                         kkt_solver=kkt_solver, separation_slots=separation_slots)  # fmt: skip
 
     def _extra_rows(self, row0: int) -> int:
         # (5.29): per step i and component c = L, l, v a +row and a -row
@@ -731,15 +832,19 @@ class StateSpaceComponentwiseMPC(_StateSpaceProgram):
         ref_psi: Array,
         wind: Array,
         wind_rest: Array | None = None,
+        separation: SeparationRows | None = None,
     ) -> MPCResult:
+        """(5.25)/(5.29); with ``separation`` also its separating half-spaces, soft."""
         t0 = time.perf_counter()
         self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
         self._fill(*self._inputs)
+        if separation is not None:
+            self._add_separation(separation, ref_pos, wind, wind_rest)
         x, u, status, counts = self._solve_rounds(state)
         h = None
         if u is not None:
             h = certified_bounds(self.errors(state, u, ref_pos), *self._pos_terms)
-        return self._result(t0, u, status, counts, h)
+        return self._with_slack(self._result(t0, u, status, counts, h), x, separation)
 
 
 class StateSpaceTwoNormMPC(_StateSpaceProgram):
@@ -761,13 +866,15 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
         hold: str = "linearized",
         kkt_solver: str = DEFAULT_KKT,
         scenario_slots: int = 2 * SCENARIO_SEED,
+        separation_slots: int = 0,
     ) -> None:
         self.w2 = weights
         m = int(horizon)
         self.c_h = weights.bound_costs(m)
         self.mu_u = weights.mu_ud ** np.arange(m)
         super().__init__(params, horizon, ts, path_angle=path_angle, hold=hold,
-                         kkt_solver=kkt_solver, scenario_slots=scenario_slots)  # fmt: skip
+                         kkt_solver=kkt_solver, scenario_slots=scenario_slots,
+                         separation_slots=separation_slots)  # fmt: skip
         self.settings.update({**TWO_NORM_PIQP, **TWO_NORM_GAP})
 
     def _register_extra(self, g: SparsePattern, pp: SparsePattern) -> None:
@@ -813,13 +920,17 @@ class StateSpaceTwoNormMPC(_StateSpaceProgram):
         ref_psi: Array,
         wind: Array,
         wind_rest: Array | None = None,
+        separation: SeparationRows | None = None,
     ) -> MPCResult:
         """(5.14); with ``wind_rest`` the multi-chance (5.20): ``wind`` for the first step,
         ``wind_rest`` for the others. ``ref_psi`` is unused (a 2-norm is rotation-invariant).
-        h_i is the certified max_j ||xi_i(w^(j))||^2 of the returned u."""
+        h_i is the certified max_j ||xi_i(w^(j))||^2 of the returned u. With ``separation``
+        also its separating half-spaces, soft."""
         t0 = time.perf_counter()
         self._inputs = (state, ref_pos, ref_psi, wind, wind_rest)
         self._fill(*self._inputs)
+        if separation is not None:
+            self._add_separation(separation, ref_pos, wind, wind_rest)
         x, u, status, counts = self._solve_rounds(state, self._more_scenarios)
         h = None if u is None else self._scen.worst(self._errors(x))[0][:, None]
-        return self._result(t0, u, status, counts, h)
+        return self._with_slack(self._result(t0, u, status, counts, h), x, separation)

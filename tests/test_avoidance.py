@@ -1,0 +1,129 @@
+"""Conflict resolution inside the scenario program: the separating half-spaces of
+agents.mpc.SeparationRows in the state-space programs (soft, exact penalty)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from agents import statespace_mpc as ssm
+from agents.discrete import predict
+from agents.models import linear_state
+from agents.mpc import SeparationRows
+from tests.test_statespace_mpc import record
+
+
+@functools.lru_cache(maxsize=1)
+def _recorded() -> tuple:
+    return record("thesis-sim2", 25)
+
+
+def _program(slots: int = 2) -> tuple:
+    ac, calls = _recorded()
+    c = ac.controller
+    mpc = ssm.StateSpaceComponentwiseMPC(ac.params, c.horizon, c.ts_s, separation_slots=slots)
+    return mpc, calls[20][:5]
+
+
+def _scenario_positions(mpc, state, u, wind):  # noqa: ANN001, ANN202
+    """p_i^(j) = p_i + Ts sum_{l<i} w_l^(j), i = 1..M, and the air velocities v_i (M, 3)."""
+    x = linear_state(state)
+    pred, vel = predict(x, u, mpc.ts)
+    return pred[None] + mpc.ts * np.cumsum(wind, axis=1), vel
+
+
+def _rows(steps, normals, offsets, tau=None) -> SeparationRows:  # noqa: ANN001
+    st = np.asarray(steps, dtype=np.intp)
+    return SeparationRows(
+        st,
+        np.zeros(len(st)) if tau is None else np.asarray(tau, dtype=float),
+        np.asarray(normals, dtype=float).reshape(len(st), 3),
+        np.asarray(offsets, dtype=float),
+    )
+
+
+def test_without_rows_the_program_is_the_thesis_one():
+    """Slots and slacks that no row uses change nothing: u and h as the program without them
+    (the rows are zero rows, sigma has nothing to pay for)."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    plain = ssm.StateSpaceComponentwiseMPC(mpc.p, mpc.m, mpc.ts)
+    a = mpc.solve(state, ref, psi, wind, rest, separation=SeparationRows.none())
+    b = plain.solve(state, ref, psi, wind, rest)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-7)
+    np.testing.assert_allclose(a.h, b.h, rtol=1e-6, atol=1e-6)
+    assert "separation_slack_m" not in a.extra
+
+
+def test_a_feasible_half_space_holds_in_every_scenario_with_zero_slack():
+    """300 m to the right of the reference track from step 8 on (feasible: lateral
+    acceleration ~4 m/s^2): met by every one of the N scenario positions, sigma = 0 (the
+    penalty is exact), and the bound it costs shows in h."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    steps = np.arange(8, mpc.m)
+    right = np.column_stack([np.sin(psi[steps]), -np.cos(psi[steps]), np.zeros(len(steps))])
+    offs = np.einsum("rc,rc->r", right, ref[steps]) + 300.0
+    res = mpc.solve(state, ref, psi, wind, rest, separation=_rows(steps, right, offs))
+    assert res.status == "solved"
+    assert res.extra["separation_slack_m"] < 1e-6
+    pos, _ = _scenario_positions(mpc, state, res.u, wind)
+    got = np.einsum("nrc,rc->nr", pos[:, steps], right)
+    assert got.min(axis=0).min() >= (offs - 1e-6).min()
+    np.testing.assert_array_less(offs - 1e-6, got.min(axis=0))
+    plain = mpc.solve(state, ref, psi, wind, rest)
+    assert res.h[steps, 1].min() > plain.h[steps, 1].max() + 100.0  # the lateral bound grew
+
+
+def test_an_infeasible_half_space_is_met_as_far_as_possible_and_its_slack_reported():
+    """10 km to the right at step 1 (2 s): impossible, the program still solves, the slack is
+    the distance missing and the first input turns hard right."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    right = np.array([np.sin(psi[0]), -np.cos(psi[0]), 0.0])
+    res = mpc.solve(
+        state, ref, psi, wind, rest, separation=_rows([0], right, [right @ ref[0] + 10e3])
+    )
+    assert res.status == "solved"
+    assert 9e3 < res.extra["separation_slack_m"] < 10e3 + 50.0
+    assert res.u[0] @ right > 0.5  # m/s^2 toward the half-space
+
+
+def test_a_conflict_beyond_the_horizon_is_asked_at_its_own_time():
+    """A row at the last step continued 200 s straight: 2 km to the right then. The solution
+    turns (its last ground velocity points right of the reference's) and its straight
+    continuation meets the row in every scenario, sigma = 0."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    last, tau = mpc.m - 1, 200.0
+    right = np.array([np.sin(psi[last]), -np.cos(psi[last]), 0.0])
+    v_ref = (ref[last] - ref[last - 1]) / mpc.ts
+    want = right @ (ref[last] + tau * v_ref) + 2000.0
+    res = mpc.solve(state, ref, psi, wind, rest, separation=_rows([last], right, [want], tau=[tau]))
+    assert res.status == "solved" and res.extra["separation_slack_m"] < 1e-6
+    pos, vel = _scenario_positions(mpc, state, res.u, wind)
+    cont = pos[:, last] + tau * (vel[last][None] + wind[:, last])
+    assert (cont @ right).min() >= want - 1e-6
+    ground = vel[last] + wind[:, last].mean(axis=0)
+    assert (ground - v_ref) @ right > 5.0  # m/s across the reference track
+
+
+def test_rows_beyond_the_slots_grow_them():
+    mpc, (state, ref, psi, wind, rest) = _program(slots=1)
+    right = np.array([np.sin(psi[10]), -np.cos(psi[10]), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    rows = _rows([10, 10, 10], [right, right, up],
+                 [right @ ref[10] + 50.0, right @ ref[10] + 80.0, ref[10, 2] + 20.0])  # fmt: skip
+    res = mpc.solve(state, ref, psi, wind, rest, separation=rows)
+    assert res.status == "solved" and res.extra["separation_slack_m"] < 1e-6
+    assert mpc.slots["separation"].k >= 3
+    pos, _ = _scenario_positions(mpc, state, res.u, wind)
+    assert (pos[:, 10] @ right).min() >= right @ ref[10] + 80.0 - 1e-6
+    assert pos[:, 10, 2].min() >= ref[10, 2] + 20.0 - 1e-6
+
+
+def test_a_program_without_slots_refuses_rows():
+    ac, calls = _recorded()
+    mpc = ssm.StateSpaceComponentwiseMPC(ac.params, ac.controller.horizon, ac.controller.ts_s)
+    state, ref, psi, wind, rest = calls[20][:5]
+    with pytest.raises(ValueError, match="without separation rows"):
+        mpc.solve(state, ref, psi, wind, rest,
+                  separation=_rows([3], [[0.0, 0.0, 1.0]], [ref[3, 2] + 10.0]))  # fmt: skip
