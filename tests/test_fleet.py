@@ -452,7 +452,10 @@ def test_udp_bridge_streams_adsb_for_every_aircraft(four: Path) -> None:
     th.start()
     sc = load_scenario(four)
     bridge = UdpBridge("127.0.0.1", port)
-    recs = run(sc, steps=5, bridge=bridge)
+    rec = recording_for(sc, "bridge")
+    with rec:
+        recs = run(sc, steps=5, bridge=bridge, recording=rec)
+    log = rec.log()
     with arrived:  # 4 aircraft x 6 steps x (HEARTBEAT + ADSB_VEHICLE) datagrams, sent
         arrived.wait_for(lambda: len(got) >= 2 * 4 * 6, timeout=30)
     stop.set()
@@ -461,18 +464,24 @@ def test_udp_bridge_streams_adsb_for_every_aircraft(four: Path) -> None:
     adsb = [m for m in got if m.get_type() == "ADSB_VEHICLE"]
     beats = [m for m in got if m.get_type() == "HEARTBEAT"]
     assert len(adsb) == 4 * 6 and len(beats) == 4 * 6 and bridge.errors == 0
+    drift = []  # course minus heading [deg]: the wind's drift, what the course adds
     for i, ac in enumerate(sc.aircraft):
         mine = [m for m in adsb if m.ICAO_address == icao_address(ac.id)]
         assert len(mine) == 6
         for k, m in enumerate(mine):
-            x, y, z, _, psi = recs[i].states[k, :5]
+            x, y, z, v, psi, gam = recs[i].states[k, :6]
             lat, lon, _ = pymap3d.enu2geodetic(x, y, 0.0, *ORIGIN)
             assert abs(m.lat / 1e7 - lat) < 1.5e-7 and abs(m.lon / 1e7 - lon) < 1.5e-7
             assert abs(m.altitude / 1000 - z) < 1e-3
-            hdg = (90.0 - np.degrees(psi)) % 360.0
-            assert abs((m.heading / 100.0 - hdg + 180) % 360 - 180) < 0.011
+            # course over ground: the air velocity plus the truth wind the log recorded
+            w = log.aircraft[ac.id].wind_truth[k]
+            ge, gn = v * np.cos(gam) * np.cos(psi) + w[0], v * np.cos(gam) * np.sin(psi) + w[1]
+            cog = np.degrees(np.arctan2(ge, gn)) % 360.0
+            assert abs((m.heading / 100.0 - cog + 180) % 360 - 180) < 0.011
+            drift.append(abs(((90.0 - np.degrees(psi)) - cog + 180) % 360 - 180))
             assert m.flags & M.ADSB_FLAGS_VALID_COORDS and m.tslc <= 1
             assert m.callsign == callsign(ac.id)
+    assert max(drift) > 0.5
 
 
 def test_two_runs_on_one_zenoh_network_do_not_interfere(four: Path, tmp_path: Path) -> None:

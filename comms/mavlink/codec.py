@@ -158,9 +158,11 @@ def aircraft_frames(
     """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft
     (with ``traffic_only`` the first two: what a ground station needs for the traffic).
 
-    ADSB_VEHICLE: heading = psi from north; velocities over ground (air velocity plus the
-    wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z. ATTITUDE: roll = phi,
-    pitch = gamma + alpha (alpha = 0 for the simple model), yaw = psi from north.
+    ADSB_VEHICLE: heading = course over ground from north (MAVLink's definition: the
+    direction of the ground velocity, psi plus the wind's drift), velocities over ground (air
+    velocity plus the wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z; hdg =
+    psi from north. ATTITUDE: roll = phi, pitch = gamma + alpha (alpha = 0 for the simple
+    model), yaw = psi from north.
 
     ``geodetic``: the aircraft's (lat [deg], lon [deg], alt [m]) if already known (a fleet's
     positions convert in one call), else converted from ``state`` here."""
@@ -175,6 +177,7 @@ def aircraft_frames(
     gnd = (v * cg * math.cos(psi) + w[0], v * cg * math.sin(psi) + w[1], v * math.sin(gam) + w[2])
     hdg = float(heading_from_north_deg(psi))
     gs = math.hypot(gnd[0], gnd[1])
+    cog = math.degrees(math.atan2(gnd[0], gnd[1])) % 360.0 if gs > 0 else hdg
     ms = int(t * 1000) & 0xFFFFFFFF
     mav = enc.mav
     traffic = [
@@ -186,7 +189,7 @@ def aircraft_frames(
                 lon_e7,
                 M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
                 int(round(alt_m * 1000)),
-                _clip(hdg * 100, 0, 35999),
+                _clip(cog * 100, 0, 35999),
                 _clip(gs * 100, 0, 65535),
                 _clip(gnd[2] * 100, -32768, 32767),
                 callsign(aircraft_id).encode(),
