@@ -180,17 +180,21 @@ class Agent:
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
             return wf[None]
-        if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and not self.ar.ready):
+        ar = None
+        if self.wind_model == "ar-rls" and self.ar.ready:
+            ar = self.ar.scenarios(n, m, self.rng)  # None while the fit is explosive
+        if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and ar is None):
             # (5.12) from the field's known parameters; for "ar-rls" also the prior of the
-            # first order + 1 steps, before RLS has the data to identify (5.7): without it
-            # those steps had the forecast as their only scenario, a bound with no margin
+            # first order + 1 steps, before RLS has the data to identify (5.7) (without it
+            # those steps had the forecast as their only scenario, a bound with no margin),
+            # and of any step whose identified model is explosive (ARRLS.scenarios)
             p1 = state[0:3] + self.ts * linear_state(state)[3:6]
             ws = ar1_scenarios(
                 self.field_model, self._ws_last, state[0:3], p1, self.ts, n, m, self.rng
             )
             return wf[None] + ws
         if self.wind_model == "ar-rls":
-            return wf[None] + self.ar.scenarios(n, m, self.rng)
+            return wf[None] + ar
         if not self.field.ready:  # "field"
             return wf[None]
         pos = self._future_positions(state)

@@ -12,6 +12,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+# the largest impulse response (within the horizon) of an AR model taken as a wind model. The
+# early fits of a generated 2-aircraft run reach 10-100 on 91 of 586 steps and still give
+# plausible horizons; an explosive one seen on a head-on encounter gave 3651 m/s at the far
+# steps. Above 100: Sim 2 (900 steps) has no such step, its results are unchanged.
+IMPULSE_MAX = 100.0
 
 
 def reconstruct_wind(x_prev: Array, x_next: Array, u_prev: Array, ts: float) -> Array:
@@ -111,7 +116,7 @@ class ARRLS:
         )
         return np.maximum(ss / self._sweight, 0.0)
 
-    def scenarios(self, n: int, horizon: int, rng: np.random.Generator) -> Array:
+    def scenarios(self, n: int, horizon: int, rng: np.random.Generator) -> Array | None:
         """n realizations (n, horizon, 3) of the stochastic wind at k, ..., k + horizon - 1,
         started from the last reconstructed winds (the model "initialized with the last
         available data").
@@ -120,7 +125,12 @@ class ARRLS:
         T w = r + lambda e, with T the unit lower-triangular Toeplitz matrix of (1, -a_1, ...,
         -a_ma) and r_i = c plus the terms of the past winds. So w = Psi r + lambda Psi e with
         Psi = T^-1, the lower-triangular Toeplitz matrix of the impulse response: all n
-        scenarios in one product, instead of a loop over the horizon."""
+        scenarios in one product, instead of a loop over the horizon.
+
+        None when the identified model is explosive: an impulse response above IMPULSE_MAX
+        within the horizon (an AR root outside the unit circle; RLS from its diffuse start,
+        S_0 = 1e3 I, can give one on the first few samples, and its scenarios then reach
+        thousands of m/s at the far steps)."""
         lam = np.sqrt(self.noise_variance())
         e = rng.standard_normal((horizon, n, 3))  # the same draws, in the same order
         ma = self.order
@@ -129,6 +139,8 @@ class ARRLS:
         g[:, 0] = 1.0
         g[:, 1 : min(ma, horizon) + 1] = -a[:, :horizon]
         psi = np.linalg.inv(g[:, _toeplitz_index(horizon)])  # (3, M, M)
+        if np.abs(psi[:, :, 0]).max() > IMPULSE_MAX:
+            return None
         r = np.repeat(c[:, None], horizon, axis=1)
         past = self.history[::-1]  # w_{k-1}, w_{k-2}, ...; missing ones are 0
         for i in range(min(ma, horizon)):  # w_{k+i-1-j} is a past wind for j >= i

@@ -140,3 +140,22 @@ def test_scenarios_by_impulse_response_equal_the_recursion():
                 want[:, i] = w
                 past = past[1:] + [w]
             np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_an_explosive_fit_gives_no_scenarios_and_the_agent_takes_the_prior():
+    """An AR(3) whose polynomial has a root at 1.6 (impulse response 1.6^19 ~ 7600 at the far
+    step) is no wind model: scenarios() gives None. A stable one (roots 0.9, 0.5, -0.3) gives
+    its scenarios as ever."""
+    from agents.wind_ar import IMPULSE_MAX
+
+    ar = ARRLS(3)
+    ar.history = [np.zeros(3)] * 3
+    ar.n_updates = 10
+    for roots, explosive in (((1.6, 0.5, -0.3), True), ((0.9, 0.5, -0.3), False)):
+        a = -np.poly(roots)[1:]  # z^3 - a1 z^2 - a2 z - a3
+        ar.theta = np.tile(np.concatenate([a, [0.0]]), (3, 1))
+        got = ar.scenarios(5, 20, np.random.default_rng(0))
+        assert (got is None) == explosive
+        if not explosive:
+            assert got.shape == (5, 20, 3) and np.all(np.isfinite(got))
+    assert 1.6**19 > IMPULSE_MAX > 1.0 / (1 - 0.9)  # the stable one's response stays below
