@@ -11,7 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.analysis.separation import FT, NM, _segment_los, los_events, min_separation, state_based
+from agents.detection import _segment_los, los_events, state_based
+from agents.units import M_PER_FT as FT
+from agents.units import M_PER_NM as NM
+from fleet.analysis.separation import min_separation
 
 STEPS = int(os.environ.get("BENCH_ANALYSIS_STEPS", "1800"))
 MC_RUNS = int(os.environ.get("BENCH_MC_RUNS", "20"))

@@ -69,9 +69,9 @@ def _intent(log: object) -> None:
     from the middle of the run, where the traffic is densest, scaled)."""
     import numpy as np
 
+    from agents.detection import intent_based
     from agents.units import M_PER_FT, M_PER_NM
     from fleet.analysis.analyze import Intent, intent_detections
-    from fleet.analysis.separation import intent_based
 
     acs = list(log.aircraft.values())
     t = acs[0].t

@@ -16,9 +16,9 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 import logs.reader as reader
+from agents.detection import intent_based
 from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.analyze import Intent, intent_detections
-from fleet.analysis.separation import intent_based
 from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario, resolve_scenario_path
 from logs.reader import RESULT_CHANNELS, read_mcap, read_run, run_log
@@ -240,8 +240,9 @@ def _reference_conflict_events(t, detections, method):  # noqa: ANN001, ANN202
 def test_state_based_candidates_and_conflict_runs_equal_a_dense_search(
     tmp_path: Path, monkeypatch
 ) -> None:
-    import fleet.analysis.separation as sep
+    import agents.detection as det
     from fleet.analysis.analyze import ground_velocity
+    from fleet.analysis.separation import conflict_events
 
     path = write_synthetic_log(tmp_path / "x.mcap", 30, 60, horizon=4, wind_samples=0,
                                box_m=120e3, seed=5)  # fmt: skip
@@ -251,11 +252,11 @@ def test_state_based_candidates_and_conflict_runs_equal_a_dense_search(
     pos = np.stack([a.state[:, 0:3] for a in acs], axis=1)
     vel = np.stack([ground_velocity(a) for a in acs], axis=1)
     h, v, look = 5 * M_PER_NM, 1000 * M_PER_FT, 300.0
-    fast = [sep.state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
+    fast = [det.state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
     every = np.column_stack(np.triu_indices(len(acs), 1)).astype(np.intp)
     with monkeypatch.context() as m:  # every pair a candidate
-        m.setattr(sep, "_pairs_swept", lambda *a: every)
-        dense = [sep.state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
+        m.setattr(det, "_pairs_swept", lambda *a: every)
+        dense = [det.state_based(pos[k], vel[k], h, v, look) for k in range(len(t))]
     hits = 0
     for a, b in zip(fast, dense, strict=True):
         assert np.array_equal(a.pairs, b.pairs)
@@ -263,8 +264,8 @@ def test_state_based_candidates_and_conflict_runs_equal_a_dense_search(
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
         hits += len(a.pairs)
     assert hits > 50
-    los = sep.los_events(t, pos, h, v)
-    got = sep.conflict_events(t, fast, los, "state", look)
+    los = det.los_events(t, pos, h, v)
+    got = conflict_events(t, fast, los, "state", look)
     want = _reference_conflict_events(t, fast, "state")
 
     def runs(evs: list) -> list:  # the runs' fields (the reference matches no LoS)
