@@ -6,14 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.detection import intent_based, los_events, state_based
 from agents.units import M_PER_FT, M_PER_NM
-from fleet.analysis.separation import (
-    alert_quality,
-    conflict_events,
-    intent_based,
-    los_events,
-    state_based,
-)
+from fleet.analysis.separation import alert_quality, conflict_events
 
 V = 236.0  # m/s
 TS = 2.0

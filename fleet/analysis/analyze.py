@@ -2,22 +2,21 @@
 
 From the log: the true states and the truth wind at each aircraft (ground velocity = air
 velocity + wind), each agent's recorded MPC horizon and reference (its intent), and the TW
-crossings. Output in aviation units at the edge (NM, ft, s); SI inside (fleet.analysis.separation).
+crossings. Output in aviation units at the edge (NM, ft, s); SI inside (agents.detection,
+fleet.analysis.separation).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from agents.detection import intent_based, los_events, state_based
 from agents.units import M_PER_FT, M_PER_NM
 from fleet.analysis.separation import (
     alert_quality,
     conflict_events,
-    intent_based,
     intent_based_run,
-    los_events,
     min_separation,
-    state_based,
 )
 from fleet.world.tracking import tw_compliance
 from logs.reader import AircraftLog, LogError, RunLog

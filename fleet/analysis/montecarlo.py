@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import beta as beta_dist
 
+from agents.detection import los_events, state_based
 from agents.scenario_count import n_validation
 from agents.units import M_PER_FT, M_PER_NM
-from fleet.analysis.separation import los_events, state_based
 from fleet.analysis.summary import summary_from_log
 from fleet.run.cluster import dask_executor
 from fleet.run.threads import single_blas_thread
