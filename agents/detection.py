@@ -14,6 +14,10 @@ t_cpa and d_cpa, and the protected zone (a cylinder of radius h and half-height 
 entry and exit; a conflict is a predicted LoS (t_in < t_out, t_in <= look-ahead, t_out > 0).
 Intent-based detection does the same along each aircraft's intent: its recorded MPC horizon,
 then its reference trajectory, sampled over the look-ahead.
+
+An agent tests only its own pairs: state_based_own and intent_based_own take its state or
+intent and its neighbours' (a few aircraft: every pair is tested, no candidate search) and
+apply the same pair tests, state_pairs and intent_pairs, as the fleet-wide functions.
 """
 
 from __future__ import annotations
@@ -286,15 +290,66 @@ def intent_pairs(pairs: NDArray[np.intp], d: Array, tt: Array, h_m: float, v_m: 
     )
 
 
+# --------------------------------------------------------------------------------------------
+# an agent's own pairs
+
+
+def _own_pairs(m: int) -> NDArray[np.intp]:
+    """The pairs (0, 1 + j) of the own aircraft with its m neighbours, as indices into the
+    picture [own, *others]."""
+    return np.column_stack([np.zeros(m, np.intp), np.arange(1, m + 1, dtype=np.intp)])
+
+
+def state_based_own(
+    own_p: Array,
+    own_v: Array,
+    others_p: Array,
+    others_v: Array,
+    h_m: float,
+    v_m: float,
+    lookahead_s: float,
+) -> Detection:
+    """state_based for one aircraft's pairs only: its ground position and velocity own_p,
+    own_v (3,) against its neighbours' others_p, others_v (M, 3). The pairs are (0, 1 + j)
+    (neighbour j is 1 + j in the picture [own, *others]); t_cpa, d_cpa, t_in and t_out are
+    those state_based gives these pairs. Every neighbour is tested (no candidate search)."""
+    own_p, own_v = np.asarray(own_p, dtype=float), np.asarray(own_v, dtype=float)
+    others_p = np.asarray(others_p, dtype=float).reshape(-1, 3)
+    others_v = np.asarray(others_v, dtype=float).reshape(-1, 3)
+    pairs = _own_pairs(len(others_p))
+    return state_pairs(pairs, others_p - own_p, others_v - own_v, h_m, v_m, lookahead_s)
+
+
+def intent_based_own(
+    own_intent: Array,
+    others_intents: Array,
+    tau: Array,
+    h_m: float,
+    v_m: float,
+    lookahead_s: float,
+) -> Detection:
+    """intent_based for one aircraft's pairs only: its intent own_intent (L, 3) against its
+    neighbours' others_intents (M, L, 3), at the offsets tau (L,) [s]. The pairs are
+    (0, 1 + j), as state_based_own's; every neighbour is tested."""
+    tau = np.asarray(tau, dtype=float)
+    own = np.asarray(own_intent, dtype=float)
+    others = np.asarray(others_intents, dtype=float).reshape(-1, *own.shape)
+    use = tau <= lookahead_s + 1e-9
+    d = others[:, use] - own[None, use]
+    return intent_pairs(_own_pairs(len(others)), d, tau[use], h_m, v_m)
+
+
 __all__ = [
     "Detection",
     "LoSEvent",
     "intent_based",
+    "intent_based_own",
     "intent_pairs",
     "key_pairs",
     "los_events",
     "pairs_near",
     "state_based",
+    "state_based_own",
     "state_pairs",
     "union_keys",
 ]
