@@ -226,6 +226,8 @@ def test_defaults_fill_in() -> None:
     assert a.params == PRESETS["thesis-sim2"]
     w = a.tws[0]
     assert (w.half_width_m, w.half_height_m, w.time_tol_s) == (1000.0, 150.0, 10.0)
+    assert a.controller.avoidance == "none"
+    assert s.separation == sc.SeparationConfig(h_nm=5.0, v_ft=1000.0, lookahead_s=300.0)
 
 
 def test_optional_tables_converted_to_si() -> None:
@@ -360,6 +362,73 @@ def test_literal_sets_match_public_constants() -> None:
     assert choices(sc._ControllerIn, "program") == sc.PROGRAMS
     assert choices(sc._ControllerIn, "wind_model") == sc.WIND_MODELS
     assert choices(sc._WindIn, "preset") == sc.WIND_PRESETS
+    assert choices(sc._ControllerIn, "avoidance") == sc.AVOIDANCE
+
+
+def test_separation_defaults_in_si() -> None:
+    sep = parse_scenario(MINIMAL).separation
+    assert (sep.h_nm, sep.v_ft, sep.lookahead_s) == (5.0, 1000.0, 300.0)
+    assert (sep.h_m, sep.v_m) == (9260.0, 304.8)  # 5 NM, 1000 ft
+    assert sc.SeparationConfig() == sep
+
+
+def test_separation_and_avoidance_round_trip_to_si() -> None:
+    text = MINIMAL + "\n[separation]\nh_nm = 3\nv_ft = 2000.0\nlookahead_s = 120\n"
+    text += '\n[aircraft.controller]\navoidance = "mvp"\n'
+    s = parse_scenario(text)
+    sep = s.separation
+    assert (sep.h_nm, sep.v_ft, sep.lookahead_s) == (3.0, 2000.0, 120.0)
+    assert isinstance(sep.h_nm, float) and isinstance(sep.lookahead_s, float)
+    assert sep.h_m == pytest.approx(3 * 1852.0, rel=1e-15)
+    assert sep.v_m == pytest.approx(609.6, rel=1e-15)
+    assert s.aircraft[0].controller.avoidance == "mvp"
+    for mode in sc.AVOIDANCE:
+        text = MINIMAL + f'\n[aircraft.controller]\navoidance = "{mode}"\n'
+        assert parse_scenario(text).aircraft[0].controller.avoidance == mode
+
+
+@pytest.mark.parametrize(
+    ("line", "key", "fragment"),
+    [
+        ("h_nm = -5", "h_nm", "must be > 0, got -5 NM"),
+        ("h_nm = 0", "h_nm", "must be > 0, got 0 NM"),
+        ("v_ft = -1000", "v_ft", "must be > 0, got -1000 ft"),
+        ("v_ft = 0.0", "v_ft", "must be > 0, got 0 ft"),
+        ("lookahead_s = 0", "lookahead_s", "must be > 0, got 0 s"),
+        ("lookahead_s = -300", "lookahead_s", "must be > 0, got -300 s"),
+        ('h_nm = "5"', "h_nm", 'must be a number, got "5"'),
+        ("v_ft = true", "v_ft", "must be a number, got true"),
+        ("lookahead_s = nan", "lookahead_s", "must be a finite number, got nan s"),
+        ("h_nm = inf", "h_nm", "must be a finite number, got inf NM"),
+        ("lookahead = 300", "lookahead", "unknown key (did you mean 'lookahead_s'?)"),
+        ("h = 5", "h", "unknown key (valid keys: h_nm, v_ft, lookahead_s)"),
+    ],
+)
+def test_bad_separation_values_name_the_file_and_field(line: str, key: str, fragment: str):
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(MINIMAL + f"\n[separation]\n{line}\n", "s.toml")
+    assert (e.value.file, e.value.key) == ("s.toml", f"separation.{key}")
+    assert fragment in e.value.reason
+    assert str(e.value).startswith(f"s.toml: separation.{key}: ")
+
+
+@pytest.mark.parametrize("value", ['"tcas"', '"MPC"', '""', "1", "true"])
+def test_unknown_avoidance_names_the_aircraft_and_lists_the_modes(value: str) -> None:
+    text = MINIMAL + f"\n[aircraft.controller]\navoidance = {value}\n"
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text, "s.toml")
+    assert (e.value.file, e.value.key) == ("s.toml", "aircraft[0].controller.avoidance")
+    assert f"unknown value {value} (expected 'none', 'mpc' or 'mvp')" == e.value.reason
+
+
+def test_avoidance_is_per_aircraft_and_an_error_names_which() -> None:
+    second = MINIMAL[MINIMAL.index("[[aircraft]]") :].replace('id = "A"', 'id = "B"')
+    text = MINIMAL + '[aircraft.controller]\navoidance = "mpc"\n\n' + second
+    s = parse_scenario(text)
+    assert [a.controller.avoidance for a in s.aircraft] == ["mpc", "none"]
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text + '[aircraft.controller]\navoidance = "tcas"\n', "two.toml")
+    assert str(e.value).startswith("two.toml: aircraft[1].controller.avoidance: unknown value")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -414,6 +483,9 @@ def test_wrong_unit_key_suggests_the_right_one() -> None:
         ("toml_syntax", "line 4"),
         ("duplicate_aircraft_id", '"AC1"'),
         ("substeps_below_10", "got 5"),
+        ("separation_h_negative", "-5 NM"),
+        ("separation_v_zero", "0 ft"),
+        ("unknown_avoidance", "'none', 'mpc' or 'mvp'"),
     ],
 )
 def test_reasons_name_the_offending_value(file: str, fragment: str) -> None:

@@ -1,7 +1,8 @@
 """Scenario files (TOML) -> validated, typed objects in SI units.
 
 A scenario file uses the units named in its keys (``x_km``, ``speed_kmh``, ``t_s``,
-``phi_max_deg``, ...); everything returned here is SI (m, s, m/s, rad, kg, N).
+``phi_max_deg``, ...); everything returned here is SI (m, s, m/s, rad, kg, N), but for the
+separation minima, kept in the file's NM and ft with SI properties (:class:`SeparationConfig`).
 
 Validation runs in two passes and reports exactly one error, the first, as a
 :class:`ScenarioError` whose ``str`` is one line ``"<file>: <key path>: <reason>"``:
@@ -44,6 +45,7 @@ __all__ = [
     "Origin",
     "Scenario",
     "ScenarioError",
+    "SeparationConfig",
     "TargetWindow",
     "WindConfig",
     "TrafficConfig",
@@ -66,6 +68,7 @@ WIND_MODELS = ("ar-rls", "field", "ar1", "none")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2
 DREFS = ("timed", "shortest")
 HOLDS = ("inputs", "linearized")
 WIND_PRESETS = ("thesis", "calm", "forecast-only", "stochastic-only")
+AVOIDANCE = ("none", "mpc", "mvp")  # conflict resolution: none, in the MPC, MVP tracked by it
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,6 +187,7 @@ class ControllerConfig:
     ar_order: int
     forgetting: float
     noise_variance: str = "innovations"  # AR-RLS lambda^2: "innovations" | "thesis"
+    avoidance: str = "none"  # conflict resolution: "none" | "mpc" | "mvp"
 
 
 @dataclass(frozen=True)
@@ -236,6 +240,30 @@ class TrafficConfig:
     range_m: float | None = DEFAULT_TRAFFIC_RANGE_NM * M_PER_NM
 
 
+DEFAULT_SEPARATION_H_NM = 5.0
+DEFAULT_SEPARATION_V_FT = 1000.0
+DEFAULT_SEPARATION_LOOKAHEAD_S = 300.0
+
+
+@dataclass(frozen=True)
+class SeparationConfig:
+    """The scenario's separation minima (the protected zone's radius h and half-height v) and
+    conflict-detection look-ahead (agents.detection). In the file's NM and ft; ``h_m`` and
+    ``v_m`` in SI."""
+
+    h_nm: float = DEFAULT_SEPARATION_H_NM
+    v_ft: float = DEFAULT_SEPARATION_V_FT
+    lookahead_s: float = DEFAULT_SEPARATION_LOOKAHEAD_S
+
+    @property
+    def h_m(self) -> float:
+        return self.h_nm * M_PER_NM
+
+    @property
+    def v_m(self) -> float:
+        return self.v_ft * M_PER_FT
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -249,6 +277,7 @@ class Scenario:
     source: str
     text: str  # the file content verbatim (logged as run metadata)
     traffic: TrafficConfig = TrafficConfig()  # noqa: RUF009 (frozen, immutable)
+    separation: SeparationConfig = SeparationConfig()  # noqa: RUF009 (frozen, immutable)
 
 
 # --------------------------------------------------------------------------------------------
@@ -293,6 +322,12 @@ class _TrafficIn(_Strict):
     range_nm: float | Literal["unlimited"] = DEFAULT_TRAFFIC_RANGE_NM
 
 
+class _SeparationIn(_Strict):
+    h_nm: float = DEFAULT_SEPARATION_H_NM
+    v_ft: float = DEFAULT_SEPARATION_V_FT
+    lookahead_s: float = DEFAULT_SEPARATION_LOOKAHEAD_S
+
+
 class _InitialIn(_Strict):
     x_km: float
     y_km: float
@@ -324,6 +359,7 @@ class _ControllerIn(_Strict):
     ar_order: int = 3
     forgetting: float = 0.992
     noise_variance: Literal["innovations", "thesis"] = "innovations"
+    avoidance: Literal["none", "mpc", "mvp"] = "none"
 
 
 class _AircraftIn(_Strict):
@@ -365,6 +401,7 @@ class _FileIn(_Strict):
     wind: _WindIn = _WindIn()
     world: _WorldIn = _WorldIn()
     traffic: _TrafficIn = _TrafficIn()
+    separation: _SeparationIn = _SeparationIn()
     aircraft: list[_AircraftIn]
 
 
@@ -410,6 +447,8 @@ _UNITS = (
     ("_kn", "kN"),
     ("_fts2", "ft/s^2"),
     ("_kg_per_ns", "kg/(N s)"),
+    ("_nm", "NM"),
+    ("_ft", "ft"),
 )
 
 
@@ -657,6 +696,7 @@ def _controller(c: _ControllerIn, at: str) -> ControllerConfig:
         ar_order=c.ar_order,
         forgetting=c.forgetting,
         noise_variance=c.noise_variance,
+        avoidance=c.avoidance,
     )
 
 
@@ -829,6 +869,18 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
     )
     traffic = TrafficConfig(range_m=None if rng == "unlimited" else float(rng) * M_PER_NM)
 
+    se = f.separation
+    _need(se.h_nm > 0, "separation.h_nm", f"horizontal minimum must be > 0, got {se.h_nm:g} NM")
+    _need(se.v_ft > 0, "separation.v_ft", f"vertical minimum must be > 0, got {se.v_ft:g} ft")
+    _need(
+        se.lookahead_s > 0,
+        "separation.lookahead_s",
+        f"conflict look-ahead must be > 0, got {se.lookahead_s:g} s",
+    )
+    separation = SeparationConfig(
+        h_nm=float(se.h_nm), v_ft=float(se.v_ft), lookahead_s=float(se.lookahead_s)
+    )
+
     _need(len(f.aircraft) >= 1, "aircraft", "need at least one [[aircraft]]")
     aircraft: list[AircraftConfig] = []
     seen: dict[str, int] = {}
@@ -853,6 +905,7 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         source=source,
         text=text,
         traffic=traffic,
+        separation=separation,
     )
 
 
