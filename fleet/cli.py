@@ -684,26 +684,27 @@ def plot_cmd(mcap_file: str, out: str, aircraft: tuple[str, ...]) -> None:
     "--plot", "plot_dir", type=click.Path(file_okay=False), callback=_out_dir,
     help="PNGs into this dir.",
 )  # fmt: skip
-@click.option("--h-nm", type=float, default=5.0, show_default=True, help="Horizontal minimum.")
-@click.option("--v-ft", type=float, default=1000.0, show_default=True, help="Vertical minimum.")
+@click.option("--h-nm", type=float, help="Horizontal minimum [default: the scenario's, or 5].")
+@click.option("--v-ft", type=float, help="Vertical minimum [default: the scenario's, or 1000].")
 @click.option(
-    "--lookahead-s", type=float, default=300.0, show_default=True, help="Conflict look-ahead."
+    "--lookahead-s", type=float, help="Conflict look-ahead [default: the scenario's, or 300]."
 )
 def analyze_cmd(
     mcap_file: str,
     json_out: str | None,
     plot_dir: str | None,
-    h_nm: float,
-    v_ft: float,
-    lookahead_s: float,
+    h_nm: float | None,
+    v_ft: float | None,
+    lookahead_s: float | None,
 ) -> None:
     """Losses of separation, predicted conflicts (state- and intent-based), the minimum
-    separation of each pair and TW compliance, from the MCAP alone."""
+    separation of each pair and TW compliance, from the MCAP alone. The minima and look-ahead
+    not given are the [separation] of the scenario the log carries."""
     from fleet.analysis.analyze import analyze_log
     from logs.reader import LogError
 
     for name, val in (("--h-nm", h_nm), ("--v-ft", v_ft), ("--lookahead-s", lookahead_s)):
-        if not val > 0:
+        if val is not None and not val > 0:
             raise click.BadParameter(f"must be > 0, got {val:g}", param_hint=name)
     log = _read_log(mcap_file)
     try:
@@ -713,7 +714,8 @@ def analyze_cmd(
         sys.exit(2)
     click.echo(
         f"{mcap_file}: {len(doc['aircraft'])} aircraft, t = {doc['time_s'][0]:g}-"
-        f"{doc['time_s'][1]:g} s; minima {h_nm:g} NM / {v_ft:g} ft, look-ahead {lookahead_s:g} s"
+        f"{doc['time_s'][1]:g} s; minima {doc['h_nm']:g} NM / {doc['v_ft']:g} ft, "
+        f"look-ahead {doc['lookahead_s']:g} s"
     )
     click.echo(f"losses of separation: {len(doc['los_events'])}")
     for e in doc["los_events"]:

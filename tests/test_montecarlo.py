@@ -49,6 +49,15 @@ def test_a_stopped_monte_carlo_resumes_from_its_finished_runs(tmp_path: Path) ->
     assert len(set(fresh["max_norm_xi_m"])) == 3  # independent winds: different runs
 
 
+def test_the_pair_probabilities_take_the_minima_of_the_scenario(tmp_path: Path) -> None:
+    text = resolve_scenario_path("thesis-sim2").read_text()
+    sc = parse_scenario(text + "\n[separation]\nh_nm = 3\nv_ft = 2000\nlookahead_s = 120\n")
+    doc = run_montecarlo(sc, 1, tmp_path / "a", steps=2, jobs=1)
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (3.0, 2000.0, 120.0)
+    doc = run_montecarlo(sc, 1, tmp_path / "b", steps=2, jobs=1, h_nm=4.0)  # given: it wins
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (4.0, 2000.0, 120.0)
+
+
 def test_montecarlo_cli_writes_the_contract_and_says_when_no_guarantee(tmp_path: Path):
     r = subprocess.run(
         [

@@ -3,6 +3,8 @@ the brute-force O(N^2) check, state- and intent-based detection."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -250,3 +252,32 @@ def test_fleet_analyze_finds_a_designed_crossing_in_a_log(tmp_path) -> None:  # 
         timeout=300,
     )
     assert r.returncode == 0 and json.loads(out.read_text())["los_events"] == []
+
+
+def test_fleet_analyze_takes_the_minima_of_the_scenario_the_log_carries(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from fleet.analysis.analyze import analyze_log, log_separation
+    from fleet.cli import main
+    from fleet.scenario import SeparationConfig, resolve_scenario_path
+    from logs.reader import read_run
+    from logs.synthetic import write_synthetic_log
+
+    text = resolve_scenario_path("thesis-sim2").read_text()
+    text += "\n[separation]\nh_nm = 3\nv_ft = 2000\nlookahead_s = 120\n"
+    path = write_synthetic_log(tmp_path / "s.mcap", 3, 6, horizon=3, wind_samples=0,
+                               scenario_text=text)  # fmt: skip
+    log = read_run(path)
+    assert log_separation(log) == SeparationConfig(h_nm=3.0, v_ft=2000.0, lookahead_s=120.0)
+    doc = analyze_log(log)
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (3.0, 2000.0, 120.0)
+    doc = analyze_log(log, v_ft=1000.0)  # a value given wins, the others stay the scenario's
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (3.0, 1000.0, 120.0)
+    r = CliRunner().invoke(main, ["analyze", str(path), "--lookahead-s", "60"])
+    assert r.exit_code == 0, r.output
+    assert "minima 3 NM / 2000 ft, look-ahead 60 s" in r.output
+    # a log without a scenario file (synthetic): the defaults
+    bare = read_run(write_synthetic_log(tmp_path / "b.mcap", 2, 4, horizon=3, wind_samples=0))
+    assert log_separation(bare) == SeparationConfig()
+    doc = analyze_log(bare)
+    assert (doc["h_nm"], doc["v_ft"], doc["lookahead_s"]) == (5.0, 1000.0, 300.0)

@@ -18,6 +18,8 @@ from fleet.analysis.separation import (
     intent_based_run,
     min_separation,
 )
+from fleet.analysis.summary import scenario_from_log
+from fleet.scenario import SeparationConfig
 from fleet.world.tracking import tw_compliance
 from logs.reader import AircraftLog, LogError, RunLog
 
@@ -120,10 +122,26 @@ def intent_detections(
     return intent_based_run(near, ref, n_t, tau, h, v)
 
 
+def log_separation(log: RunLog) -> SeparationConfig:
+    """The [separation] of the scenario the log carries; the defaults (5 NM, 1000 ft, 300 s)
+    if it carries no valid scenario (a synthetic log)."""
+    try:
+        return scenario_from_log(log).separation
+    except LogError:
+        return SeparationConfig()
+
+
 def analyze_log(
-    log: RunLog, h_nm: float = 5.0, v_ft: float = 1000.0, lookahead_s: float = 300.0
+    log: RunLog,
+    h_nm: float | None = None,
+    v_ft: float | None = None,
+    lookahead_s: float | None = None,
 ) -> dict:
-    """The analysis document (fleet analyze --json; the stable contract plus extras)."""
+    """The analysis document (fleet analyze --json; the stable contract plus extras). The
+    minima and look-ahead not given are the log's scenario's (log_separation)."""
+    if h_nm is None or v_ft is None or lookahead_s is None:
+        sep = log_separation(log).override(h_nm, v_ft, lookahead_s)
+        h_nm, v_ft, lookahead_s = sep.h_nm, sep.v_ft, sep.lookahead_s
     if h_nm <= 0 or v_ft <= 0 or lookahead_s <= 0:
         raise ValueError("--h-nm, --v-ft and --lookahead-s must be > 0")
     ids = [aid for aid, a in log.aircraft.items() if len(a.t) > 1]
@@ -212,4 +230,11 @@ def analyze_log(
     }
 
 
-__all__ = ["Intent", "analyze_log", "ground_velocity", "intent", "intent_detections"]
+__all__ = [
+    "Intent",
+    "analyze_log",
+    "ground_velocity",
+    "intent",
+    "intent_detections",
+    "log_separation",
+]

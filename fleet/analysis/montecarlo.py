@@ -182,9 +182,9 @@ def run_montecarlo(
     compare_no_wind: bool = False,
     epsilon_p: float = 0.05,
     beta: float = 1e-6,
-    h_nm: float = 5.0,
-    v_ft: float = 1000.0,
-    lookahead_s: float = 300.0,
+    h_nm: float | None = None,
+    v_ft: float | None = None,
+    lookahead_s: float | None = None,
     executor: Executor | None = None,
     progress: Callable[[int], None] | None = None,
     scheduler: str | None = None,
@@ -194,7 +194,8 @@ def run_montecarlo(
 
     The runs go to ``executor``, else to the Dask scheduler at ``scheduler`` (SchedulerError
     if it does not answer within ``scheduler_timeout_s``), else to ProcessPoolExecutor(jobs);
-    every per-run file is written here, whichever ran it."""
+    every per-run file is written here, whichever ran it. The minima and look-ahead of the
+    pair probabilities not given are the scenario's [separation]."""
     if n < 1:
         raise ValueError(f"-n must be >= 1, got {n}")
     if scheduler is not None and (jobs > 1 or executor is not None):
@@ -213,6 +214,8 @@ def run_montecarlo(
                     progress(1)
             else:
                 todo.append((name, wm, r))
+    sep = scenario.separation.override(h_nm, v_ft, lookahead_s)
+    h_nm, v_ft, lookahead_s = sep.h_nm, sep.v_ft, sep.lookahead_s
     minima = (h_nm, v_ft, lookahead_s)
     with ExitStack() as stack:
         ex = executor

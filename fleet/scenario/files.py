@@ -248,8 +248,8 @@ DEFAULT_SEPARATION_LOOKAHEAD_S = 300.0
 @dataclass(frozen=True)
 class SeparationConfig:
     """The scenario's separation minima (the protected zone's radius h and half-height v) and
-    conflict-detection look-ahead (agents.detection). In the file's NM and ft; ``h_m`` and
-    ``v_m`` in SI."""
+    conflict-detection look-ahead (agents.detection), fleet analyze's and fleet montecarlo's
+    defaults. In the file's NM and ft; ``h_m`` and ``v_m`` in SI."""
 
     h_nm: float = DEFAULT_SEPARATION_H_NM
     v_ft: float = DEFAULT_SEPARATION_V_FT
@@ -262,6 +262,19 @@ class SeparationConfig:
     @property
     def v_m(self) -> float:
         return self.v_ft * M_PER_FT
+
+    def override(
+        self,
+        h_nm: float | None = None,
+        v_ft: float | None = None,
+        lookahead_s: float | None = None,
+    ) -> SeparationConfig:
+        """These values, but for those given (not None): a command line's over a scenario's."""
+        return SeparationConfig(
+            h_nm=self.h_nm if h_nm is None else h_nm,
+            v_ft=self.v_ft if v_ft is None else v_ft,
+            lookahead_s=self.lookahead_s if lookahead_s is None else lookahead_s,
+        )
 
 
 @dataclass(frozen=True)
