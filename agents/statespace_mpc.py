@@ -423,7 +423,7 @@ class _StateSpaceProgram:
             s.peaks.append(int(s.used.max()))
             del s.peaks[:-SHRINK_AFTER]
             if s.k > s.k_min and len(s.peaks) == SHRINK_AFTER and max(s.peaks) <= s.k // 4:
-                self.slots[name] = CutSlots(self.m, max(s.k // 2, s.k_min), s.k_min)
+                self.slots[name] = type(s)(self.m, max(s.k // 2, s.k_min), s.k_min)
                 self._build()
 
     # --- values --------------------------------------------------------------------------

@@ -127,3 +127,25 @@ def test_a_program_without_slots_refuses_rows():
     with pytest.raises(ValueError, match="without separation rows"):
         mpc.solve(state, ref, psi, wind, rest,
                   separation=_rows([3], [[0.0, 0.0, 1.0]], [ref[3, 2] + 10.0]))  # fmt: skip
+
+
+def test_idle_separation_slots_shrink_and_still_take_rows():
+    """After SHRINK_AFTER solves without separation rows the family halves, as the others, and
+    keeps its kind: rows added then are written (on e_i, w_i and sigma_i) and hold."""
+    mpc, (state, ref, psi, wind, rest) = _program(slots=2)
+    up = np.array([0.0, 0.0, 1.0])
+    many = _rows([5] * 8, [up] * 8, ref[5, 2] + np.arange(8.0))  # 8 rows at one step: grows
+    mpc.solve(state, ref, psi, wind, rest, separation=many)
+    assert mpc.slots["separation"].k == 8
+    for _ in range(ssm.SHRINK_AFTER + 1):
+        mpc.solve(state, ref, psi, wind, rest, separation=SeparationRows.none())
+    s = mpc.slots["separation"]
+    assert s.k == 4 and isinstance(s, ssm.SeparationSlots)
+    last, tau = mpc.m - 1, 100.0
+    right = np.array([np.sin(psi[last]), -np.cos(psi[last]), 0.0])
+    v_ref = (ref[last] - ref[last - 1]) / mpc.ts
+    want = right @ (ref[last] + tau * v_ref) + 500.0
+    res = mpc.solve(state, ref, psi, wind, rest, separation=_rows([last], right, [want], [tau]))
+    assert res.status == "solved" and res.extra["separation_slack_m"] < 1e-6
+    pos, vel = _scenario_positions(mpc, state, res.u, wind)
+    assert ((pos[:, last] + tau * (vel[last][None] + wind[:, last])) @ right).min() >= want - 1e-6
