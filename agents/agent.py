@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from agents import linearization as fl
 from agents import programs
+from agents.avoidance import AvoidanceStep, Minima, OtherAircraft, SeparationAssurance
 from agents.constraints import condensed_rows, step_limits
 from agents.discrete import predict
 from agents.models import GAMMA, MASS, PSI, V, linear_state
@@ -29,6 +30,8 @@ from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")
+SEPARATION_SLOTS = 4  # rows per horizon step set up for avoidance "mpc" (more grow them)
+SLACK_EVENT_M = 1e-3  # a separation slack above this is an event
 # how the scenario programs are written for piqp: states as variables (the default) or
 # condensed on the inputs (the reference the tests compare against)
 FORMULATIONS = ("state-space", "condensed")
@@ -82,6 +85,7 @@ class AgentStep:
     predicted: Array  # (M, 3) positions at k+1..k+M: (3.32) with u and the mean scenario wind
     wind_forecast: Array  # (M, 3) the deterministic wind model (5.4) the step used
     events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), fallback aside
+    avoidance: AvoidanceStep | None = None  # detection and resolution (with a traffic picture)
 
     @property
     def first_bound(self) -> float:
@@ -116,6 +120,9 @@ class Agent:
         field_model: FieldModel = FieldModel(),  # noqa: B008 (frozen, immutable)
         hold: str = "inputs",
         formulation: str = "state-space",
+        avoidance: str = "none",
+        minima: Minima = Minima(),  # noqa: B008 (frozen, immutable)
+        key: str = "",
     ) -> None:
         prog = programs.program(program)
         if wind_model not in WIND_MODELS:
@@ -126,12 +133,18 @@ class Agent:
         self.n_scenarios, self.rng, self.forecast = int(n_scenarios), rng, forecast
         self.program, self.wind_model, self.hold = program, wind_model, hold
         space = formulation == "state-space"
+        if avoidance == "mpc" and not space:
+            raise ValueError('avoidance "mpc" needs the state-space formulation')
+        sep = {"separation_slots": SEPARATION_SLOTS} if avoidance == "mpc" else {}
         if prog.two_norm:
             cls = StateSpaceTwoNormMPC if space else TwoNormMPC
-            self.mpc = cls(params, horizon, ts, hold=hold)
+            self.mpc = cls(params, horizon, ts, hold=hold, **sep)
         else:
             cls = StateSpaceComponentwiseMPC if space else ComponentwiseMPC
-            self.mpc = cls(params, horizon, ts, weights, hold=hold)
+            self.mpc = cls(params, horizon, ts, weights, hold=hold, **sep)
+        vs_max = params.v_max_ms * math.sin(params.gamma_max_rad)
+        envelope = (params.v_min_ms, params.v_max_ms, vs_max)
+        self.assurance = SeparationAssurance(avoidance, minima, key, horizon, ts, envelope)
         self.n_rest = int(n_rest) if prog.multi_chance else 0
         self.ar = ARRLS(ar_order, forgetting, variance=noise_variance)
         if not mass_error > 0:
@@ -200,8 +213,21 @@ class Agent:
         pos = self._future_positions(state)
         return wf[None] + self.field.scenarios(pos, t + self.ts * np.arange(m), n, self.rng)
 
-    def step(self, t: float, state: Array) -> AgentStep:
-        """The control for [t, t + Ts) from the measured state (7,).
+    def _assure(
+        self, t: float, state: Array, wf: Array, traffic: list[OtherAircraft]
+    ) -> AvoidanceStep:
+        """Detection and resolution on the traffic picture (agents.avoidance)."""
+        x = linear_state(state)
+        ground_v = x[3:6] + wf[0] + self._ws_last  # air velocity plus the wind estimate
+
+        def plan_positions(tt: Array) -> Array:
+            return self.plan.track(tt)[0]
+
+        return self.assurance.step(t, x[0:3], ground_v, plan_positions, traffic)
+
+    def step(self, t: float, state: Array, traffic: list[OtherAircraft] | None = None) -> AgentStep:
+        """The control for [t, t + Ts) from the measured state (7,), and with ``traffic`` (the
+        other aircraft of the picture) conflict detection and resolution.
 
         With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
         linearization (6.1) and the limits use it, and the mismatch acts as an extra
@@ -225,7 +251,20 @@ class Agent:
         rest = None
         if self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
-        res = self.mpc.solve(state, ref_pos, psi_r, winds, rest)
+        assured = None if traffic is None else self._assure(t, state, wf, traffic)
+        sep = None
+        if assured is not None:
+            events += assured.events
+            if assured.reference is not None:  # mvp: its velocity is the reference
+                ref_pos, psi_r = assured.reference
+            if len(assured.rows.steps):
+                sep = assured.rows
+        res = (self.mpc.solve(state, ref_pos, psi_r, winds, rest) if sep is None
+               else self.mpc.solve(state, ref_pos, psi_r, winds, rest, separation=sep))  # fmt: skip
+        slack = res.extra.get("separation_slack_m", 0.0)
+        if slack > SLACK_EVENT_M:
+            events.append(("separation_slack", f"{slack:.1f} m short of the half-spaces of "
+                                               f"{', '.join(assured.active)}"))  # fmt: skip
         if res.extra.get("retries", 0) > 0:  # solved (or not) after a fresh setup
             why = getattr(self.mpc, "retry_reason", "")
             events.append(("solver_retry", f"{why}; fresh setup on another KKT backend: "
@@ -257,6 +296,7 @@ class Agent:
             predicted=pred,
             wind_forecast=wf,
             events=events,
+            avoidance=assured,
         )
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.agent import Agent, ForecastFn
+from agents.avoidance import Minima
 from agents.programs import program
 from agents.scenario_count import n_finite_horizon, n_receding
 from agents.trajectory import Trajectory
@@ -84,6 +85,7 @@ def make_agent(
     """The Agent of one aircraft, with its own random streams drawn from the scenario seed."""
     n = scenario_count(ac)
     delta_m = mass_error(scenario, ac)
+    sep = scenario.separation
     return Agent(
         ac.params,
         plan,
@@ -100,6 +102,9 @@ def make_agent(
         mass_error=delta_m,
         n_rest=scenario_count_rest(ac),
         hold=scenario.world.hold,
+        avoidance=ac.controller.avoidance,
+        minima=Minima(sep.h_m, sep.v_m, sep.lookahead_s),
+        key=ac.id,
     )
 
 

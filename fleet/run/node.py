@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from agents.agent import Agent
+from agents.avoidance import OtherAircraft
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
 from comms.keys import mav_key
@@ -158,6 +159,18 @@ class AgentNode:
                 self.frame_cache.set_derived(m, "traffic", v)
         return out
 
+    def _others(self) -> list[OtherAircraft]:
+        """The traffic picture as the agent's separation assurance takes it: each other
+        aircraft's ENU position and ground velocity (ADSB_VEHICLE: course over ground from
+        north, ground speed, vertical speed)."""
+        out = []
+        for r, p in self.traffic.values():
+            hdg = np.radians(r.heading_deg)
+            v = r.hor_velocity_ms
+            vel = np.array([v * np.sin(hdg), v * np.cos(hdg), r.ver_velocity_ms])
+            out.append(OtherAircraft(r.callsign, np.asarray(p, dtype=float), vel))
+        return out
+
     def _log_traffic(self, t: float, k: int, state: np.ndarray) -> None:
         if self.telemetry is None:
             return
@@ -190,7 +203,7 @@ class AgentNode:
         """Control step k from the measured state: telemetry, then the command (last, so that
         the world, once it has every command, has every agent's telemetry of the step too)."""
         t_start = time.perf_counter()
-        st = self.agent.step(t, state)
+        st = self.agent.step(t, state, traffic=self._others())
         status = STATUS_SOLVED
         if st.fallback:
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL

@@ -1,0 +1,428 @@
+"""Separation assurance onboard one aircraft: conflict detection on its own traffic picture
+and the separating half-spaces that the scenario program keeps (avoidance "mpc"), or BlueSky's
+MVP velocity as a temporary reference (avoidance "mvp"). Pure computation, SI units, ENU.
+
+Detection. Every step, the aircraft's plan (its reference trajectory, what it means to fly) is
+compared with each other aircraft's expected path over the look-ahead, sampled every Ts: the
+other's broadcast intent (its MPC's predicted positions, TWFLEET_INTENT), then a straight line
+to its next TW at that TW's time, then straight on; without an intent, its ADS-B state
+extrapolated (state-based, as BlueSky's StateBased CD). A conflict is a sample where the two
+are closer than the minima both horizontally and vertically. For the resolution the minima
+grow by RESO_MARGIN (BlueSky's resofach 1.05) and by the other's broadcast bound h at that
+time (its tracking error bound: hypot(h_L, h_l) horizontally, h_v vertically).
+
+Resolution "mpc". One separating half-space per intruder, chosen when its conflict starts and
+kept until it ends (so that the program does not jump between sides):
+  * vertical, n = +-z, when the plan and the intruder's path are already at least half the
+    vertical minimum apart at the closest approach (widening that gap is cheapest);
+  * otherwise horizontal: n along the horizontal relative position at the closest approach
+    (own minus intruder); when that is under HEAD_ON_FRACTION of the minimum (head-on, or a
+    crossing designed to meet), n is the bisector of the two aircraft's right-hand
+    directions ("both turn right"), and for the same track (overtaking) the aircraft with the
+    smaller key turns right, the other left.
+Both aircraft are cooperative: every rule is antisymmetric (the intruder, from its side,
+finds -n), so the two never mirror each other into a new conflict. At each horizon step whose
+time falls in the conflict window, the row n . (p_own - q_intruder) >= minimum holds for every
+wind scenario (agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
+window beyond the horizon is asked of the last step's straight continuation, at up to
+CONTINUATION_ROWS times. The rows are soft (an exact-penalty slack, recorded when positive).
+A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
+the MPC then tracks the plan again.
+
+Resolution "mvp". BlueSky's Modified Voltage Potential (agents.mvp) on the state-based
+conflicts; its velocity, flown straight from the current position, is the reference the MPC
+tracks while the conflict lasts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import KW_ONLY, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.mpc import SeparationRows
+from agents.mvp import MVPSettings, mvp_velocity, still_active
+
+Array = NDArray[np.float64]
+
+AVOIDANCE = ("none", "mpc", "mvp")
+RESO_MARGIN = 0.05  # the minima grow by 5 % for the resolution (BlueSky's resofach 1.05)
+TURN_RIGHT_WEIGHT = 0.2  # the right-hand term of the normal against r_cpa / h (head-on)
+# below this the normal's two terms are noise (r_cpa < 0.1 h and tracks within 30 deg: an
+# overtaking on one line, where each side's r_cpa comes from its own velocity estimate)
+SAME_LINE = 0.1
+CLEAR_STEPS = 5  # steps with the plan clear of an intruder before its resolution ends
+CONTINUATION_ROWS = 4  # rows beyond the horizon per intruder (straight continuation)
+# the candidates of the path detection: straight relative motion within h + 40 km (a plan's
+# turns, 25 deg at most, move each aircraft off its straight line by ~16 km in 300 s)
+REACH_MARGIN_M = 40e3
+# a vertical speed under 1.5 m/s (300 ft/min) is level flight: the extrapolations take it as
+# 0 (the vertical wind moves a level aircraft by ~1 m/s, which over the look-ahead of 300 s
+# would invent 300 m of vertical separation, or of conflict)
+VS_LEVEL_MS = 1.5
+
+
+@dataclass(frozen=True)
+class Minima:
+    """Separation minima and look-ahead [m, m, s] (scenario [separation])."""
+
+    h_m: float = 9260.0
+    v_m: float = 304.8
+    lookahead_s: float = 300.0
+
+
+@dataclass(frozen=True)
+class OtherAircraft:
+    """One other aircraft of the picture: its ADS-B state at the own step's time t, and its
+    intent if it broadcast one (positions at ``path_t``, bounds there, next TW)."""
+
+    key: str
+    position: Array  # (3,) ENU [m]
+    velocity: Array  # (3,) ground [m/s]
+    _: KW_ONLY
+    path_t: Array | None = None  # (L,) [s]
+    path: Array | None = None  # (L, 3) [m]
+    bound_h: Array | None = None  # (L,) [m]
+    bound_v: Array | None = None  # (L,) [m]
+    next_tw: tuple[float, Array] | None = None  # (t [s], position (3,))
+
+    def positions(self, t: Array, t_now: float) -> Array:
+        """Its expected positions (T, 3) at times t: the intent, then straight to its next TW
+        (at that TW's time), then straight on; without an intent, its state extrapolated."""
+        t = np.asarray(t, dtype=float)
+        if self.path is None or self.path_t is None or len(self.path_t) == 0:
+            return self.position[None] + (t - t_now)[:, None] * level(self.velocity)[None]
+        keep = self.path_t > t_now + 1e-9  # the intent's points after the ADS-B state
+        pt, pp = self.path_t[keep], self.path[keep]
+        if len(pt) == 0:
+            return self.position[None] + (t - t_now)[:, None] * level(self.velocity)[None]
+        knots_t, knots_p = [t_now, *pt], [self.position, *pp]
+        v_end = (pp[-1] - pp[-2]) / (pt[-1] - pt[-2]) if len(pt) > 1 else self.velocity
+        if self.next_tw is not None and self.next_tw[0] > pt[-1] + 1e-6:
+            t_tw, p_tw = self.next_tw
+            v_end = (p_tw - pp[-1]) / (t_tw - pt[-1])
+            knots_t.append(t_tw)
+            knots_p.append(np.asarray(p_tw, dtype=float))
+        kt, kp = np.asarray(knots_t), np.asarray(knots_p)
+        out = np.column_stack([np.interp(t, kt, kp[:, c]) for c in range(3)])
+        after = t > kt[-1]
+        out[after] = kp[-1] + (t[after] - kt[-1])[:, None] * v_end
+        before = t < kt[0]
+        out[before] = kp[0] + (t[before] - kt[0])[:, None] * self.velocity
+        return out
+
+    def bounds(self, t: Array) -> tuple[Array, Array]:
+        """Its broadcast bounds (horizontal, vertical) [m] at times t (the last beyond)."""
+        t = np.asarray(t, dtype=float)
+        if self.bound_h is None or self.path_t is None or len(self.path_t) == 0:
+            return np.zeros(len(t)), np.zeros(len(t))
+        return (np.interp(t, self.path_t, self.bound_h), np.interp(t, self.path_t, self.bound_v))
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """A predicted loss of separation with one other aircraft over the look-ahead."""
+
+    key: str
+    t_in: float  # absolute times [s] of the first and last sample in conflict
+    t_out: float
+    t_cpa: float  # the sample of smallest horizontal distance in the window
+    d_cpa: float  # that distance [m]
+    r_cpa: Array  # own minus other at t_cpa (3,)
+    method: str  # "intent" | "state"
+
+
+def detect(
+    t_now: float,
+    own_t: Array,
+    own_path: Array,
+    others: list[OtherAircraft],
+    h_m: float | Array,
+    v_m: float | Array,
+) -> list[Conflict]:
+    """Conflicts of the own path (positions (T, 3) at times own_t) with each other aircraft's
+    expected path, at the samples: horizontal distance < h and vertical < v (minima per other
+    and sample when arrays (n, T))."""
+    if not others:
+        return []
+    q = np.stack([o.positions(own_t, t_now) for o in others])  # (n, T, 3)
+    return _conflicts(own_t, own_path, q, others, h_m, v_m)
+
+
+def _conflicts(
+    own_t: Array,
+    own_path: Array,
+    q: Array,
+    others: list[OtherAircraft],
+    h_m,
+    v_m,  # noqa: ANN001
+) -> list[Conflict]:
+    d = own_path[None] - q
+    dh = np.hypot(d[..., 0], d[..., 1])
+    hit = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
+    out = []
+    for j in np.flatnonzero(hit.any(axis=1)):
+        k = np.flatnonzero(hit[j])
+        c = k[np.argmin(dh[j, k])]
+        method = "intent" if others[j].path is not None else "state"
+        out.append(
+            Conflict(
+                others[j].key,
+                float(own_t[k[0]]),
+                float(own_t[k[-1]]),
+                float(own_t[c]),
+                float(dh[j, c]),
+                d[j, c].copy(),
+                method,
+            )  # fmt: skip
+        )
+    return out
+
+
+def reachable(
+    own_p: Array, own_v: Array, others: list[OtherAircraft], r_m: float, lookahead_s: float
+) -> list[OtherAircraft]:
+    """The others whose straight relative motion comes within r_m horizontally in
+    [0, lookahead]: the candidates of :func:`detect` (paths turn, hence r_m well above the
+    minimum: REACH_MARGIN_M). One vectorized pass over the picture."""
+    if not others:
+        return []
+    p = np.array([o.position for o in others]) - own_p
+    v = np.array([o.velocity for o in others]) - own_v
+    vv = np.einsum("nc,nc->n", v[:, 0:2], v[:, 0:2])
+    tc = np.clip(-np.einsum("nc,nc->n", p[:, 0:2], v[:, 0:2]) / np.maximum(vv, 1e-12), 0.0,
+                 lookahead_s)  # fmt: skip
+    d = p[:, 0:2] + tc[:, None] * v[:, 0:2]
+    near = np.hypot(d[:, 0], d[:, 1]) < r_m
+    return [o for o, k in zip(others, near, strict=True) if k]
+
+
+def level(v: Array) -> Array:
+    """The velocity with a vertical speed under VS_LEVEL_MS taken as 0 (level flight)."""
+    if abs(v[2]) >= VS_LEVEL_MS:
+        return v
+    return np.array([v[0], v[1], 0.0])
+
+
+def state_cpa(own_p: Array, own_v: Array, p: Array, v: Array) -> tuple[float, Array]:
+    """The closest point of approach of the straight relative motion (state-based, as
+    BlueSky's StateBased CD; level flight as level): its time t_cpa >= 0 [s] from now and own
+    minus other there."""
+    dp, dv = own_p - p, level(own_v) - level(v)
+    vv = float(dv[0:2] @ dv[0:2])
+    t_cpa = max(0.0, -float(dp[0:2] @ dv[0:2]) / vv) if vv > 1e-12 else 0.0
+    return t_cpa, dp + t_cpa * dv
+
+
+def half_space_normal(
+    own_p: Array, own_v: Array, other: OtherAircraft, own_key: str, h_m: float, v_m: float
+) -> tuple[Array, bool]:
+    """The separating normal (3,) against ``other``, and whether it is vertical (module doc),
+    from the two ADS-B states, so that the other aircraft, from its side, finds exactly -n:
+    vertical (+-z) when the states' closest approach is at least half the vertical minimum
+    apart; else horizontal, along r_cpa / h + TURN_RIGHT_WEIGHT (right_own - right_other)
+    (both terms change sign with the roles: head-on, where r_cpa ~ 0, both turn right), and
+    where that is under SAME_LINE (one track, one line) the smaller key turns right, the
+    other left."""
+    _, r = state_cpa(own_p, own_v, other.position, other.velocity)
+    if abs(r[2]) >= 0.5 * v_m:
+        return np.array([0.0, 0.0, 1.0 if r[2] > 0 else -1.0]), True
+
+    def right(v: Array) -> Array:
+        s = np.hypot(v[0], v[1])
+        return np.array([v[1], -v[0], 0.0]) / s if s > 0 else np.array([0.0, -1.0, 0.0])
+
+    turn = right(own_v) - right(other.velocity)
+    n = np.array([r[0], r[1], 0.0]) / h_m + TURN_RIGHT_WEIGHT * turn
+    if np.hypot(n[0], n[1]) < SAME_LINE:  # one track, one line: the keys decide
+        n = right(own_v) if own_key < other.key else -right(own_v)
+    return n / np.hypot(n[0], n[1]), False
+
+
+@dataclass
+class Resolution:
+    key: str
+    normal: Array
+    vertical: bool
+    started_s: float
+    window: tuple[float, float]  # the conflict window last found (absolute times [s])
+    clear: int = 0  # consecutive steps with the plan clear of this intruder
+
+
+@dataclass
+class AvoidanceStep:
+    """What the assurance decided at one step."""
+
+    rows: SeparationRows
+    events: list[tuple[str, str]] = field(default_factory=list)
+    conflicts: list[Conflict] = field(default_factory=list)
+    reference: tuple[Array, Array] | None = None  # mvp: (positions (M, 3), headings (M,))
+    active: list[str] = field(default_factory=list)  # intruders being resolved
+
+
+class SeparationAssurance:
+    """One aircraft's detection and resolution state, step to step (module docstring)."""
+
+    def __init__(
+        self,
+        mode: str,
+        minima: Minima,
+        own_key: str,
+        horizon: int,
+        ts: float,
+        envelope: tuple[float, float, float] = (0.0, np.inf, np.inf),
+    ) -> None:
+        """``envelope``: (v_min, v_max [m/s], the largest vertical speed [m/s]) that caps the
+        MVP velocity (BlueSky caps it to the performance envelope)."""
+        if mode not in AVOIDANCE:
+            raise ValueError(f"avoidance must be one of {AVOIDANCE}, got {mode!r}")
+        self.mode, self.minima, self.key = mode, minima, own_key
+        self.m, self.ts = int(horizon), float(ts)
+        self.envelope = envelope
+        self.mvp_settings = MVPSettings(h_m=minima.h_m, v_m=minima.v_m,
+                                        lookahead_s=minima.lookahead_s)  # fmt: skip
+        self._mvp_v: Array | None = None  # the resolution velocity being flown (mvp)
+        self.active: dict[str, Resolution] = {}
+        self._known: dict[str, int] = {}  # intruders in conflict: steps since last seen
+
+    def step(
+        self,
+        t: float,
+        own_p: Array,
+        own_v: Array,
+        plan: Callable[[Array], Array],
+        others: list[OtherAircraft],
+    ) -> AvoidanceStep:
+        """Detection and resolution at time t: own ground position and velocity, ``plan``
+        (times -> positions (T, 3)) its reference."""
+        mn = self.minima
+        n_t = int(np.floor(mn.lookahead_s / self.ts)) + 1
+        times = t + self.ts * np.arange(n_t)
+        others = reachable(own_p, own_v, others, mn.h_m + REACH_MARGIN_M, mn.lookahead_s)
+        own_path = plan(times)
+        plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
+        out = AvoidanceStep(SeparationRows.none(), conflicts=plain)
+        for c in plain:  # an event when new, or back after CLEAR_STEPS steps without
+            if c.key not in self._known:
+                out.events.append(("conflict_detected", _describe(c, t)))
+            self._known[c.key] = 0
+        for key in [k for k in self._known if k not in {c.key for c in plain}]:
+            self._known[key] += 1
+            if self._known[key] >= CLEAR_STEPS:
+                del self._known[key]
+        if self.mode == "mvp":
+            return self._mvp(t, own_p, own_v, others, out)
+        if self.mode == "none" or not others:
+            return out
+        by_key = {o.key: o for o in others}
+        bh = np.stack([o.bounds(times)[0] for o in others])
+        bv = np.stack([o.bounds(times)[1] for o in others])
+        grown = detect(t, times, own_path, others, mn.h_m * (1 + RESO_MARGIN) + bh,
+                       mn.v_m * (1 + RESO_MARGIN) + bv)  # fmt: skip
+        conflicts = {c.key: c for c in grown}
+        for key, c in conflicts.items():
+            if key not in self.active:
+                n, vert = half_space_normal(own_p, own_v, by_key[key], self.key, mn.h_m, mn.v_m)
+                self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out))
+                side = "vertical" if vert else "horizontal"
+                out.events.append(("resolution_started", f"{key} {self.mode} {side} n = "
+                                   f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"))  # fmt: skip
+            r = self.active[key]
+            r.clear, r.window = 0, (c.t_in, c.t_out)
+        for key in list(self.active):
+            if key in conflicts:
+                continue
+            # the plan is clear of it (it may be the intruder's own resolution): keep the
+            # half-space over the last window until that window is past, then end
+            r = self.active[key]
+            r.clear += 1
+            if (r.clear >= CLEAR_STEPS and t > r.window[1]) or key not in by_key:
+                del self.active[key]
+                out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
+        out.active = sorted(self.active)
+        live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
+        out.rows = self._rows(t, live, by_key)
+        return out
+
+    def _mvp(
+        self, t: float, own_p: Array, own_v: Array, others: list[OtherAircraft],
+        out: AvoidanceStep,
+    ) -> AvoidanceStep:  # fmt: skip
+        """BlueSky's loop: MVP on its state-based conflicts; a resolved intruder stays active
+        until ``still_active`` (resumenav) lets it go; while any is, the aircraft flies the
+        last resolution velocity, as a straight reference from where it is."""
+        by_key = {o.key: o for o in others}
+        new_v, dv = own_v, np.zeros((0, 3))
+        if others:
+            p = np.array([o.position for o in others])
+            v = np.array([o.velocity for o in others])
+            new_v, dv = mvp_velocity(own_p, own_v, p, v, self.mvp_settings, *self.envelope)
+        for o, d in zip(others, dv, strict=True):
+            if np.any(d) and o.key not in self.active:
+                self.active[o.key] = Resolution(o.key, np.zeros(3), False, t, (t, t))
+                out.events.append(("resolution_started", f"{o.key} mvp"))
+        for key in list(self.active):
+            o = by_key.get(key)
+            keep = o is not None and bool(
+                still_active(own_p, own_v, o.position[None], o.velocity[None], self.mvp_settings)[
+                    0
+                ]  # fmt: skip
+            )
+            if not keep:
+                r = self.active.pop(key)
+                out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
+        if np.any(dv):
+            self._mvp_v = new_v
+        if not self.active:
+            self._mvp_v = None
+        out.active = sorted(self.active)
+        if self._mvp_v is not None:
+            v = self._mvp_v
+            tt = self.ts * np.arange(1, self.m + 1)
+            out.reference = (own_p[None] + tt[:, None] * v[None],
+                             np.full(self.m, np.arctan2(v[1], v[0])))  # fmt: skip
+        return out
+
+    def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
+        """The conflict of a resolution whose plan is clear now: its last window."""
+        lo, hi = self.active[key].window
+        q = other.positions(np.array([max(lo, t)]), t)[0]
+        return Conflict(key, lo, hi, max(lo, t), float("nan"), -q, "held")
+
+    def _rows(
+        self, t: float, conflicts: list[Conflict], by_key: dict[str, OtherAircraft]
+    ) -> SeparationRows:
+        """The half-space rows of the conflicts being resolved (module docstring)."""
+        mn, ts, m = self.minima, self.ts, self.m
+        t_steps = t + ts * np.arange(1, m + 1)
+        steps, taus, normals, offsets = [], [], [], []
+        for c in conflicts:
+            r, o = self.active[c.key], by_key[c.key]
+            lo, hi = c.t_in - ts, c.t_out + ts
+            inside = np.flatnonzero((t_steps >= lo) & (t_steps <= hi))
+            beyond = []
+            if hi > t_steps[-1]:
+                start = max(lo, t_steps[-1] + ts)
+                beyond = np.linspace(start, hi, CONTINUATION_ROWS) if hi > start else [hi]
+            at = np.concatenate([t_steps[inside], np.asarray(beyond, dtype=float)])
+            if not len(at):
+                continue
+            q = o.positions(at, t)
+            bh, bv = o.bounds(at)
+            need = (mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
+                    else mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
+            steps += [*inside.tolist(), *[m - 1] * len(beyond)]
+            taus += [*[0.0] * len(inside), *(np.asarray(beyond) - t_steps[-1]).tolist()]
+            normals += [r.normal] * len(at)
+            offsets += (q @ r.normal + need).tolist()
+        if not steps:
+            return SeparationRows.none()
+        return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
+                              np.asarray(offsets))  # fmt: skip
+
+
+def _describe(c: Conflict, t: float) -> str:
+    return (f"{c.key} {c.method}: in {c.t_in - t:.0f} s, closest {c.d_cpa:.0f} m at "
+            f"{c.t_cpa - t:.0f} s")  # fmt: skip
