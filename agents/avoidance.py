@@ -20,12 +20,17 @@ kept until it ends (so that the program does not jump between sides):
     crossing designed to meet), n is the bisector of the two aircraft's right-hand
     directions ("both turn right"), and for the same track (overtaking) the aircraft with the
     smaller key turns right, the other left.
-Both aircraft are cooperative: every rule is antisymmetric (the intruder, from its side,
-finds -n), so the two never mirror each other into a new conflict. At each horizon step whose
-time falls in the conflict window, the row n . (p_own - q_intruder) >= minimum holds for every
-wind scenario (agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
-window beyond the horizon is asked of the last step's straight continuation, at up to
-CONTINUATION_ROWS times. The rows are soft (an exact-penalty slack, recorded when positive).
+Both aircraft are cooperative, each taking half: every rule is antisymmetric (the intruder,
+from its side, finds -n), so the two never mirror each other into a new conflict, and each
+keeps to its side of the plane through the midpoint of the two unresolved paths (its own
+plan, and the intruder's expected path as it was when the resolution began), half the
+minimum plus the intruder's broadcast bound away: together, the minimum. At each horizon step
+whose time falls in the conflict window this holds for every wind scenario
+(agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
+window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the straight
+continuations of an early step (CONTINUATION_STEP: without it the program puts the maneuver
+off to the end of every horizon, where its discounted inputs cost least) and of the last.
+The rows are soft (an exact-penalty slack, recorded when positive).
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
 
@@ -42,6 +47,7 @@ from dataclasses import KW_ONLY, dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.detection import intent_based_own, state_based_own
 from agents.mpc import SeparationRows
 from agents.mvp import MVPSettings, mvp_velocity, still_active
 
@@ -54,7 +60,8 @@ TURN_RIGHT_WEIGHT = 0.2  # the right-hand term of the normal against r_cpa / h (
 # overtaking on one line, where each side's r_cpa comes from its own velocity estimate)
 SAME_LINE = 0.1
 CLEAR_STEPS = 5  # steps with the plan clear of an intruder before its resolution ends
-CONTINUATION_ROWS = 4  # rows beyond the horizon per intruder (straight continuation)
+CONTINUATION_ROWS = 4  # times beyond the horizon per intruder (straight continuations)
+CONTINUATION_STEP = 3  # the early step whose straight continuation is asked too (k+4)
 # the candidates of the path detection: straight relative motion within h + 40 km (a plan's
 # turns, 25 deg at most, move each aircraft off its straight line by ~16 km in 300 s)
 REACH_MARGIN_M = 40e3
@@ -130,8 +137,7 @@ class Conflict:
     t_out: float
     t_cpa: float  # the sample of smallest horizontal distance in the window
     d_cpa: float  # that distance [m]
-    r_cpa: Array  # own minus other at t_cpa (3,)
-    method: str  # "intent" | "state"
+    method: str  # "intent" (its broadcast path) | "state" (its ADS-B state) | "held"
 
 
 def detect(
@@ -142,42 +148,25 @@ def detect(
     h_m: float | Array,
     v_m: float | Array,
 ) -> list[Conflict]:
-    """Conflicts of the own path (positions (T, 3) at times own_t) with each other aircraft's
-    expected path, at the samples: horizontal distance < h and vertical < v (minima per other
-    and sample when arrays (n, T))."""
+    """Conflicts of the own path (positions (T, 3) at times own_t, own_t[0] = now) with each
+    other aircraft's expected path: the intent-based detection of the analysis
+    (agents.detection.intent_based_own), with minima per other when arrays (n,)."""
     if not others:
         return []
     q = np.stack([o.positions(own_t, t_now) for o in others])  # (n, T, 3)
-    return _conflicts(own_t, own_path, q, others, h_m, v_m)
-
-
-def _conflicts(
-    own_t: Array,
-    own_path: Array,
-    q: Array,
-    others: list[OtherAircraft],
-    h_m,
-    v_m,  # noqa: ANN001
-) -> list[Conflict]:
-    d = own_path[None] - q
-    dh = np.hypot(d[..., 0], d[..., 1])
-    hit = (dh < h_m) & (np.abs(d[..., 2]) < v_m)
+    tau = own_t - t_now
+    h, v = np.broadcast_to(h_m, len(others)), np.broadcast_to(v_m, len(others))
     out = []
-    for j in np.flatnonzero(hit.any(axis=1)):
-        k = np.flatnonzero(hit[j])
-        c = k[np.argmin(dh[j, k])]
-        method = "intent" if others[j].path is not None else "state"
-        out.append(
-            Conflict(
-                others[j].key,
-                float(own_t[k[0]]),
-                float(own_t[k[-1]]),
-                float(own_t[c]),
-                float(dh[j, c]),
-                d[j, c].copy(),
-                method,
-            )  # fmt: skip
-        )
+    groups = [np.arange(len(others))] if np.ndim(h_m) == np.ndim(v_m) == 0 else [
+        np.array([j]) for j in range(len(others))]  # fmt: skip
+    for g in groups:
+        det = intent_based_own(own_path, q[g], tau, float(h[g[0]]), float(v[g[0]]), tau[-1])
+        for (_, jj), t_in, t_out, t_cpa, d_cpa in zip(det.pairs, det.t_in, det.t_out,
+                                                    det.t_cpa, det.d_cpa, strict=True):  # fmt: skip
+            o = others[int(g[jj - 1])]
+            out.append(Conflict(o.key, t_now + float(t_in), t_now + float(t_out),
+                                t_now + float(t_cpa), float(d_cpa),
+                                "intent" if o.path is not None else "state"))  # fmt: skip
     return out
 
 
@@ -248,6 +237,7 @@ class Resolution:
     vertical: bool
     started_s: float
     window: tuple[float, float]  # the conflict window last found (absolute times [s])
+    other0: OtherAircraft | None = None  # the intruder as it was when the resolution began
     clear: int = 0  # consecutive steps with the plan clear of this intruder
 
 
@@ -303,6 +293,17 @@ class SeparationAssurance:
         others = reachable(own_p, own_v, others, mn.h_m + REACH_MARGIN_M, mn.lookahead_s)
         own_path = plan(times)
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
+        if others:  # the state-based detection of the analysis on the ADS-B states
+            st = state_based_own(own_p, level(own_v), np.array([o.position for o in others]),
+                                 np.array([level(o.velocity) for o in others]), mn.h_m, mn.v_m,
+                                 mn.lookahead_s)  # fmt: skip
+            seen = {c.key for c in plain}
+            for (_, j), t_in, t_out, t_cpa, d_cpa in zip(st.pairs, st.t_in, st.t_out, st.t_cpa,
+                                                        st.d_cpa, strict=True):  # fmt: skip
+                if others[j - 1].key not in seen:
+                    plain.append(Conflict(others[j - 1].key, t + max(float(t_in), 0.0),
+                                          t + float(t_out), t + float(t_cpa), float(d_cpa),
+                                          "state"))  # fmt: skip
         out = AvoidanceStep(SeparationRows.none(), conflicts=plain)
         for c in plain:  # an event when new, or back after CLEAR_STEPS steps without
             if c.key not in self._known:
@@ -317,20 +318,21 @@ class SeparationAssurance:
         if self.mode == "none" or not others:
             return out
         by_key = {o.key: o for o in others}
-        bh = np.stack([o.bounds(times)[0] for o in others])
-        bv = np.stack([o.bounds(times)[1] for o in others])
+        # the minima grown by the margin and by each other's largest broadcast bound
+        bh = np.array([o.bounds(times)[0].max() for o in others])
+        bv = np.array([o.bounds(times)[1].max() for o in others])
         grown = detect(t, times, own_path, others, mn.h_m * (1 + RESO_MARGIN) + bh,
                        mn.v_m * (1 + RESO_MARGIN) + bv)  # fmt: skip
         conflicts = {c.key: c for c in grown}
         for key, c in conflicts.items():
             if key not in self.active:
                 n, vert = half_space_normal(own_p, own_v, by_key[key], self.key, mn.h_m, mn.v_m)
-                self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out))
+                self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), by_key[key])
                 side = "vertical" if vert else "horizontal"
                 out.events.append(("resolution_started", f"{key} {self.mode} {side} n = "
                                    f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"))  # fmt: skip
-            r = self.active[key]
-            r.clear, r.window = 0, (c.t_in, c.t_out)
+            r = self.active[key]  # the window only grows: a resolution ends past all of it
+            r.clear, r.window = 0, (min(r.window[0], c.t_in), max(r.window[1], c.t_out))
         for key in list(self.active):
             if key in conflicts:
                 continue
@@ -343,7 +345,7 @@ class SeparationAssurance:
                 out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
         out.active = sorted(self.active)
         live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
-        out.rows = self._rows(t, live, by_key)
+        out.rows = self._rows(t, live, by_key, plan)
         return out
 
     def _mvp(
@@ -388,13 +390,18 @@ class SeparationAssurance:
     def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
         """The conflict of a resolution whose plan is clear now: its last window."""
         lo, hi = self.active[key].window
-        q = other.positions(np.array([max(lo, t)]), t)[0]
-        return Conflict(key, lo, hi, max(lo, t), float("nan"), -q, "held")
+        return Conflict(key, lo, hi, max(lo, t), float("nan"), "held")
 
     def _rows(
-        self, t: float, conflicts: list[Conflict], by_key: dict[str, OtherAircraft]
+        self,
+        t: float,
+        conflicts: list[Conflict],
+        by_key: dict[str, OtherAircraft],
+        plan: Callable[[Array], Array],
     ) -> SeparationRows:
-        """The half-space rows of the conflicts being resolved (module docstring)."""
+        """The half-space rows of the conflicts being resolved (module docstring): the own
+        side of the plane through the midpoint of the two unresolved paths (the own plan, the
+        intruder's expected path when the resolution began), S/2 + its bound away."""
         mn, ts, m = self.minima, self.ts, self.m
         t_steps = t + ts * np.arange(1, m + 1)
         steps, taus, normals, offsets = [], [], [], []
@@ -406,17 +413,29 @@ class SeparationAssurance:
             if hi > t_steps[-1]:
                 start = max(lo, t_steps[-1] + ts)
                 beyond = np.linspace(start, hi, CONTINUATION_ROWS) if hi > start else [hi]
-            at = np.concatenate([t_steps[inside], np.asarray(beyond, dtype=float)])
-            if not len(at):
+            beyond = np.asarray(beyond, dtype=float)
+            # the times asked, each at its step: the window's steps inside the horizon as
+            # they are; the part beyond it from the straight continuation of an early step
+            # (the maneuver must begin now: from the last step alone the program would put
+            # it off to the end of every horizon, its inputs' cost being discounted there)
+            # and of the last step
+            at = [t_steps[inside]]
+            st = [inside]
+            for s0 in {min(CONTINUATION_STEP, m - 1), m - 1} if len(beyond) else ():
+                at.append(beyond)
+                st.append(np.full(len(beyond), s0))
+            at_t, st_i = np.concatenate(at), np.concatenate(st).astype(np.intp)
+            if not len(at_t):
                 continue
-            q = o.positions(at, t)
-            bh, bv = o.bounds(at)
-            need = (mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
-                    else mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
-            steps += [*inside.tolist(), *[m - 1] * len(beyond)]
-            taus += [*[0.0] * len(inside), *(np.asarray(beyond) - t_steps[-1]).tolist()]
-            normals += [r.normal] * len(at)
-            offsets += (q @ r.normal + need).tolist()
+            o0 = r.other0 if r.other0 is not None else o
+            mid = 0.5 * (plan(at_t) + o0.positions(at_t, r.started_s))
+            bh, bv = o.bounds(at_t)
+            need = (0.5 * mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
+                    else 0.5 * mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
+            steps += st_i.tolist()
+            taus += np.maximum(at_t - t_steps[st_i], 0.0).tolist()
+            normals += [r.normal] * len(at_t)
+            offsets += (mid @ r.normal + need).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
