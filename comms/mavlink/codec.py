@@ -1,8 +1,9 @@
 """The MAVLink 2 codec: the world's aircraft as standard messages (HEARTBEAT, ADSB_VEHICLE,
 GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD) and the twfleet dialect (TWFLEET_STATE, _COMMAND,
-_MPC_STATUS, _TW), with MAVLink 2 signing; a decoder that drops and counts every frame that is
-garbage, truncated, fails its CRC, is unsigned or wrongly signed when signing is on, or is of
-an unknown message.
+_MPC_STATUS, _TW, _INTENT + _INTENT_PATH), with MAVLink 2 signing; a decoder that drops and
+counts every frame that is garbage, truncated, fails its CRC, is unsigned or wrongly signed
+when signing is on, or is of an unknown message; an intent's messages assembled into one
+value (``assemble_intent``).
 
 Units and frames change here and nowhere else: the simulator's ENU frame (heading psi from east,
 counter-clockwise) becomes MAVLink's NED conventions (headings from north, clockwise; vx north,
@@ -14,7 +15,9 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections.abc import Callable, Sequence
 from dataclasses import KW_ONLY, dataclass, field
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -62,6 +65,30 @@ def _clip(v: float, lo: int, hi: int) -> int:
     return int(min(max(round(v), lo), hi))
 
 
+INTENT_CHUNK = 6  # horizon steps per TWFLEET_INTENT_PATH (36 bytes each; 227 of 255 bytes)
+INTENT_IDS = frozenset((M.MAVLINK_MSG_ID_TWFLEET_INTENT, M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH))
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _f32(v: float) -> float:
+    """A bound for a float field: beyond float32's range it is +-inf (struct would refuse)."""
+    return v if abs(v) <= _F32_MAX or v != v else math.copysign(math.inf, v)
+
+
+class IntentLike(Protocol):
+    """What MavEncoder.intent packs (agents.traffic.Intent is one; comms imports nothing of
+    the agents)."""
+
+    icao: int
+    step: int
+    t_s: float
+    ts_s: float
+    positions: np.ndarray  # (M, 3) ENU [m] at t_s + i ts_s, i = 1..M
+    bounds: np.ndarray  # (M, 3) [m]
+    two_norm: bool
+    next_tw: tuple[int, float, float, float, float] | None  # (index, t, x, y, z)
+
+
 class MavEncoder:
     """Packs frames for one source (an aircraft's system id). With ``key`` (32 bytes) every
     frame is signed, on ``link_id``."""
@@ -80,6 +107,18 @@ class MavEncoder:
 
     def pack(self, msg: object) -> bytes:
         return bytes(msg.pack(self.mav))
+
+    def sync(self, now: int | None = None) -> None:
+        """Move the signing timestamp up to the wall clock (``now``: a signing_timestamp()
+        already read). pymavlink counts it up by one a frame from the encoder's creation, and
+        a receiver refuses a stream it meets for the first time more than a minute behind the
+        newest timestamp it has seen: encoders created minutes apart (agents planning before
+        the world steps) must not start their streams that far apart."""
+        sig = self.mav.signing
+        if sig.sign_outgoing:
+            t = signing_timestamp() if now is None else now
+            if t > sig.timestamp:
+                sig.timestamp = t
 
     def heartbeat(self) -> bytes:
         return self.pack(
@@ -123,6 +162,39 @@ class MavEncoder:
         return self.pack(
             self.mav.twfleet_tw_encode(t, *(float(v) for v in pos), hw, hh, index, count)
         )
+
+    def intent(self, it: IntentLike) -> bytes:
+        """The frames of one intent: TWFLEET_INTENT, then ceil(M / 6) TWFLEET_INTENT_PATH
+        in horizon order. Positions go as doubles (exact), bounds as floats."""
+        pos = np.asarray(it.positions, dtype=float)
+        b = np.asarray(it.bounds, dtype=float)
+        m = len(pos)
+        if pos.shape != (m, 3) or b.shape != (m, 3) or not 1 <= m <= 65535:
+            raise ValueError(
+                f"an intent has (M, 3) positions and bounds; got {pos.shape}, {b.shape}"
+            )
+        nt = it.next_tw
+        tw = (0, 0.0, 0.0, 0.0, 0.0) if nt is None else (int(nt[0]), *(float(v) for v in nt[1:5]))
+        if not 0 <= tw[0] <= 255:
+            raise ValueError(f"a TW index is 1..255; got {tw[0]}")
+        kind = M.TWFLEET_BOUND_TWO_NORM if it.two_norm else M.TWFLEET_BOUND_COMPONENTWISE
+        icao, step = int(it.icao), int(it.step)
+        b1 = [_f32(v) for v in b[0].tolist()]
+        mav = self.mav
+        out = [
+            self.pack(
+                mav.twfleet_intent_encode(
+                    icao, step, float(it.t_s), float(it.ts_s), m, kind, *b1, tw[0], *tw[1:]
+                )
+            )
+        ]
+        pad = [0.0] * INTENT_CHUNK
+        for i0 in range(0, m, INTENT_CHUNK):
+            n = min(INTENT_CHUNK, m - i0)
+            p, h = pos[i0 : i0 + n].T.tolist(), b[i0 : i0 + n].T.tolist()
+            cols = [c + pad[n:] for c in p] + [[_f32(v) for v in c] + pad[n:] for c in h]
+            out.append(self.pack(mav.twfleet_intent_path_encode(icao, step, i0 + 1, n, *cols)))
+        return b"".join(out)
 
 
 @dataclass
@@ -360,10 +432,11 @@ class MavDecoder:
     def drop(self, reason: str) -> None:
         self.counts.dropped[reason] += 1
 
-    def reject(self, reason: str) -> None:
-        """Drop a frame ``decode`` accepted but the caller refuses (e.g. ``wrong_source``)."""
-        self.counts.frames -= 1
-        self.drop(reason)
+    def reject(self, reason: str, n: int = 1) -> None:
+        """Drop ``n`` frames ``decode`` accepted but the caller refuses (e.g.
+        ``wrong_source``)."""
+        self.counts.frames -= n
+        self.counts.dropped[reason] += n
 
     def _parse(self, payload: bytes) -> list:
         m = self.mav
@@ -398,6 +471,56 @@ class MavDecoder:
         return out
 
 
+class IntentError(ValueError):
+    """The messages of an intent do not make one (a missing, repeated or inconsistent part)."""
+
+
+T = TypeVar("T")
+
+
+def assemble_intent(header: object, paths: Sequence[object], make: Callable[..., T]) -> T:
+    """One aircraft's intent from its decoded TWFLEET_INTENT and TWFLEET_INTENT_PATH messages
+    of one step (the paths in any order): ``make`` (e.g. agents.traffic.Intent) called with
+    icao, step, t_s, ts_s, positions (M, 3), bounds (M, 3), two_norm and next_tw ((index, t,
+    x, y, z) or None). IntentError unless the paths are of the header's aircraft and step and
+    cover the horizon 1..M once each, and the header's first-step bounds are the path's."""
+    icao, step, m = header.icao_address, header.step, header.horizon
+    if m < 1:
+        raise IntentError("an empty horizon")
+    if header.bound_kind not in (M.TWFLEET_BOUND_COMPONENTWISE, M.TWFLEET_BOUND_TWO_NORM):
+        raise IntentError(f"unknown bound kind {header.bound_kind}")
+    pos = np.empty((m, 3))
+    b = np.empty((m, 3))
+    seen = np.zeros(m, dtype=bool)
+    for p in paths:
+        if p.icao_address != icao or p.step != step:
+            raise IntentError("a path message of another aircraft or step")
+        i0, n = p.first - 1, p.count
+        if not (1 <= n <= INTENT_CHUNK and 0 <= i0 and i0 + n <= m) or seen[i0 : i0 + n].any():
+            raise IntentError(f"path entries {p.first}..{p.first + n - 1} do not fit 1..{m} once")
+        seen[i0 : i0 + n] = True
+        pos[i0 : i0 + n] = np.array([p.x[:n], p.y[:n], p.z[:n]]).T
+        b[i0 : i0 + n] = np.array([p.h_along[:n], p.h_lateral[:n], p.h_vertical[:n]]).T
+    if not seen.all():
+        raise IntentError(f"path entries missing: {np.flatnonzero(~seen)[:3] + 1} ...")
+    b1 = np.array([header.bound1_along, header.bound1_lateral, header.bound1_vertical])
+    if not np.array_equal(b1, b[0], equal_nan=True):
+        raise IntentError("the header's first-step bounds are not the path's")
+    tw = None
+    if header.tw_index:
+        tw = (header.tw_index, header.tw_t, header.tw_x, header.tw_y, header.tw_z)
+    return make(
+        icao=icao,
+        step=step,
+        t_s=header.t,
+        ts_s=header.ts,
+        positions=pos,
+        bounds=b,
+        two_norm=header.bound_kind == M.TWFLEET_BOUND_TWO_NORM,
+        next_tw=tw,
+    )
+
+
 def traffic_report(msg: object) -> TrafficReport:
     return TrafficReport(
         icao=msg.ICAO_address,
@@ -420,11 +543,16 @@ __all__ = [
     "DROP_REASONS",
     "DropCounts",
     "FrameCache",
+    "INTENT_CHUNK",
+    "INTENT_IDS",
+    "IntentError",
+    "IntentLike",
     "M",
     "MavDecoder",
     "MavEncoder",
     "TrafficReport",
     "aircraft_frames",
+    "assemble_intent",
     "callsign",
     "icao_address",
     "signing_timestamp",

@@ -7,7 +7,10 @@ DROP_REASONS = (
     "unsigned",  # signing is on and the frame is not signed
     "bad_signature",  # wrong key, or a replayed (not newer) timestamp
     "unknown",  # a message id outside the dialect
-    "wrong_source",  # signed with the run key, but from another system id than its key names
+    # signed with the run key, but from another system id than its key names (an intent:
+    # than the aircraft it claims)
+    "wrong_source",
+    "bad_intent",  # a part of an intent that does not make one: a part missing or repeated
 )
 
 __all__ = ["DROP_REASONS"]

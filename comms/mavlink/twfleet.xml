@@ -15,6 +15,11 @@
       <entry value="1" name="TWFLEET_STATUS_FALLBACK_TAIL"><description>The solve failed; the last solution's next input is applied.</description></entry>
       <entry value="2" name="TWFLEET_STATUS_FALLBACK_ZERO"><description>The solve failed; u = 0 is applied (Sec. 3.4).</description></entry>
     </enum>
+    <enum name="TWFLEET_BOUND">
+      <description>What the bounds h of an intent bound.</description>
+      <entry value="0" name="TWFLEET_BOUND_COMPONENTWISE"><description>Component-wise programs (5.25): |xi_L| &lt;= h_L, |xi_l| &lt;= h_l, |xi_v| &lt;= h_v, the position error in the reference's along-track, lateral and vertical axes.</description></entry>
+      <entry value="1" name="TWFLEET_BOUND_TWO_NORM"><description>2-norm programs (5.14): ||xi|| &lt;= sqrt(h), the same value in all three bound fields.</description></entry>
+    </enum>
   </enums>
   <messages>
     <message id="42100" name="TWFLEET_STATE">
@@ -61,6 +66,36 @@
       <field type="float" name="half_height" units="m">Half height.</field>
       <field type="uint8_t" name="index">TW index, 1-based.</field>
       <field type="uint8_t" name="count">TWs in the plan.</field>
+    </message>
+    <message id="42104" name="TWFLEET_INTENT">
+      <description>An aircraft's intent at control step k, agent to world, forwarded by the world to the aircraft within ADS-B range at step k+1: the header of the horizon whose positions and bounds follow in ceil(M / 6) TWFLEET_INTENT_PATH messages of the same step, and the next TW of its plan. Signed by the agent; receivers accept it only from the system id of the aircraft it claims, and only with every path message.</description>
+      <field type="uint32_t" name="icao_address">ICAO address of the aircraft the intent is of (as in its ADSB_VEHICLE).</field>
+      <field type="uint32_t" name="step">Control step k the intent was made at.</field>
+      <field type="double" name="t" units="s">Simulation time of step k.</field>
+      <field type="double" name="ts" units="s">Control period Ts: the horizon's positions are at t + i Ts, i = 1..M.</field>
+      <field type="uint16_t" name="horizon">Horizon length M: the steps the path messages carry.</field>
+      <field type="uint8_t" name="bound_kind" enum="TWFLEET_BOUND">What the bounds bound.</field>
+      <field type="float" name="bound1_along" units="m">First-step bound h_L (component-wise) or sqrt(h) (2-norm); NaN when the MPC gave none.</field>
+      <field type="float" name="bound1_lateral" units="m">First-step bound h_l (component-wise) or sqrt(h) (2-norm).</field>
+      <field type="float" name="bound1_vertical" units="m">First-step bound h_v (component-wise) or sqrt(h) (2-norm).</field>
+      <field type="uint8_t" name="tw_index">1-based index in the plan of the next TW (the first whose time is after t); 0: none left.</field>
+      <field type="double" name="tw_t" units="s">Time the next TW's centre is to be crossed (0 when none).</field>
+      <field type="double" name="tw_x" units="m">Next TW centre, ENU east.</field>
+      <field type="double" name="tw_y" units="m">Next TW centre, ENU north.</field>
+      <field type="double" name="tw_z" units="m">Next TW centre, ENU up.</field>
+    </message>
+    <message id="42105" name="TWFLEET_INTENT_PATH">
+      <description>Up to 6 horizon steps of an intent (a MAVLink 2 payload holds at most 255 bytes): the predicted positions at t + i Ts, i = first..first + count - 1 ((3.32) with the MPC's u and the mean scenario wind), and the bounds h on the position error there. Entries past count are 0.</description>
+      <field type="uint32_t" name="icao_address">ICAO address of the aircraft the intent is of.</field>
+      <field type="uint32_t" name="step">Control step k the intent was made at.</field>
+      <field type="uint16_t" name="first">Horizon index i (1-based) of the first entry.</field>
+      <field type="uint8_t" name="count">Entries used, 1..6.</field>
+      <field type="double[6]" name="x" units="m">Predicted position, ENU east.</field>
+      <field type="double[6]" name="y" units="m">Predicted position, ENU north.</field>
+      <field type="double[6]" name="z" units="m">Predicted position, ENU up.</field>
+      <field type="float[6]" name="h_along" units="m">Bound h_L (component-wise) or sqrt(h) (2-norm); NaN when the MPC gave none.</field>
+      <field type="float[6]" name="h_lateral" units="m">Bound h_l (component-wise) or sqrt(h) (2-norm).</field>
+      <field type="float[6]" name="h_vertical" units="m">Bound h_v (component-wise) or sqrt(h) (2-norm).</field>
     </message>
   </messages>
 </mavlink>
