@@ -3,6 +3,11 @@ the agents, protobuf telemetry to the log), waits for every live agent's command
 ``timeout_s``), publishes what it will integrate for each aircraft (``applied``: the inputs, u
 and their source), then integrates the plants over [t_k, t_k + Ts).
 
+Each agent's intent of step k (TWFLEET_INTENT + _INTENT_PATH, before its command in the same
+payload) is kept as the agent signed it and forwarded in step k+1's state payload of every
+agent within ADS-B range of it, beside its ADSB_VEHICLE; the world neither reads nor alters it,
+and nothing of the flight depends on it.
+
 Before step 0 every agent announces its plan (TWFLEET_TW frames); one that has not by the
 startup timeout is lost from the start. An agent that has not answered by the timeout (or
 whose process has exited, when ``alive`` says so) is marked lost: an ``agent_lost`` event is
@@ -28,7 +33,14 @@ from agents.trajectory import Trajectory
 from comms.bus import Bus
 from comms.geodetic import enu_to_geodetic
 from comms.keys import mav_key, parse_key
-from comms.mavlink.codec import MavDecoder, MavEncoder, aircraft_frames, system_ids
+from comms.mavlink.codec import (
+    INTENT_IDS,
+    MavDecoder,
+    MavEncoder,
+    aircraft_frames,
+    signing_timestamp,
+    system_ids,
+)
 from comms.mavlink.dialect import mavlink as M
 from fleet.run.node import END
 from fleet.scenario import Scenario
@@ -90,12 +102,14 @@ class LockstepWorld:
         self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
         self.enc = [MavEncoder(*system_ids(i), key, link_id=0) for i in range(len(acs))]
         self.sysids = [system_ids(i)[0] for i in range(len(acs))]
+        self._sources = [system_ids(i) for i in range(len(acs))]
         self._complex = np.array([ac.model == "complex" for ac in acs])
         self.dec = MavDecoder(key)
         self._bridge_enc = [MavEncoder(*system_ids(i)) for i in range(len(acs))]
         self._cond = threading.Condition()
         self._k = -1
         self._commands: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._intents: dict[int, bytes] = {}  # aircraft -> its intent frames of step _k
         self.lost: dict[str, tuple[int, str]] = {}
         self.ready: set[str] = set()
         self.timing: list[tuple[float, float]] = []  # per step: (round trip, slowest agent) [s]
@@ -111,10 +125,19 @@ class LockstepWorld:
         i = self.index.get(aid)
         with self._cond:
             msgs = self.dec.decode(payload)
+            intent: list = []  # the intent frames of this step from the aircraft's system
+            commanded = False
             for m in msgs:
-                if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_MPC_STATUS and m.step == self._k:
+                mid = m.get_msgId()
+                if mid in INTENT_IDS:
+                    if i is None or (m.get_srcSystem(), m.get_srcComponent()) != self._sources[i]:
+                        self.dec.reject("wrong_source")
+                    elif m.step == self._k:
+                        intent.append(m)
+                    continue
+                if mid == M.MAVLINK_MSG_ID_TWFLEET_MPC_STATUS and m.step == self._k:
                     self._agent_ms = max(self._agent_ms, float(m.solve_ms))
-                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_COMMAND:
+                if mid != M.MAVLINK_MSG_ID_TWFLEET_COMMAND:
                     continue
                 if i is None or m.get_srcSystem() != self.sysids[i]:
                     self.dec.reject("wrong_source")
@@ -124,12 +147,26 @@ class LockstepWorld:
                 inputs = np.array([m.thrust, m.bank, m.gamma_or_alpha, m.gamma_rate])
                 source = "agent" if m.status == M.TWFLEET_STATUS_SOLVED else "fallback"
                 self._commands[i] = (inputs, np.array([m.u1, m.u2, m.u3]), source)
+                commanded = True
+            if commanded:  # the intent that came with the step's command, byte for byte
+                self._intents[i] = b"".join(bytes(m.get_msgbuf()) for m in intent)
             self._cond.notify_all()
 
     def _publish_states(
-        self, k: int, t: float, meas: np.ndarray, roll: np.ndarray, to_agents: bool
+        self,
+        k: int,
+        t: float,
+        meas: np.ndarray,
+        roll: np.ndarray,
+        to_agents: bool,
+        intents: dict[int, bytes] | None = None,
     ) -> None:
+        """Every aircraft's frames of step k; to each live agent, the ADSB_VEHICLEs of the
+        aircraft in range, their ``intents`` (of step k-1), then its own state."""
         st = self.world.state
+        now = signing_timestamp()
+        for e in self.enc:  # every stream at the wall clock: see MavEncoder.sync
+            e.sync(now)
         wind = self.world.wind_at_aircraft()
         adsb = []
         lat, lon, alt = enu_to_geodetic(st[:, 0:3], self.origin)  # the fleet in one call
@@ -176,9 +213,12 @@ class LockstepWorld:
             return
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
         near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
+        intents = intents or {}
         for i, others in zip(live, near, strict=True):
-            # one payload: the traffic in ADS-B range, then the agent's own state
+            # one payload: the traffic in ADS-B range, their intents, then the agent's state
             frames = [adsb[j] for j in others]
+            if intents:
+                frames += [intents[j] for j in others if j in intents]
             frames.append(self.enc[i].state(k, t, meas[i]))
             self.bus.publish(mav_key(self.run_id, self.ids[i], "state"), b"".join(frames))
 
@@ -277,9 +317,10 @@ class LockstepWorld:
                 self.telemetry.clock(t, k)
             with self._cond:
                 self._k, self._commands = (k if k < steps else -1), {}
+                intents, self._intents = self._intents, {}  # step k-1's, to forward now
                 self._agent_ms = 0.0
             t_pub = time.perf_counter()
-            self._publish_states(k, t, meas, roll, to_agents=k < steps)
+            self._publish_states(k, t, meas, roll, to_agents=k < steps, intents=intents)
             if self.telemetry is not None:
                 for i, aid in enumerate(self.ids):
                     r = refs[i]

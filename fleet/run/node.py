@@ -1,15 +1,18 @@
-"""One aircraft's Agent on the bus: it receives its exact state (TWFLEET_STATE) and the traffic
-(ADSB_VEHICLE) as MAVLink, controls, and answers with TWFLEET_COMMAND and TWFLEET_MPC_STATUS;
-it publishes its own telemetry (horizon, control, wind samples, traffic picture, fallback
-events) as protobuf. The same node runs in the world's process (in-process mode, where the
-bus calls it synchronously) or in its own process (comms.zenoh_bus, fleet.run.agent_process).
+"""One aircraft's Agent on the bus: it receives its exact state (TWFLEET_STATE), the traffic
+(ADSB_VEHICLE) and the traffic's intents (TWFLEET_INTENT + _INTENT_PATH) as MAVLink, controls,
+and answers with its own intent, TWFLEET_MPC_STATUS and TWFLEET_COMMAND; it publishes its own
+telemetry (horizon, control, wind samples, traffic picture, fallback events) as protobuf. The
+same node runs in the world's process (in-process mode, where the bus calls it synchronously)
+or in its own process (comms.zenoh_bus, fleet.run.agent_process).
 
 MAVLink keys (comms side, not recorded in the MCAP):
 
-    twfleet/<run>/mav/<id>/state      world -> agent: ADSB_VEHICLE of every aircraft (the
-                                      traffic), then its own TWFLEET_STATE, at step k
+    twfleet/<run>/mav/<id>/state      world -> agent: ADSB_VEHICLE of every aircraft in range
+                                      (the traffic), their intents of step k-1 (as their
+                                      agents signed them), then its own TWFLEET_STATE, at k
     twfleet/<run>/mav/<id>/telemetry  world -> ground: HEARTBEAT, GLOBAL_POSITION_INT, ...
-    twfleet/<run>/mav/<id>/command    agent -> world: TWFLEET_COMMAND + TWFLEET_MPC_STATUS
+    twfleet/<run>/mav/<id>/command    agent -> world: its intent (TWFLEET_INTENT +
+                                      TWFLEET_INTENT_PATH), TWFLEET_MPC_STATUS, TWFLEET_COMMAND
     twfleet/<run>/mav/<id>/plan       agent -> world: its TWs (TWFLEET_TW), "ready"
 """
 
@@ -21,14 +24,18 @@ import time
 import numpy as np
 
 from agents.agent import Agent
+from agents.traffic import Intent, horizon_bounds, next_tw
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
 from comms.keys import mav_key
 from comms.mavlink.codec import (
+    INTENT_IDS,
     FrameCache,
+    IntentError,
     MavDecoder,
     MavEncoder,
     TrafficReport,
+    assemble_intent,
     icao_address,
     system_ids,
     traffic_report,
@@ -41,6 +48,31 @@ STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
 STATUS_ZERO = M.TWFLEET_STATUS_FALLBACK_ZERO
 AGENT_LINK = 1  # signing link id of agent frames (the world's are on link 0)
 END = 0xFFFFFFFF  # TWFLEET_STATE.step that ends the run
+_INTENT = M.MAVLINK_MSG_ID_TWFLEET_INTENT
+# what a receiver makes of one aircraft's intent frames (FrameCache "intent" memo, keyed by the
+# first frame): (ids of the frames, the frames, the source their aircraft's ADSB_VEHICLE came
+# from, frames of another source, other frames refused, the Intent or None)
+_Judged = tuple[tuple[int, ...], list, tuple[int, int] | None, int, int, Intent | None]
+
+
+def judge_intent(msgs: list, src: tuple[int, int] | None) -> tuple[int, int, Intent | None]:
+    """One aircraft's intent from the frames claiming it in a payload, given the (system,
+    component) of its ADSB_VEHICLE there (None: not in the payload). Returns (frames from
+    another source: ``wrong_source``; other frames that make no intent: ``bad_intent``; the
+    Intent or None). A forged frame of another source is dropped alone; the aircraft's own
+    frames must make exactly one whole intent, else all are dropped."""
+    if src is None:  # an aircraft out of range (or this one): nothing vouches for it here
+        return 0, len(msgs), None
+    good = [m for m in msgs if m.get_srcSystem() == src[0] and m.get_srcComponent() == src[1]]
+    wrong = len(msgs) - len(good)
+    heads = [m for m in good if m.get_msgId() == _INTENT]
+    if len(heads) != 1:
+        return wrong, len(good), None
+    try:
+        it = assemble_intent(heads[0], [m for m in good if m is not heads[0]], Intent)
+    except IntentError:
+        return wrong, len(good), None
+    return wrong, 0, it
 
 
 def event_kind(reason: str) -> str:
@@ -82,6 +114,10 @@ class AgentNode:
         # this step's traffic picture: ICAO address -> (TrafficReport, ENU position [m]) of the
         # other aircraft the world sent (those within ADS-B range)
         self.traffic: dict[int, tuple[TrafficReport, np.ndarray]] = {}
+        # this step's intents: ICAO address -> Intent (of step k-1) of the aircraft in the
+        # traffic picture whose whole intent came with this step's state
+        self.intents: dict[int, Intent] = {}
+        self.intent: Intent | None = None  # the one this agent broadcast last
         self.published = 0  # protobuf telemetry messages
         self.steps_done = 0
         self._lock = threading.Lock()
@@ -94,8 +130,8 @@ class AgentNode:
     # -- MAVLink in --------------------------------------------------------------------------
 
     def _on_state(self, key: str, payload: bytes) -> None:
-        """One payload per step: the traffic (ADSB_VEHICLE of every aircraft), then this
-        aircraft's TWFLEET_STATE; step END ends the run."""
+        """One payload per step: the traffic (ADSB_VEHICLE of every aircraft in range), their
+        intents, then this aircraft's TWFLEET_STATE; step END ends the run."""
         todo = []
         with self._lock:
             # the ADSB_VEHICLEs this process already took in come with their TrafficReport
@@ -104,17 +140,23 @@ class AgentNode:
             own = self._own_icao
             entries: list = []  # (TrafficReport, ENU) per other aircraft, None until made
             new: list = []  # (index in entries, message) of the ADSB_VEHICLEs new here
+            adsb: dict[int, object] = {}  # ICAO address -> its ADSB_VEHICLE here
+            parts: list = []  # the intents' frames
             for m in self.dec.decode(payload):
                 v = known.get(id(m))
                 if v is not None:
                     if v[0].icao != own:
                         entries.append(v)
+                        adsb[v[0].icao] = m
                     continue
                 mid = m.get_msgId()
-                if mid == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
+                if mid in INTENT_IDS:
+                    parts.append(m)
+                elif mid == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
                     if m.ICAO_address != own:
                         new.append((len(entries), m))
                         entries.append(None)
+                        adsb[m.ICAO_address] = m
                 elif mid == M.MAVLINK_MSG_ID_TWFLEET_STATE:
                     if m.get_srcSystem() != self.sysid:
                         self.dec.reject("wrong_source")
@@ -126,6 +168,7 @@ class AgentNode:
                     for (j, _), r in zip(new, made, strict=True):
                         entries[j] = r
                 self.traffic = {r.icao: (r, p) for r, p in entries}
+                self.intents = self._intents(parts, adsb) if parts else {}
         if todo:
             self.started.set()
         for m in todo:
@@ -158,13 +201,47 @@ class AgentNode:
                 self.frame_cache.set_derived(m, "traffic", v)
         return out
 
+    def _intents(self, parts: list, adsb: dict[int, object]) -> dict[int, Intent]:
+        """The intents of a payload's frames, by the aircraft they claim; each aircraft's
+        frames judged once per process (FrameCache "intent" memo: the world forwards the same
+        signed frames to every receiver in range), the drops counted by every receiver."""
+        groups: dict[int, list] = {}
+        for m in parts:
+            g = groups.get(m.icao_address)
+            if g is None:
+                groups[m.icao_address] = [m]
+            else:
+                g.append(m)
+        fc = self.frame_cache
+        table = fc.table("intent") if fc is not None else None
+        out: dict[int, Intent] = {}
+        for icao, msgs in groups.items():
+            a = adsb.get(icao)
+            src = None if a is None else (a.get_srcSystem(), a.get_srcComponent())
+            ids = tuple(map(id, msgs))
+            memo: _Judged | None = table.get(ids[0]) if table is not None else None
+            if memo is None or memo[0] != ids or memo[2] != src:
+                memo = (ids, msgs, src, *judge_intent(msgs, src))
+                if fc is not None:
+                    fc.set_derived(msgs[0], "intent", memo)
+            wrong, bad, it = memo[3], memo[4], memo[5]
+            if wrong:
+                self.dec.reject("wrong_source", wrong)
+            if bad:
+                self.dec.reject("bad_intent", bad)
+            if it is not None:
+                out[icao] = it
+        return out
+
     def _log_traffic(self, t: float, k: int, state: np.ndarray) -> None:
         if self.telemetry is None:
             return
         from logs import schema as S
 
         reps = [r for r, _ in self.traffic.values()]
-        msg = S.Traffic(t_s=t, step=k, aircraft_id=self.id, known=len(reps))
+        msg = S.Traffic(
+            t_s=t, step=k, aircraft_id=self.id, known=len(reps), intents_known=len(self.intents)
+        )
         if reps and self.traffic_log > 0:
             rel = np.array([p for _, p in self.traffic.values()]) - state[None, 0:3]
             order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.traffic_log]
@@ -187,8 +264,9 @@ class AgentNode:
         self.published += 1
 
     def control(self, k: int, t: float, state: np.ndarray) -> None:
-        """Control step k from the measured state: telemetry, then the command (last, so that
-        the world, once it has every command, has every agent's telemetry of the step too)."""
+        """Control step k from the measured state: telemetry, then the intent and the command
+        (last, so that the world, once it has every command, has every agent's telemetry of
+        the step too). The intent changes nothing in the flight: the world forwards it."""
         t_start = time.perf_counter()
         st = self.agent.step(t, state)
         status = STATUS_SOLVED
@@ -218,15 +296,31 @@ class AgentNode:
             if st.fallback:
                 self._pub("event", t, k, self.id, event_kind(st.fallback), st.fallback)
         step_ms = (time.perf_counter() - t_start) * 1e3  # the whole control step
-        frames = self.enc.mpc_status(
-            k,
-            step_ms,
-            st.first_bound,
-            st.n_scenarios,
-            st.mpc.cuts,
-            st.mpc.iterations,
-            status,
-        ) + self.enc.command(k, st.inputs, st.u, status)
+        bounds, two_norm = horizon_bounds(st.mpc.h, len(st.predicted))
+        self.intent = Intent(
+            icao=self._own_icao,
+            step=k,
+            t_s=t,
+            ts_s=self.agent.ts,
+            positions=st.predicted,
+            bounds=bounds,
+            two_norm=two_norm,
+            next_tw=next_tw(self.agent.plan.tws, t),
+        )
+        self.enc.sync()
+        frames = (
+            self.enc.intent(self.intent)
+            + self.enc.mpc_status(
+                k,
+                step_ms,
+                st.first_bound,
+                st.n_scenarios,
+                st.mpc.cuts,
+                st.mpc.iterations,
+                status,
+            )
+            + self.enc.command(k, st.inputs, st.u, status)
+        )
         self.steps_done = k + 1
         self.bus.publish(self._command_key, frames)
 
@@ -253,4 +347,4 @@ class AgentNode:
             s.undeclare()
 
 
-__all__ = ["AGENT_LINK", "AgentNode", "event_kind"]
+__all__ = ["AGENT_LINK", "AgentNode", "event_kind", "judge_intent"]

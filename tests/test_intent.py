@@ -1,0 +1,438 @@
+"""Intents on the bus: TWFLEET_INTENT + TWFLEET_INTENT_PATH round trips, each agent's picture
+of the intents of the aircraft in ADS-B range, forged intents dropped and counted, and the
+processes mode forwarding the same intents as the in-process one."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.agent import Agent
+from agents.traffic import Intent, NextTW, horizon_bounds, next_tw
+from agents.units import M_PER_NM
+from comms.bus import InProcessBus
+from comms.mavlink.codec import (
+    INTENT_CHUNK,
+    IntentError,
+    MavDecoder,
+    MavEncoder,
+    assemble_intent,
+    icao_address,
+    split_frames,
+    system_ids,
+)
+from comms.mavlink.dialect import mavlink as M
+from fleet.run import node as agent_node
+from fleet.run.node import judge_intent
+from fleet.run.session import recording_for, run
+from fleet.scenario import parse_scenario
+
+KEY = bytes(range(32))
+F32_RTOL = 2.0**-24  # a double rounded to the nearest float32
+
+
+def _intent(m: int, two_norm: bool, seed: int = 0, tw: NextTW | None = None) -> Intent:
+    rng = np.random.default_rng(seed)
+    h = rng.uniform(0, 900, (m, 1)) if two_norm else rng.uniform(0, 300, (m, 3))
+    h[m // 2] = np.nan  # a step the MPC gave no bound for
+    b, two = horizon_bounds(h, m)
+    assert two is two_norm
+    return Intent(
+        icao=icao_address("AC7"),
+        step=41,
+        t_s=82.0,
+        ts_s=2.0,
+        positions=rng.normal(0, 1e5, (m, 3)) + [0, 0, 6e3],
+        bounds=b,
+        two_norm=two,
+        next_tw=tw,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# the messages
+
+
+@pytest.mark.parametrize("m", [20, 7, 33, 1, 6])
+@pytest.mark.parametrize("two_norm", [False, True])
+@pytest.mark.parametrize("key", [None, KEY])
+def test_an_intent_round_trips_through_its_frames(m: int, two_norm: bool, key: bytes | None):
+    tw = NextTW(3, 300.0, 1.5e5 + 1 / 3, -2e4, 6000.25)
+    it = _intent(m, two_norm, tw=tw if m != 6 else None)
+    frames = split_frames(MavEncoder(*system_ids(6), key, link_id=1).intent(it))
+    assert frames is not None and len(frames) == 1 + math.ceil(m / INTENT_CHUNK)
+    assert all(f[1] <= 255 for f in frames)  # MAVLink 2 payload length
+    msgs = MavDecoder(key).decode(b"".join(frames))
+    assert [x.get_msgId() for x in msgs] == [M.MAVLINK_MSG_ID_TWFLEET_INTENT] + [
+        M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH
+    ] * (len(frames) - 1)
+    got = assemble_intent(msgs[0], msgs[:0:-1], Intent)  # the path in any order
+    assert (got.icao, got.step, got.t_s, got.ts_s, got.two_norm) == (
+        it.icao, it.step, it.t_s, it.ts_s, two_norm,
+    )  # fmt: skip
+    assert got.next_tw == it.next_tw  # doubles: exact
+    assert np.array_equal(got.positions, it.positions)  # doubles: exact
+    np.testing.assert_allclose(got.bounds, it.bounds, rtol=F32_RTOL, atol=1e-9)
+    assert np.array_equal(got.bounds, it.bounds.astype(np.float32), equal_nan=True)
+    assert np.array_equal(np.isnan(got.bounds), np.isnan(it.bounds))
+    if two_norm:
+        assert np.array_equal(got.bounds[:, 0], got.bounds[:, 2], equal_nan=True)
+    h = msgs[0]
+    b1 = [h.bound1_along, h.bound1_lateral, h.bound1_vertical]
+    assert np.array_equal(b1, got.first_bound, equal_nan=True)
+    assert got.horizon == m and np.array_equal(got.times, 82.0 + 2.0 * np.arange(1, m + 1))
+    assert got == assemble_intent(msgs[0], msgs[1:], Intent)
+    assert not got.positions.flags.writeable and not got.bounds.flags.writeable
+
+
+def test_horizon_bounds_and_the_next_tw() -> None:
+    h2 = np.array([[4.0], [np.nan], [-1e-12]])
+    b, two = horizon_bounds(h2, 3)
+    assert two and np.array_equal(b, [[2.0] * 3, [np.nan] * 3, [0.0] * 3], equal_nan=True)
+    h3 = np.arange(6.0).reshape(2, 3)
+    b, two = horizon_bounds(h3, 2)
+    assert not two and np.array_equal(b, h3) and b is not h3
+    assert np.isnan(horizon_bounds(np.zeros((0, 3)), 4)[0]).all()
+
+    @dataclasses.dataclass
+    class TW:
+        position: np.ndarray
+        t_s: float
+
+    tws = [TW(np.array([0.0, 0, 6e3]), 0.0), TW(np.array([1e4, 2e4, 7e3]), 60.0)]
+    assert next_tw(tws, 0.0) == NextTW(2, 60.0, 1e4, 2e4, 7e3)
+    assert next_tw(tws, 59.9) == NextTW(2, 60.0, 1e4, 2e4, 7e3)
+    assert next_tw(tws, 60.0) is None
+    assert next_tw(tws, -1.0).index == 1
+
+
+def test_a_part_missing_repeated_or_foreign_makes_no_intent() -> None:
+    it = _intent(20, False)
+    enc = MavEncoder(*system_ids(6))
+    head, *path = MavDecoder().decode(enc.intent(it))
+    other = MavDecoder().decode(enc.intent(dataclasses.replace(it, step=42)))
+    for paths in (path[:-1], path[1:], [*path, path[2]], [*path[:2], other[3], *path[3:]]):
+        with pytest.raises(IntentError):
+            assemble_intent(head, paths, Intent)
+    with pytest.raises(IntentError, match="first-step bounds"):
+        bad = MavDecoder().decode(enc.intent(dataclasses.replace(it, bounds=it.bounds + 1)))
+        assemble_intent(head, bad[1:], Intent)
+    # judged as a receiver does: the source its ADSB_VEHICLE came from vouches for it
+    src = system_ids(6)
+    assert judge_intent([head, *path], src) == (0, 0, assemble_intent(head, path, Intent))
+    assert judge_intent([head, *path], None)[1:] == (5, None)  # not in the payload's traffic
+    spoof = MavDecoder().decode(MavEncoder(200, 1).intent(it))
+    wrong, bad_n, got = judge_intent([head, *path, *spoof], src)
+    assert (wrong, bad_n) == (5, 0) and got is not None  # the forgery alone is dropped
+    assert judge_intent([head, *path[:-1]], src)[1:] == (4, None)
+    assert judge_intent([head, *path, head], src)[1:] == (6, None)
+
+
+# ---------------------------------------------------------------------------------------------
+# the flow: three aircraft on a line, C out of A's range
+
+LINE = """
+[scenario]
+name = "line"
+seed = 5
+duration_s = 300
+origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
+[wind]
+preset = "thesis"
+[world]
+hold = "linearized"
+%s
+"""
+EAST = """
+[[aircraft]]
+id = "%s"
+model = "complex"
+params = "thesis-sim2"
+speed_kmh = 850
+initial = { x_km = %.3f, y_km = 0, z_km = 6, vx_kmh = 850, vy_kmh = 0, vz_kmh = 0 }
+tws = [
+    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 0 },
+    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 300 },
+]
+[aircraft.controller]
+Ts_s = 2
+horizon = %d
+program = "%s"
+"""
+R_KM = 150 * M_PER_NM / 1e3
+# B 1 km inside A's 150 NM range, C 1 km outside it (2 km from B); B flies a 2-norm program
+# and another horizon
+LINE_AC = {
+    "A": (-140.0, 20, "componentwise"),
+    "B": (-140.0 + R_KM - 1.0, 13, "two-norm"),
+    "C": (-140.0 + R_KM + 1.0, 20, "componentwise"),
+}
+NEIGHBOURS = {"A": {"B"}, "B": {"A", "C"}, "C": {"B"}}
+
+
+def _line():  # noqa: ANN202
+    body = "".join(
+        EAST % (a, x, x, x + 850 * 300 / 3600, m, prog) for a, (x, m, prog) in LINE_AC.items()
+    )
+    return parse_scenario(LINE % body, "line.toml")
+
+
+class Spy:
+    """Every AgentStep each agent made, and after every state each node took in: its intents
+    and its decoder's counts."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.steps: dict[str, dict[int, object]] = defaultdict(dict)
+        self.pictures: dict[str, list[tuple[int, dict, dict]]] = defaultdict(list)
+        self.plans: dict[str, list] = {}
+        spy = self
+        real_step, real_state = Agent.step, agent_node.AgentNode._on_state
+        real_control = agent_node.AgentNode.control
+
+        def control(node, k, t, state):  # noqa: ANN001, ANN202
+            spy.plans[node.id] = node.agent.plan.tws
+            node.agent._spy = (node.id, k)
+            return real_control(node, k, t, state)
+
+        def step(agent, t, state):  # noqa: ANN001, ANN202
+            st = real_step(agent, t, state)
+            aid, k = agent._spy
+            spy.steps[aid][k] = st
+            return st
+
+        def on_state(node, key, payload):  # noqa: ANN001, ANN202
+            before = node.steps_done
+            real_state(node, key, payload)
+            spy.pictures[node.id].append(
+                (before, dict(node.intents), dict(node.dec.counts.as_dict()))
+            )
+
+        monkeypatch.setattr(agent_node.AgentNode, "control", control)
+        monkeypatch.setattr(agent_node.AgentNode, "_on_state", on_state)
+        monkeypatch.setattr(Agent, "step", step)
+
+
+def _check_intent(got: Intent, sent: object, k: int, tws: list) -> None:
+    """``got``: the intent of step k as a receiver holds it; ``sent``: the sender's AgentStep."""
+    assert got.step == k and got.t_s == 2.0 * k and got.ts_s == 2.0
+    assert np.array_equal(got.positions, sent.predicted)
+    h = sent.mpc.h
+    want = np.sqrt(np.repeat(h, 3, axis=1)) if h.shape[1] == 1 else h
+    assert got.two_norm is (h.shape[1] == 1)
+    np.testing.assert_allclose(got.bounds, want, rtol=F32_RTOL, atol=1e-9)
+    assert math.isclose(float(got.first_bound[0]), sent.first_bound, rel_tol=F32_RTOL)
+    tw = tws[1]  # TW 2 is the next one until its time
+    assert got.next_tw == NextTW(2, tw.t_s, *tw.position.tolist())
+
+
+def test_each_agent_holds_the_intents_of_the_aircraft_in_range(monkeypatch, tmp_path: Path):
+    sc = _line()
+    spy = Spy(monkeypatch)
+    steps = 4
+    with recording_for(sc, "line", path=tmp_path / "line.mcap") as rec:
+        recs = run(sc, steps=steps, recording=rec, key=KEY)
+    icao = {a: icao_address(a) for a in LINE_AC}
+    name = {v: a for a, v in icao.items()}
+    for a in LINE_AC:
+        pics = spy.pictures[a]
+        assert [k for k, _, _ in pics] == [*range(steps), steps]  # steps 0..K-1, then END
+        assert pics[0][1] == {} and pics[-1][1] == {}  # none before step 1, none at the end
+        for k, intents, counts in pics[1:-1]:
+            assert {name[i] for i in intents} == NEIGHBOURS[a], (a, k)
+            for i, got in intents.items():
+                _check_intent(got, spy.steps[name[i]][k - 1], k - 1, spy.plans[name[i]])
+            assert counts["bad_intent"] == counts["wrong_source"] == 0
+            assert counts["bad_signature"] == 0
+    for k in range(1, steps):  # one decoding per process: its receivers share the Intent
+        b_in_a = spy.pictures["A"][k][1][icao["B"]]
+        assert b_in_a is spy.pictures["C"][k][1][icao["B"]]
+    from logs.reader import read_run
+
+    log = read_run(tmp_path / "line.mcap")  # a live run keeps no traffic pictures in memory
+    for a, n in (("A", 1), ("B", 2), ("C", 1)):
+        tr = log.aircraft[a].traffic
+        assert [t.intents_known for t in tr] == [0] + [n] * (steps - 1)
+        assert [t.known for t in tr] == [n] * steps
+    # the intents change nothing of the flight: the run without them is this one
+    monkeypatch.undo()
+    monkeypatch.setattr(MavEncoder, "intent", lambda self, it: b"")
+    plain = run(sc, steps=steps, key=KEY)
+    for r, p in zip(recs, plain, strict=True):
+        assert np.array_equal(r.states, p.states) and np.array_equal(r.u, p.u)
+
+
+class Tamper(InProcessBus):
+    """The run's bus, with a hand in the world's state payloads: ``edit(key, frames)``
+    returns the frames to deliver instead."""
+
+    def __init__(self, edit) -> None:  # noqa: ANN001
+        super().__init__()
+        self.edit = edit
+
+    def publish(self, key: str, payload: bytes) -> None:
+        if "/mav/" in key and key.endswith("/state"):
+            frames = split_frames(payload)
+            assert frames is not None
+            payload = b"".join(self.edit(key, frames))
+        super().publish(key, payload)
+
+
+def _msgid(f: bytes) -> int:
+    return int.from_bytes(f[7:10], "little")  # MAVLink 2 header
+
+
+def _is_intent_of(f: bytes, sysid: int) -> bool:
+    return f[5] == sysid and _msgid(f) in (
+        M.MAVLINK_MSG_ID_TWFLEET_INTENT,
+        M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH,
+    )
+
+
+def test_forged_intents_are_dropped_counted_and_change_nothing(monkeypatch) -> None:
+    """In A's state payloads, B's intent (4 frames): step 1 one path frame re-signed with
+    another key (bad_signature, the other 3 bad_intent); step 2 a whole intent claiming B
+    from another system, signed with the run key (4 wrong_source; B's own still holds); step 3
+    a path frame removed (the other 3 bad_intent). On B's command key a forged intent of
+    another system (the world's wrong_source: forwarded to nobody). Nothing else changes."""
+    sc = _line()
+    spy_clean = Spy(monkeypatch)
+    clean = run(sc, steps=5, key=KEY)
+    clean_pics = dict(spy_clean.pictures)
+    monkeypatch.undo()
+    b_sys = system_ids(1)
+    forger = MavEncoder(*b_sys, bytes(32 * [7]), link_id=1)
+    spoof = MavEncoder(200, 1, KEY, link_id=1)
+    injected = {"world": 0}
+
+    def edit(key: str, frames: list[bytes]) -> list[bytes]:
+        if "/mav/A/" not in key:
+            return frames
+        k = MavDecoder(KEY).decode(frames[-1])[0].step  # the payload's state
+        ours = [i for i, f in enumerate(frames) if _is_intent_of(f, b_sys[0])]
+        if k == 1:
+            assert len(ours) == 1 + math.ceil(13 / INTENT_CHUNK)
+            sent = spy.steps["B"][0]
+            b, two = horizon_bounds(sent.mpc.h, len(sent.predicted))
+            it = Intent(icao_address("B"), 0, 0.0, 2.0, sent.predicted, b, two, None)
+            frames[ours[2]] = split_frames(forger.intent(it))[2]
+        elif k == 2:
+            fake = clean_pics["A"][2][1][icao_address("B")]  # B's own of step 1, as B sent it
+            frames[-1:-1] = split_frames(spoof.intent(fake))
+        elif k == 3:
+            del frames[ours[1]]
+        return frames
+
+    spy = Spy(monkeypatch)
+    bus = Tamper(edit)
+
+    def inject(key: str, payload: bytes) -> None:
+        from logs import schema as S
+
+        k = S.Clock.FromString(payload).step
+        if k == 2:
+            frames = spoof.intent(clean_pics["A"][2][1][icao_address("B")])
+            injected["world"] += len(split_frames(frames))
+            bus.publish("twfleet/bad/mav/B/command", frames)
+
+    bus.subscribe("twfleet/bad/clock", inject)
+    with recording_for(sc, "bad", bus=bus) as rec:
+        recs = run(sc, steps=5, recording=rec, key=KEY)
+    for a, b in zip(clean, recs, strict=True):  # the flight: unchanged
+        assert np.array_equal(a.states, b.states) and np.array_equal(a.u, b.u)
+    b_icao = icao_address("B")
+    pics = spy.pictures["A"]
+    dropped = [{r: c[r] for r in ("bad_signature", "wrong_source", "bad_intent")} for *_, c in pics]
+    n = 1 + math.ceil(13 / INTENT_CHUNK)  # B's intent: M = 13, 4 frames
+    assert dropped[1] == {"bad_signature": 1, "wrong_source": 0, "bad_intent": n - 1}
+    assert dropped[2] == {"bad_signature": 1, "wrong_source": n, "bad_intent": n - 1}
+    assert dropped[3] == {"bad_signature": 1, "wrong_source": n, "bad_intent": 2 * (n - 1)}
+    assert [b_icao in p[1] for p in pics[1:5]] == [False, True, False, True]
+    # everything else A holds, and every other receiver's picture, is the clean run's
+    for a in LINE_AC:
+        for (k, got, counts), (k0, want, counts0) in zip(
+            spy.pictures[a], clean_pics[a], strict=True
+        ):
+            assert k == k0
+            if a == "A":
+                want = {i: v for i, v in want.items() if not (i == b_icao and k in (1, 3))}
+            else:
+                assert counts == counts0
+            assert got == want, (a, k)
+    doc_world = rec.log().world_report
+    assert doc_world["wrong_source"] == injected["world"] == n
+    assert doc_world["bad_intent"] == 0
+    assert rec.log().aircraft["A"].report["bad_intent"] == 2 * (n - 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# in-process and processes: the same intents
+
+
+def _forwarded(bus, run_id: str, got: dict) -> None:  # noqa: ANN001
+    """Collect the intents the world forwards: (receiver, step) -> {icao: Intent}."""
+    decs: dict[str, MavDecoder] = {}
+
+    def on_state(key: str, payload: bytes) -> None:
+        rx = key.split("/")[3]
+        msgs = decs.setdefault(rx, MavDecoder(KEY)).decode(payload)
+        state = [m for m in msgs if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_STATE]
+        by: dict[int, list] = defaultdict(list)
+        for m in msgs:
+            if m.get_msgId() in (
+                M.MAVLINK_MSG_ID_TWFLEET_INTENT,
+                M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH,
+            ):
+                by[m.icao_address].append(m)
+        out = {}
+        for icao, ms in by.items():
+            head = [m for m in ms if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_INTENT]
+            out[icao] = assemble_intent(head[0], [m for m in ms if m is not head[0]], Intent)
+        got[(rx, state[0].step)] = out
+
+    bus.subscribe(f"twfleet/{run_id}/mav/*/state", on_state)
+
+
+def test_processes_mode_forwards_and_keeps_the_same_intents(tmp_path: Path) -> None:
+    from comms.zenoh_bus import ZenohBus, free_tcp_port
+    from fleet.run.prepare import prepare
+    from fleet.run.processes import ProcessesHost
+    from fleet.run.session import fly
+
+    sc = _line()
+    steps = 4
+    inproc: dict = {}
+    bus = InProcessBus()
+    _forwarded(bus, "ip", inproc)
+    with recording_for(sc, "ip", bus=bus, path=tmp_path / "ip.mcap") as rec:
+        run(sc, steps=steps, recording=rec, key=KEY)
+    procs: dict = {}
+    zbus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
+    try:
+        _forwarded(zbus, "pr", procs)
+        prep = prepare(sc, steps)
+        with tempfile.TemporaryDirectory() as d:
+            host = ProcessesHost(Path(d) / "agents", key=KEY, timeout_s=60.0)
+            with prep.recording("pr", bus=zbus, path=tmp_path / "pr.mcap") as rec_p:
+                world = fly(prep, host, rec_p)
+    finally:
+        zbus.close()
+    from logs.reader import read_run
+
+    log_i, log_p = read_run(tmp_path / "ip.mcap"), read_run(tmp_path / "pr.mcap")
+    assert not world.lost
+    assert sorted(procs) == sorted(inproc) and len(inproc) == 3 * (steps + 1)
+    assert sum(len(v) for v in inproc.values()) == 4 * (steps - 1)  # A-B, B-A, B-C, C-B
+    assert procs == inproc  # the same intents, to the same receivers, at the same steps
+    for a in LINE_AC:  # and every agent kept them all
+        ti, tp = log_i.aircraft[a].traffic, log_p.aircraft[a].traffic
+        want = [0] + [len(NEIGHBOURS[a])] * (steps - 1)
+        assert [t.intents_known for t in ti] == [t.intents_known for t in tp] == want
+        ri, rp = log_i.aircraft[a].report, log_p.aircraft[a].report
+        assert {**ri, "telemetry_published": 0} == {**rp, "telemetry_published": 0}
+        assert np.array_equal(log_i.aircraft[a].state, log_p.aircraft[a].state)
