@@ -134,6 +134,30 @@ def test_a_part_missing_repeated_or_foreign_makes_no_intent() -> None:
     assert judge_intent([head, *path, head], src)[1:] == (6, None)
 
 
+def test_encoders_synced_to_the_wall_clock_start_streams_a_receiver_takes() -> None:
+    """A receiver refuses a new stream more than a minute behind the newest timestamp it has
+    seen (pymavlink's rule): an agent's encoder made two minutes before the others (it planned
+    first) is refused until synced to the wall clock, as every encoder is each step."""
+    two_min = 2 * 60 * 100_000  # signing timestamps count 10 us
+    it = _intent(7, False)
+    dec = MavDecoder(KEY)
+    fresh = MavEncoder(*system_ids(1), KEY, link_id=1)
+    assert len(dec.decode(fresh.intent(it))) == 3
+    early = MavEncoder(*system_ids(0), KEY, link_id=1)
+    early.mav.signing.timestamp -= two_min
+    assert dec.decode(early.intent(it)) == [] and dec.counts.dropped["bad_signature"] == 3
+    synced = MavEncoder(*system_ids(2), KEY, link_id=1)
+    synced.mav.signing.timestamp -= two_min
+    synced.sync()
+    assert len(dec.decode(synced.intent(it))) == 3
+    t = fresh.mav.signing.timestamp
+    fresh.sync(0)  # never back
+    assert fresh.mav.signing.timestamp == t
+    plain = MavEncoder(*system_ids(3))
+    plain.sync()  # unsigned: nothing to move
+    assert plain.mav.signing.timestamp == 0
+
+
 # ---------------------------------------------------------------------------------------------
 # the flow: three aircraft on a line, C out of A's range
 

@@ -31,7 +31,9 @@ class InProcessHost:
         sc, bus, pub = prep.scenario, recording.bus, recording.publisher
         fc = prep.wind.forecast
         forecast = fc.mean_times if fc is not None else None
-        frames = FrameCache(self.key)  # every ADSB_VEHICLE decoded once, not once per agent
+        # every ADSB_VEHICLE and intent frame decoded once, not once per agent (the world's
+        # decoder takes the intents from the commands into it)
+        frames = FrameCache(self.key)
         nodes = [
             AgentNode(
                 make_agent(sc, ac, plan, forecast),
@@ -51,7 +53,7 @@ class InProcessHost:
         ]
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=recording.run_id, telemetry=pub,
-            key=self.key, timeout_s=0.0, bridge=self.bridge,
+            key=self.key, timeout_s=0.0, bridge=self.bridge, frame_cache=frames,
         )  # fmt: skip
         try:
             for nd in nodes:

@@ -35,6 +35,7 @@ from comms.geodetic import enu_to_geodetic
 from comms.keys import mav_key, parse_key
 from comms.mavlink.codec import (
     INTENT_IDS,
+    FrameCache,
     MavDecoder,
     MavEncoder,
     aircraft_frames,
@@ -91,7 +92,10 @@ class LockstepWorld:
         timeout_s: float = 10.0,
         bridge: FrameSink | None = None,
         alive: Callable[[str], str | None] | None = None,
+        frame_cache: FrameCache | None = None,
     ) -> None:
+        """``frame_cache``: the agents' FrameCache when they are in this process, so that the
+        intent frames the world decodes from their commands reach them decoded."""
         self.sc, self.world, self.plans, self.bus = scenario, world, plans, bus
         self.run_id, self.telemetry, self.timeout_s = run_id, telemetry, float(timeout_s)
         self.bridge = bridge
@@ -104,7 +108,7 @@ class LockstepWorld:
         self.sysids = [system_ids(i)[0] for i in range(len(acs))]
         self._sources = [system_ids(i) for i in range(len(acs))]
         self._complex = np.array([ac.model == "complex" for ac in acs])
-        self.dec = MavDecoder(key)
+        self.dec = MavDecoder(key, frame_cache)
         self._bridge_enc = [MavEncoder(*system_ids(i)) for i in range(len(acs))]
         self._cond = threading.Condition()
         self._k = -1

@@ -206,12 +206,13 @@ class AgentNode:
         frames judged once per process (FrameCache "intent" memo: the world forwards the same
         signed frames to every receiver in range), the drops counted by every receiver."""
         groups: dict[int, list] = {}
-        for m in parts:
-            g = groups.get(m.icao_address)
-            if g is None:
-                groups[m.icao_address] = [m]
-            else:
-                g.append(m)
+        cur, g = -1, []
+        for m in parts:  # an aircraft's frames come in one run (the world forwards them so)
+            a = m.icao_address
+            if a != cur:
+                cur = a
+                g = groups.setdefault(a, [])
+            g.append(m)
         fc = self.frame_cache
         table = fc.table("intent") if fc is not None else None
         out: dict[int, Intent] = {}
