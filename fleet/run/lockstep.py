@@ -5,8 +5,9 @@ and their source), then integrates the plants over [t_k, t_k + Ts).
 
 Each agent's intent of step k (TWFLEET_INTENT + _INTENT_PATH, before its command in the same
 payload) is kept as the agent signed it and forwarded in step k+1's state payload of every
-agent within ADS-B range of it, beside its ADSB_VEHICLE; the world neither reads nor alters it,
-and nothing of the flight depends on it.
+agent within ADS-B range of it, beside its ADSB_VEHICLE. The world checks only that its frames
+are of step k and from the aircraft's own system and component ids; it neither judges nor
+alters them (the receivers do: fleet.run.node), and nothing of the flight depends on them.
 
 Before step 0 every agent announces its plan (TWFLEET_TW frames); one that has not by the
 startup timeout is lost from the start. An agent that has not answered by the timeout (or
