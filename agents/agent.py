@@ -86,6 +86,7 @@ class AgentStep:
     wind_forecast: Array  # (M, 3) the deterministic wind model (5.4) the step used
     events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), fallback aside
     avoidance: AvoidanceStep | None = None  # detection and resolution (with a traffic picture)
+    spread: Array | None = None  # (M, 3) the scenario positions' spread about ``predicted``
 
     @property
     def first_bound(self) -> float:
@@ -285,7 +286,9 @@ class Agent:
         else:
             self._last, self._age = res, 0
         self._prev = (x, u, wf[0])
-        pred = predict(x, res.u, self.ts)[0] + self.ts * np.cumsum(winds.mean(axis=0), axis=0)
+        offsets = self.ts * np.cumsum(winds, axis=1)  # (N, M, 3): W_i^(j) of (5.29)
+        pred = predict(x, res.u, self.ts)[0] + offsets.mean(axis=0)
+        spread = scenario_spread(offsets, psi_r, programs.program(self.program).two_norm)
         return AgentStep(
             inputs,
             u,
@@ -297,7 +300,23 @@ class Agent:
             wind_forecast=wf,
             events=events,
             avoidance=assured,
+            spread=spread,
         )
+
+
+def scenario_spread(offsets: Array, psi_r: Array, two_norm: bool) -> Array:
+    """How far the scenario positions lie from the predicted (mean) one at each step, (M, 3):
+    max_j |Rz(psi_R,i) (W_i^(j) - mean_j W_i^(j))| per component (L, l, v), or for a 2-norm
+    program max_j ||W_i^(j) - mean|| in all three. What an intent's bounds carry: the
+    program's own h also holds the planned deviation from the reference (a resolution's
+    kilometres), which is no uncertainty of the predicted position."""
+    dev = offsets - offsets.mean(axis=0)
+    if two_norm:
+        return np.repeat(np.linalg.norm(dev, axis=2).max(axis=0)[:, None], 3, axis=1)
+    c, s = np.cos(psi_r), np.sin(psi_r)
+    along = np.abs(c * dev[..., 0] + s * dev[..., 1]).max(axis=0)
+    across = np.abs(c * dev[..., 1] - s * dev[..., 0]).max(axis=0)
+    return np.column_stack([along, across, np.abs(dev[..., 2]).max(axis=0)])
 
 
 def lost_step(state: Array, params: AircraftParams) -> tuple[Array, Array]:

@@ -224,8 +224,8 @@ class Spy:
             node.agent._spy = (node.id, k)
             return real_control(node, k, t, state)
 
-        def step(agent, t, state):  # noqa: ANN001, ANN202
-            st = real_step(agent, t, state)
+        def step(agent, t, state, traffic=None):  # noqa: ANN001, ANN202
+            st = real_step(agent, t, state, traffic)
             aid, k = agent._spy
             spy.steps[aid][k] = st
             return st
@@ -247,10 +247,11 @@ def _check_intent(got: Intent, sent: object, k: int, tws: list) -> None:
     assert got.step == k and got.t_s == 2.0 * k and got.ts_s == 2.0
     assert np.array_equal(got.positions, sent.predicted)
     h = sent.mpc.h
-    want = np.sqrt(np.repeat(h, 3, axis=1)) if h.shape[1] == 1 else h
     assert got.two_norm is (h.shape[1] == 1)
-    np.testing.assert_allclose(got.bounds, want, rtol=F32_RTOL, atol=1e-9)
-    assert math.isclose(float(got.first_bound[0]), sent.first_bound, rel_tol=F32_RTOL)
+    # the bounds: the spread of the sender's scenario positions about its predicted ones
+    np.testing.assert_allclose(got.bounds, sent.spread, rtol=F32_RTOL, atol=1e-9)
+    # |W_j - mean W| <= max W - min W <= 2 max_j |e + W_j| = 2 h: within twice the bound
+    assert np.all(got.bounds[:, 0] <= 2 * (np.sqrt(h[:, 0]) if got.two_norm else h[:, 0]) + 1e-6)
     tw = tws[1]  # TW 2 is the next one until its time
     assert got.next_tw == NextTW(2, tw.t_s, *tw.position.tolist())
 

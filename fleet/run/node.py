@@ -330,6 +330,8 @@ class AgentNode:
                 self._pub("event", t, k, self.id, event_kind(st.fallback), st.fallback)
         step_ms = (time.perf_counter() - t_start) * 1e3  # the whole control step
         bounds, two_norm = horizon_bounds(st.mpc.h, len(st.predicted))
+        if st.spread is not None:  # the uncertainty of the predicted positions themselves
+            bounds = np.where(np.isnan(bounds[:, :1]), np.nan, st.spread)
         self.intent = Intent(
             icao=self._own_icao,
             step=k,
