@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from agents import linearization as fl
 from agents import programs
-from agents.avoidance import AvoidanceStep, Minima, OtherAircraft, SeparationAssurance
+from agents.avoidance import AvoidanceStep, Minima, OtherAircraft, Picture, SeparationAssurance
 from agents.constraints import condensed_rows, step_limits
 from agents.discrete import predict
 from agents.models import GAMMA, MASS, PSI, V, linear_state
@@ -215,7 +215,7 @@ class Agent:
         return wf[None] + self.field.scenarios(pos, t + self.ts * np.arange(m), n, self.rng)
 
     def _assure(
-        self, t: float, state: Array, wf: Array, traffic: list[OtherAircraft]
+        self, t: float, state: Array, wf: Array, traffic: Picture | list[OtherAircraft]
     ) -> AvoidanceStep:
         """Detection and resolution on the traffic picture (agents.avoidance)."""
         x = linear_state(state)
@@ -226,7 +226,9 @@ class Agent:
 
         return self.assurance.step(t, x[0:3], ground_v, plan_positions, traffic)
 
-    def step(self, t: float, state: Array, traffic: list[OtherAircraft] | None = None) -> AgentStep:
+    def step(
+        self, t: float, state: Array, traffic: Picture | list[OtherAircraft] | None = None
+    ) -> AgentStep:
         """The control for [t, t + Ts) from the measured state (7,), and with ``traffic`` (the
         other aircraft of the picture) conflict detection and resolution.
 

@@ -62,9 +62,10 @@ SAME_LINE = 0.1
 CLEAR_STEPS = 5  # steps with the plan clear of an intruder before its resolution ends
 CONTINUATION_ROWS = 4  # times beyond the horizon per intruder (straight continuations)
 CONTINUATION_STEP = 3  # the early step whose straight continuation is asked too (k+4)
-# the candidates of the path detection: straight relative motion within h + 40 km (a plan's
-# turns, 25 deg at most, move each aircraft off its straight line by ~16 km in 300 s)
-REACH_MARGIN_M = 40e3
+# the candidates of the path detection: straight relative motion within h + 20 km (a plan's
+# turn of 25 deg at mid look-ahead moves an aircraft 14 km off its straight line at 300 s:
+# the pairs this leaves out are those whose conflict still lies beyond ~150 s, found later)
+REACH_MARGIN_M = 20e3
 # a vertical speed under 1.5 m/s (300 ft/min) is level flight: the extrapolations take it as
 # 0 (the vertical wind moves a level aircraft by ~1 m/s, which over the look-ahead of 300 s
 # would invent 300 m of vertical separation, or of conflict)
@@ -140,6 +141,47 @@ class Conflict:
     method: str  # "intent" (its broadcast path) | "state" (its ADS-B state) | "held"
 
 
+def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> Array:
+    """Every other's :meth:`OtherAircraft.positions` at own_t (T,), (n, T, 3), in one pass
+    for the intents on the own sample grid (the lockstep's: an intent of the last step has
+    its positions at own_t[0..M-1]), one by one for the others."""
+    n, t_len = len(others), len(own_t)
+    out = np.empty((n, t_len, 3))
+    ts = own_t[1] - own_t[0] if t_len > 1 else 0.0
+    grid = []
+    for j, o in enumerate(others):
+        pt = o.path_t
+        if (pt is not None and len(pt) >= 2 and len(pt) <= t_len and abs(pt[0] - t_now) < 1e-6
+                and abs(pt[1] - pt[0] - ts) < 1e-9):  # fmt: skip
+            grid.append(j)
+        else:
+            out[j] = o.positions(own_t, t_now)
+    if not grid:
+        return out
+    g = [others[j] for j in grid]
+    m = len(g[0].path_t)
+    same = [o for o in g if len(o.path_t) == m]
+    if len(same) != len(g):  # several horizons: one by one
+        for j in grid:
+            out[j] = others[j].positions(own_t, t_now)
+        return out
+    path = np.stack([o.path for o in g])  # (k, M, 3)
+    path[:, 0] = [o.position for o in g]  # now: the ADS-B state, as positions() does
+    q = out[grid]
+    q[:, :m] = path
+    end_t = own_t[m - 1]
+    v_end = (path[:, -1] - path[:, -2]) / ts
+    after = own_t[m:] - end_t  # (T - M,)
+    q[:, m:] = path[:, -1, None] + after[None, :, None] * v_end[:, None]
+    for i, o in enumerate(g):  # toward its next TW, then straight on
+        if o.next_tw is not None and o.next_tw[0] > end_t + 1e-6:
+            t_tw, p_tw = o.next_tw
+            v = (np.asarray(p_tw) - path[i, -1]) / (t_tw - end_t)
+            q[i, m:] = path[i, -1] + after[:, None] * v
+    out[grid] = q
+    return out
+
+
 def detect(
     t_now: float,
     own_t: Array,
@@ -150,42 +192,72 @@ def detect(
 ) -> list[Conflict]:
     """Conflicts of the own path (positions (T, 3) at times own_t, own_t[0] = now) with each
     other aircraft's expected path: the intent-based detection of the analysis
-    (agents.detection.intent_based_own), with minima per other when arrays (n,)."""
+    (agents.detection.intent_based_own), with minima per other when arrays (n,) (one pass
+    at their largest, then each candidate at its own)."""
     if not others:
         return []
-    q = np.stack([o.positions(own_t, t_now) for o in others])  # (n, T, 3)
+    q = expected_paths(others, own_t, t_now)  # (n, T, 3)
     tau = own_t - t_now
     h, v = np.broadcast_to(h_m, len(others)), np.broadcast_to(v_m, len(others))
+    det = intent_based_own(own_path, q, tau, float(h.max()), float(v.max()), tau[-1])
     out = []
-    groups = [np.arange(len(others))] if np.ndim(h_m) == np.ndim(v_m) == 0 else [
-        np.array([j]) for j in range(len(others))]  # fmt: skip
-    for g in groups:
-        det = intent_based_own(own_path, q[g], tau, float(h[g[0]]), float(v[g[0]]), tau[-1])
-        for (_, jj), t_in, t_out, t_cpa, d_cpa in zip(det.pairs, det.t_in, det.t_out,
-                                                    det.t_cpa, det.d_cpa, strict=True):  # fmt: skip
-            o = others[int(g[jj - 1])]
-            out.append(Conflict(o.key, t_now + float(t_in), t_now + float(t_out),
-                                t_now + float(t_cpa), float(d_cpa),
-                                "intent" if o.path is not None else "state"))  # fmt: skip
+    for row, jj in enumerate(det.pairs[:, 1]):
+        j = int(jj) - 1
+        if h[j] < h.max() or v[j] < v.max():  # its own minima
+            d = intent_based_own(own_path, q[j : j + 1], tau, float(h[j]), float(v[j]), tau[-1])
+            if not len(d.pairs):
+                continue
+            i = 0
+        else:
+            d, i = det, row
+        t_in, t_out, t_cpa, d_cpa = d.t_in[i], d.t_out[i], d.t_cpa[i], d.d_cpa[i]
+        o = others[j]
+        out.append(Conflict(o.key, t_now + float(t_in), t_now + float(t_out),
+                            t_now + float(t_cpa), float(d_cpa),
+                            "intent" if o.path is not None else "state"))  # fmt: skip
     return out
 
 
+@dataclass(frozen=True)
+class Picture:
+    """The traffic picture as one step's detection takes it: every other aircraft's key, ENU
+    position and ground velocity (n, 3), and ``make(j)`` its OtherAircraft with its intent,
+    asked only of the candidates (building one is what costs, at a hundred neighbours)."""
+
+    keys: list[str]
+    positions: Array
+    velocities: Array
+    make: Callable[[int], OtherAircraft]
+
+    @classmethod
+    def of(cls, others: list[OtherAircraft]) -> Picture:
+        p = np.array([o.position for o in others]).reshape(-1, 3)
+        v = np.array([o.velocity for o in others]).reshape(-1, 3)
+        return cls([o.key for o in others], p, v, others.__getitem__)
+
+
+def reach_mask(
+    own_p: Array, own_v: Array, p: Array, v: Array, r_m: float, lookahead_s: float
+) -> NDArray[np.bool_]:
+    """Which of the aircraft at p, v (n, 3) come within r_m horizontally of own_p, own_v in
+    [0, lookahead] on straight lines (vectorized; the candidates of the path detection, and
+    the aircraft whose intents the world forwards to the own one)."""
+    dp, dv = p[:, 0:2] - own_p[0:2], v[:, 0:2] - own_v[0:2]
+    vv = np.einsum("nc,nc->n", dv, dv)
+    tc = np.clip(-np.einsum("nc,nc->n", dp, dv) / np.maximum(vv, 1e-12), 0.0, lookahead_s)
+    d = dp + tc[:, None] * dv
+    return np.hypot(d[:, 0], d[:, 1]) < r_m
+
+
 def reachable(
-    own_p: Array, own_v: Array, others: list[OtherAircraft], r_m: float, lookahead_s: float
+    own_p: Array, own_v: Array, picture: Picture, r_m: float, lookahead_s: float
 ) -> list[OtherAircraft]:
-    """The others whose straight relative motion comes within r_m horizontally in
-    [0, lookahead]: the candidates of :func:`detect` (paths turn, hence r_m well above the
-    minimum: REACH_MARGIN_M). One vectorized pass over the picture."""
-    if not others:
+    """The others of the picture :func:`reach_mask` keeps: the candidates of :func:`detect`
+    (paths turn, hence r_m well above the minimum: REACH_MARGIN_M)."""
+    if not len(picture.keys):
         return []
-    p = np.array([o.position for o in others]) - own_p
-    v = np.array([o.velocity for o in others]) - own_v
-    vv = np.einsum("nc,nc->n", v[:, 0:2], v[:, 0:2])
-    tc = np.clip(-np.einsum("nc,nc->n", p[:, 0:2], v[:, 0:2]) / np.maximum(vv, 1e-12), 0.0,
-                 lookahead_s)  # fmt: skip
-    d = p[:, 0:2] + tc[:, None] * v[:, 0:2]
-    near = np.hypot(d[:, 0], d[:, 1]) < r_m
-    return [o for o, k in zip(others, near, strict=True) if k]
+    near = reach_mask(own_p, own_v, picture.positions, picture.velocities, r_m, lookahead_s)
+    return [picture.make(int(j)) for j in np.flatnonzero(near)]
 
 
 def level(v: Array) -> Array:
@@ -283,14 +355,16 @@ class SeparationAssurance:
         own_p: Array,
         own_v: Array,
         plan: Callable[[Array], Array],
-        others: list[OtherAircraft],
+        picture: Picture | list[OtherAircraft],
     ) -> AvoidanceStep:
         """Detection and resolution at time t: own ground position and velocity, ``plan``
         (times -> positions (T, 3)) its reference."""
         mn = self.minima
         n_t = int(np.floor(mn.lookahead_s / self.ts)) + 1
         times = t + self.ts * np.arange(n_t)
-        others = reachable(own_p, own_v, others, mn.h_m + REACH_MARGIN_M, mn.lookahead_s)
+        if not isinstance(picture, Picture):
+            picture = Picture.of(picture)
+        others = reachable(own_p, own_v, picture, mn.h_m + REACH_MARGIN_M, mn.lookahead_s)
         own_path = plan(times)
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
         if others:  # the state-based detection of the analysis on the ADS-B states

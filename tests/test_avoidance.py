@@ -149,3 +149,71 @@ def test_idle_separation_slots_shrink_and_still_take_rows():
     assert res.status == "solved" and res.extra["separation_slack_m"] < 1e-6
     pos, vel = _scenario_positions(mpc, state, res.u, wind)
     assert ((pos[:, last] + tau * (vel[last][None] + wind[:, last])) @ right).min() >= want - 1e-6
+
+
+# --- designed encounters, closed loop ---------------------------------------------------------
+
+
+def _fly_encounter(kind: str, avoidance: str) -> tuple:
+    """Fly one designed encounter in-process; its records, summary and events."""
+    from fleet.analysis.summary import summary_from_log
+    from fleet.run.session import recording_for, run
+    from fleet.scenario import parse_scenario
+    from fleet.scenario.encounters import encounter
+
+    sc = parse_scenario(encounter(kind, avoidance), f"<encounter {kind}>")
+    with recording_for(sc, f"enc-{kind}") as rec:
+        recs = run(sc, recording=rec)
+    log = rec.log()
+    return sc, recs, summary_from_log(log), log.events
+
+
+def _losses(sc, recs) -> list:  # noqa: ANN001
+    from agents.detection import los_events
+
+    t = recs[0].t
+    pos = np.stack([r.states[:, 0:3] for r in recs], axis=1)
+    return los_events(t, pos, sc.separation.h_m, sc.separation.v_m)
+
+
+KINDS = ["head-on", "crossing-90", "crossing-45", "overtaking", "converging-3", "climb-through"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_designed_encounter_without_avoidance_loses_separation(kind):
+    """Planned to meet: with avoidance "none" every pair designed to meet loses separation,
+    and each aircraft's detection saw it coming (a conflict_detected event)."""
+    sc, recs, _, events = _fly_encounter(kind, "none")
+    los = _losses(sc, recs)
+    n = len(recs)
+    assert {(e.i, e.j) for e in los} == {(i, j) for i in range(n) for j in range(i + 1, n)}
+    seen = {e["aircraft_id"] for e in events if e["kind"] == "conflict_detected"}
+    assert seen == {r.aircraft_id for r in recs}
+    assert not [e for e in events if e["kind"] == "resolution_started"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_designed_encounter_with_mpc_avoidance_keeps_separation(kind):
+    """Avoidance "mpc": no loss of separation, every aircraft resolved (resolution_started,
+    then resolution_ended), every limit ratio within 1 + 1e-9, no agent lost."""
+    sc, recs, doc, events = _fly_encounter(kind, "mpc")
+    assert _losses(sc, recs) == []
+    for a in doc["aircraft"]:
+        assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9, (a["id"], a["limit_ratio_max"])
+        assert a["agent_lost_at_s"] is None
+    for kind_ in ("resolution_started", "resolution_ended"):
+        assert {e["aircraft_id"] for e in events if e["kind"] == kind_} == {
+            r.aircraft_id for r in recs
+        }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_designed_encounter_with_mvp_avoidance_keeps_separation(kind):
+    """BlueSky's MVP (its velocity tracked by the same MPC): no loss of separation either,
+    limits within 1 + 1e-9."""
+    sc, recs, doc, events = _fly_encounter(kind, "mvp")
+    assert _losses(sc, recs) == []
+    for a in doc["aircraft"]:
+        assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9, (a["id"], a["limit_ratio_max"])
+    assert {e["aircraft_id"] for e in events if e["kind"] == "resolution_started"}

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from agents.agent import Agent
-from agents.avoidance import OtherAircraft
+from agents.avoidance import OtherAircraft, Picture
 from agents.traffic import Intent, horizon_bounds, next_tw
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
@@ -202,36 +202,38 @@ class AgentNode:
                 self.frame_cache.set_derived(m, "traffic", v)
         return out
 
-    def _others(self) -> list[OtherAircraft]:
+    def _picture(self) -> Picture:
         """The traffic picture as the agent's separation assurance takes it: each other
         aircraft's ENU position and ground velocity (ADSB_VEHICLE: course over ground from
-        north, ground speed, vertical speed), and its intent if it came (its predicted
-        positions and bounds: horizontal hypot(h_L, h_l), or the 2-norm's; its next TW)."""
-        out = []
-        for icao, (r, p) in self.traffic.items():
-            hdg = np.radians(r.heading_deg)
-            v = r.hor_velocity_ms
-            vel = np.array([v * np.sin(hdg), v * np.cos(hdg), r.ver_velocity_ms])
-            it = self.intents.get(icao)
+        north, ground speed, vertical speed); for the candidates it asks, with its intent if
+        it came (predicted positions; bounds: horizontal hypot(L, l), or the 2-norm's; its
+        next TW)."""
+        items = list(self.traffic.items())
+        if not items:
+            return Picture([], np.zeros((0, 3)), np.zeros((0, 3)), lambda j: None)
+        rep = [r for _, (r, _) in items]
+        hdg = np.radians([r.heading_deg for r in rep])
+        gs = np.array([r.hor_velocity_ms for r in rep])
+        vel = np.column_stack([gs * np.sin(hdg), gs * np.cos(hdg),
+                               [r.ver_velocity_ms for r in rep]])  # fmt: skip
+        pos = np.array([p for _, (_, p) in items], dtype=float)
+        keys = [r.callsign for r in rep]
+
+        def make(j: int) -> OtherAircraft:
+            it = self.intents.get(items[j][0])
             if it is None:
-                out.append(OtherAircraft(r.callsign, np.asarray(p, dtype=float), vel))
-                continue
-            b = np.nan_to_num(it.bounds, nan=0.0)
+                return OtherAircraft(keys[j], pos[j], vel[j])
+            b = it.bounds
+            b = np.where(np.isnan(b), 0.0, b)
             bh = b[:, 0] if it.two_norm else np.hypot(b[:, 0], b[:, 1])
             tw = it.next_tw
-            out.append(
-                OtherAircraft(
-                    r.callsign,
-                    np.asarray(p, dtype=float),
-                    vel,
-                    path_t=it.times,
-                    path=np.asarray(it.positions),
-                    bound_h=bh,
-                    bound_v=b[:, 2],
-                    next_tw=None if tw is None else (tw.t_s, np.array([tw.x, tw.y, tw.z])),
-                )  # fmt: skip
-            )
-        return out
+            return OtherAircraft(
+                keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
+                bound_v=b[:, 2],
+                next_tw=None if tw is None else (tw.t_s, np.array([tw.x, tw.y, tw.z])),
+            )  # fmt: skip
+
+        return Picture(keys, pos, vel, make)
 
     def _intents(self, parts: list, adsb: dict[int, object]) -> dict[int, Intent]:
         """The intents of a payload's frames, by the aircraft they claim; each aircraft's
@@ -301,7 +303,7 @@ class AgentNode:
         (last, so that the world, once it has every command, has every agent's telemetry of
         the step too). The intent changes nothing in the flight: the world forwards it."""
         t_start = time.perf_counter()
-        st = self.agent.step(t, state, traffic=self._others())
+        st = self.agent.step(t, state, traffic=self._picture())
         status = STATUS_SOLVED
         if st.fallback:
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL
