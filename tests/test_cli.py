@@ -229,15 +229,16 @@ def test_a_bad_run_id_is_exit_2_naming_the_option(tmp_path: Path) -> None:
 
 
 def test_traffic_the_box_cannot_hold_is_refused_at_once_with_the_reason(tmp_path: Path) -> None:
-    """100000 aircraft in a 300 km box on 14 levels: more than fit 5 NM apart (hexagonal
-    packing: 2 / (sqrt(3) s^2) per level = 1211 per level, 16954 in all)."""
+    """100000 aircraft in a 300 km box on 12 levels (1100 ft apart): more than fit 5.5 NM
+    apart (5 NM and the generator's margin; hexagonal packing: 2 / (sqrt(3) s^2) per level =
+    1001 per level, 12012 in all)."""
     from fleet.scenario.traffic import TrafficSpec, capacity
 
-    assert capacity(TrafficSpec(1, 1)) == 16954
-    assert capacity(TrafficSpec(1, 1, alt_km=(6.0, 6.0))) == 1211  # one level
-    assert capacity(TrafficSpec(1, 1, box_km=600.0)) == int(4 * 1211.96) * 14  # 4 x the area
+    assert capacity(TrafficSpec(1, 1)) == 12012
+    assert capacity(TrafficSpec(1, 1, alt_km=(6.0, 6.0))) == 1001  # one level
+    assert capacity(TrafficSpec(1, 1, box_km=600.0)) == int(4 * 1001.62) * 12  # 4 x the area
     r = run("scenario", "new", "--aircraft", "100000", "--seed", "1", "--out", str(tmp_path / "x"))
-    _one_error_line(r, "--aircraft 100000", "holds at most 16954 aircraft 5 NM apart")
+    _one_error_line(r, "--aircraft 100000", "holds at most 12012 aircraft 5.5 NM apart")
     assert not (tmp_path / "x").exists()
 
 
