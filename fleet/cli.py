@@ -948,7 +948,7 @@ def scenario_new(
     name: str,
 ) -> None:
     """Write a traffic scenario: crossing and merging flows in an airspace box, 4-8 feasible
-    TWs per aircraft (fleet/scenario/traffic_gen.py)."""
+    TWs per aircraft, separated but for the designed crossings (fleet/scenario/traffic.py)."""
     from fleet.scenario.traffic import GeneratorError, TrafficSpec, generate
 
     if crossings is None:
