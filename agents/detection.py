@@ -59,7 +59,7 @@ def _interval_below(a: Array, b: Array, r: float) -> tuple[Array, Array]:
     return lo, hi
 
 
-def _segment_los(d0: Array, d1: Array, h: float, v: float) -> tuple[Array, Array]:
+def segment_los(d0: Array, d1: Array, h: float, v: float) -> tuple[Array, Array]:
     """For relative positions d0 -> d1 (P, 3) over one sample period: the fraction interval
     of LoS (NaN if none)."""
     lo_h, hi_h = _interval_below(d0[:, 0:2], d1[:, 0:2] - d0[:, 0:2], h)
@@ -141,7 +141,7 @@ def los_events(t: Array, pos: Array, h_m: float, v_m: float) -> list[LoSEvent]:
         if len(cand):
             d0 = pos[k, cand[:, 1]] - pos[k, cand[:, 0]]
             d1 = pos[k + 1, cand[:, 1]] - pos[k + 1, cand[:, 0]]
-            lo, hi = _segment_los(d0, d1, h_m, v_m)
+            lo, hi = segment_los(d0, d1, h_m, v_m)
             hit = np.flatnonzero(np.isfinite(lo))
         else:
             hit = np.zeros(0, dtype=np.intp)
@@ -348,6 +348,7 @@ __all__ = [
     "key_pairs",
     "los_events",
     "pairs_near",
+    "segment_los",
     "state_based",
     "state_based_own",
     "state_pairs",

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.detection import _segment_los, los_events, state_based
+from agents.detection import los_events, segment_los, state_based
 from agents.units import M_PER_FT as FT
 from agents.units import M_PER_NM as NM
 from fleet.analysis.separation import min_separation
@@ -50,7 +50,7 @@ def dense_los(t: np.ndarray, pos: np.ndarray, h: float, v: float) -> int:
     ii, jj = np.triu_indices(n, 1)
     hits = 0
     for k in range(len(t) - 1):
-        lo, _ = _segment_los(pos[k, jj] - pos[k, ii], pos[k + 1, jj] - pos[k + 1, ii], h, v)
+        lo, _ = segment_los(pos[k, jj] - pos[k, ii], pos[k + 1, jj] - pos[k + 1, ii], h, v)
         hits += int(np.isfinite(lo).sum())
     return hits
 

@@ -34,9 +34,9 @@ import numpy as np
 import tomli_w
 from numpy.typing import NDArray
 
+from agents.detection import segment_los
 from agents.trajectory import PlanError, Trajectory
 from agents.units import M_PER_FT, M_PER_NM
-from fleet.analysis.separation import _segment_los
 from fleet.scenario.files import parse_scenario
 from fleet.scenario.planning import plan_aircraft
 from fleet.scenario.seeding import stream
@@ -246,7 +246,7 @@ def _blocked(
     half-diagonals, lowest and highest altitudes) at some time. The candidates are the
     (aircraft, chunk) pairs whose bounding boxes come that near (vectorized over the aircraft),
     then every grid period of those chunks is solved exactly for the linear motion between
-    samples (separation._segment_los, as los_events)."""
+    samples (agents.detection.segment_los, as los_events)."""
     out = np.zeros(len(dz), dtype=bool)
     pos, centre, half, z_lo, z_hi = acc
     if not len(pos):
@@ -264,7 +264,7 @@ def _blocked(
     seg = c[:, None] * CHUNK + np.arange(CHUNK + 1)  # the chunk's samples
     d = pos[j[:, None], seg] - q[seg]
     d[..., 2] -= dz[o, None]
-    lo, _ = _segment_los(d[:, :-1].reshape(-1, 3), d[:, 1:].reshape(-1, 3), h_m, v_m)
+    lo, _ = segment_los(d[:, :-1].reshape(-1, 3), d[:, 1:].reshape(-1, 3), h_m, v_m)
     hit = np.isfinite(lo).reshape(len(j), CHUNK).any(axis=1)
     out[np.unique(o[hit])] = True
     return out
