@@ -157,6 +157,8 @@ class Agent:
         self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
         self._last: MPCResult | None = None
         self._age = 0  # steps since the last solved MPC
+        self._plan_grid: Array | None = None  # the plan every Ts from its start (assurance)
+        self._plan_grid_of: Trajectory | None = None
 
     def _tail(self, state: Array) -> Array:
         """The next input of the last solution if it still satisfies the first-step limits at
@@ -222,7 +224,20 @@ class Agent:
         ground_v = x[3:6] + wf[0] + self._ws_last  # air velocity plus the wind estimate
 
         def plan_positions(tt: Array) -> Array:
-            return self.plan.track(tt)[0]
+            """The plan at tt: from its samples every Ts (made once) when tt lies on them."""
+            k0 = (tt[0] - self.plan.t_start) / self.ts
+            i0 = round(k0)
+            if self._plan_grid_of is not self.plan:  # a new plan: new samples
+                self._plan_grid, self._plan_grid_of = None, self.plan
+            grid = self._plan_grid
+            if (abs(k0 - i0) > 1e-9 or i0 < 0 or grid is None or i0 + len(tt) > len(grid)
+                    or abs(tt[-1] - tt[0] - self.ts * (len(tt) - 1)) > 1e-6):  # fmt: skip
+                if grid is None and abs(k0 - i0) <= 1e-9:
+                    n = int(np.ceil((self.plan.t_end - self.plan.t_start) / self.ts)) + len(tt) + 1
+                    self._plan_grid = self.plan.track(self.plan.t_start + self.ts * np.arange(n))[0]
+                    return plan_positions(tt)
+                return self.plan.track(tt)[0]
+            return grid[i0 : i0 + len(tt)]
 
         return self.assurance.step(t, x[0:3], ground_v, plan_positions, traffic)
 

@@ -66,6 +66,9 @@ CONTINUATION_STEP = 3  # the early step whose straight continuation is asked too
 # turn of 25 deg at mid look-ahead moves an aircraft 14 km off its straight line at 300 s:
 # the pairs this leaves out are those whose conflict still lies beyond ~150 s, found later)
 REACH_MARGIN_M = 20e3
+# ... and within v + 400 m vertically on straight lines (a level change the intent does not
+# show yet, one flight level of the generator, 336 m, is found once it does: 40 s ahead)
+VERTICAL_REACH_MARGIN_M = 400.0
 # a vertical speed under 1.5 m/s (300 ft/min) is level flight: the extrapolations take it as
 # 0 (the vertical wind moves a level aircraft by ~1 m/s, which over the look-ahead of 300 s
 # would invent 300 m of vertical separation, or of conflict)
@@ -172,12 +175,15 @@ def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> A
     end_t = own_t[m - 1]
     v_end = (path[:, -1] - path[:, -2]) / ts
     after = own_t[m:] - end_t  # (T - M,)
+    # toward its next TW (at that TW's time), then straight on; without one ahead, straight
+    tw = [(i, o.next_tw) for i, o in enumerate(g)
+          if o.next_tw is not None and o.next_tw[0] > end_t + 1e-6]  # fmt: skip
+    if tw:
+        rows = np.array([i for i, _ in tw])
+        t_tw = np.array([nt[0] for _, nt in tw])
+        p_tw = np.array([nt[1] for _, nt in tw], dtype=float)
+        v_end[rows] = (p_tw - path[rows, -1]) / (t_tw - end_t)[:, None]
     q[:, m:] = path[:, -1, None] + after[None, :, None] * v_end[:, None]
-    for i, o in enumerate(g):  # toward its next TW, then straight on
-        if o.next_tw is not None and o.next_tw[0] > end_t + 1e-6:
-            t_tw, p_tw = o.next_tw
-            v = (np.asarray(p_tw) - path[i, -1]) / (t_tw - end_t)
-            q[i, m:] = path[i, -1] + after[:, None] * v
     out[grid] = q
     return out
 
@@ -237,26 +243,46 @@ class Picture:
 
 
 def reach_mask(
-    own_p: Array, own_v: Array, p: Array, v: Array, r_m: float, lookahead_s: float
+    own_p: Array,
+    own_v: Array,
+    p: Array,
+    v: Array,
+    r_m: float,
+    lookahead_s: float,
+    vr_m: float = np.inf,
 ) -> NDArray[np.bool_]:
     """Which of the aircraft at p, v (n, 3) come within r_m horizontally of own_p, own_v in
-    [0, lookahead] on straight lines (vectorized; the candidates of the path detection, and
-    the aircraft whose intents the world forwards to the own one)."""
+    [0, lookahead] on straight lines, and within vr_m vertically at some time of it (level
+    flight as level) (vectorized; the candidates of the path detection, and the aircraft
+    whose intents the world forwards to the own one)."""
     dp, dv = p[:, 0:2] - own_p[0:2], v[:, 0:2] - own_v[0:2]
     vv = np.einsum("nc,nc->n", dv, dv)
     tc = np.clip(-np.einsum("nc,nc->n", dp, dv) / np.maximum(vv, 1e-12), 0.0, lookahead_s)
     d = dp + tc[:, None] * dv
-    return np.hypot(d[:, 0], d[:, 1]) < r_m
+    near = np.hypot(d[:, 0], d[:, 1]) < r_m
+    if np.isfinite(vr_m):
+        vz = np.where(np.abs(v[:, 2]) < VS_LEVEL_MS, 0.0, v[:, 2])
+        own_vz = own_v[2] if abs(own_v[2]) >= VS_LEVEL_MS else 0.0
+        dz0, dz1 = p[:, 2] - own_p[2], p[:, 2] - own_p[2] + (vz - own_vz) * lookahead_s
+        apart = (np.minimum(dz0, dz1) >= vr_m) | (np.maximum(dz0, dz1) <= -vr_m)
+        near &= ~apart
+    return near
 
 
 def reachable(
-    own_p: Array, own_v: Array, picture: Picture, r_m: float, lookahead_s: float
+    own_p: Array,
+    own_v: Array,
+    picture: Picture,
+    r_m: float,
+    lookahead_s: float,
+    vr_m: float = np.inf,
 ) -> list[OtherAircraft]:
     """The others of the picture :func:`reach_mask` keeps: the candidates of :func:`detect`
     (paths turn, hence r_m well above the minimum: REACH_MARGIN_M)."""
     if not len(picture.keys):
         return []
-    near = reach_mask(own_p, own_v, picture.positions, picture.velocities, r_m, lookahead_s)
+    near = reach_mask(own_p, own_v, picture.positions, picture.velocities, r_m, lookahead_s,
+                      vr_m)  # fmt: skip
     return [picture.make(int(j)) for j in np.flatnonzero(near)]
 
 
@@ -364,7 +390,8 @@ class SeparationAssurance:
         times = t + self.ts * np.arange(n_t)
         if not isinstance(picture, Picture):
             picture = Picture.of(picture)
-        others = reachable(own_p, own_v, picture, mn.h_m + REACH_MARGIN_M, mn.lookahead_s)
+        others = reachable(own_p, own_v, picture, mn.h_m + REACH_MARGIN_M, mn.lookahead_s,
+                           mn.v_m + VERTICAL_REACH_MARGIN_M)  # fmt: skip
         own_path = plan(times)
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
         if others:  # the state-based detection of the analysis on the ADS-B states

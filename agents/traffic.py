@@ -11,6 +11,7 @@ of its position error there (``AgentStep.mpc.h``: component-wise (h_L, h_l, h_v)
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -100,10 +101,21 @@ class Intent:
         """M."""
         return len(self.positions)
 
-    @property
+    @functools.cached_property
     def times(self) -> Array:
-        """The times of the positions, t_s + i ts_s, i = 1..M [s]."""
-        return self.t_s + self.ts_s * np.arange(1, self.horizon + 1)
+        """The times of the positions, t_s + i ts_s, i = 1..M [s] (computed once: an intent is
+        shared by every receiver of a process)."""
+        out = self.t_s + self.ts_s * np.arange(1, self.horizon + 1)
+        out.flags.writeable = False
+        return out
+
+    @functools.cached_property
+    def separation_bounds(self) -> tuple[Array, Array]:
+        """The bounds as separation takes them, (M,) each [m]: horizontal hypot(L, l) (the
+        2-norm's as it is), vertical v; NaN (no bound) as 0."""
+        b = np.where(np.isnan(self.bounds), 0.0, self.bounds)
+        bh = b[:, 0] if self.two_norm else np.hypot(b[:, 0], b[:, 1])
+        return bh, b[:, 2]
 
     @property
     def first_bound(self) -> Array:

@@ -30,7 +30,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from agents.agent import lost_step
-from agents.avoidance import REACH_MARGIN_M, reach_mask
 from agents.trajectory import Trajectory
 from comms.bus import Bus
 from comms.geodetic import enu_to_geodetic
@@ -67,14 +66,6 @@ class WorldRecord:
     tw: list[list[dict]]
     lost: dict[str, tuple[int, str]] = field(default_factory=dict)  # id -> (step, reason)
     source: np.ndarray | None = None  # (K, n) "agent" | "fallback" | "lost"
-
-
-def ground_velocities(states: np.ndarray, wind: np.ndarray) -> np.ndarray:
-    """Ground velocities (K, 3): the air velocity of the states (V, psi, gamma) plus the wind."""
-    v, psi, gam = states[:, 3], states[:, 4], states[:, 5]
-    air = np.column_stack([v * np.cos(gam) * np.cos(psi), v * np.cos(gam) * np.sin(psi),
-                           v * np.sin(gam)])  # fmt: skip
-    return air + wind
 
 
 def in_range(positions: np.ndarray, receivers: list[int], range_m: float | None) -> list[list[int]]:
@@ -228,18 +219,11 @@ class LockstepWorld:
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
         near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
         intents = intents or {}
-        if intents:  # the aircraft each one could meet within the look-ahead: their intents
-            sep = self.sc.separation
-            gnd = ground_velocities(st, wind)
-            r_m = sep.h_m + REACH_MARGIN_M
         for i, others in zip(live, near, strict=True):
-            # one payload: the traffic in ADS-B range, the intents of those it could meet,
-            # then the agent's own state
+            # one payload: the traffic in ADS-B range, their intents, then the agent's state
             frames = [adsb[j] for j in others]
-            if intents and others:
-                o = np.asarray(others)
-                meet = o[reach_mask(st[i, 0:3], gnd[i], st[o, 0:3], gnd[o], r_m, sep.lookahead_s)]
-                frames += [intents[j] for j in meet.tolist() if j in intents]
+            if intents:
+                frames += [intents[j] for j in others if j in intents]
             frames.append(self.enc[i].state(k, t, meas[i]))
             self.bus.publish(mav_key(self.run_id, self.ids[i], "state"), b"".join(frames))
 

@@ -223,14 +223,11 @@ class AgentNode:
             it = self.intents.get(items[j][0])
             if it is None:
                 return OtherAircraft(keys[j], pos[j], vel[j])
-            b = it.bounds
-            b = np.where(np.isnan(b), 0.0, b)
-            bh = b[:, 0] if it.two_norm else np.hypot(b[:, 0], b[:, 1])
+            bh, bv = it.separation_bounds
             tw = it.next_tw
             return OtherAircraft(
                 keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
-                bound_v=b[:, 2],
-                next_tw=None if tw is None else (tw.t_s, np.array([tw.x, tw.y, tw.z])),
+                bound_v=bv, next_tw=None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z)),
             )  # fmt: skip
 
         return Picture(keys, pos, vel, make)
