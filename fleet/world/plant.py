@@ -142,7 +142,9 @@ class World:
         t = self.time_s
         p = x0[:, 0:3].copy()
 
-        if len(p) <= FEW_AIRCRAFT:
+        # the point sampler is TruthWind's own: a wind that redefines sample (a gust added
+        # in a test, say) is integrated through it, by the numpy RK4
+        if len(p) <= FEW_AIRCRAFT and type(self.wind).sample is TruthWind.sample:
             p = self._positions_few(p, v0, u, t, dt)
         else:
 
