@@ -217,3 +217,36 @@ def test_a_designed_encounter_with_mvp_avoidance_keeps_separation(kind):
     for a in doc["aircraft"]:
         assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9, (a["id"], a["limit_ratio_max"])
     assert {e["aircraft_id"] for e in events if e["kind"] == "resolution_started"}
+
+
+def test_in_process_and_processes_modes_agree_with_avoidance_on(tmp_path):
+    """The crossing at 90 deg with "mpc", 200 steps (the resolution starts at the first step):
+    `fleet run` in-process and in processes mode give the same summary apart from timing,
+    the same events, and the resolution happened in both."""
+    import json
+    import subprocess
+    import sys
+
+    from fleet.scenario.encounters import encounter
+    from logs.reader import read_run
+
+    path = tmp_path / "crossing.toml"
+    path.write_text(encounter("crossing-90", "mpc"))
+    docs, events = [], []
+    for mode in ("inprocess", "processes"):
+        out = tmp_path / mode
+        r = subprocess.run(
+            [sys.executable, "-m", "fleet", "run", str(path), "--out", str(out), "--steps",
+             "200", "-q", "--mode", mode],
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        doc = json.loads((out / "summary.json").read_text())
+        for a in doc["aircraft"]:
+            a.pop("solve_ms", None)
+        docs.append(doc)
+        events.append([(e["t_s"], e["aircraft_id"], e["kind"], e["reason"])
+                       for e in read_run(out / "run.mcap").events])  # fmt: skip
+    assert docs[0] == docs[1]
+    assert events[0] == events[1]
+    assert {e[1] for e in events[0] if e[2] == "resolution_started"} == {"AC1", "AC2"}
