@@ -222,7 +222,8 @@ def test_a_designed_encounter_with_mvp_avoidance_keeps_separation(kind):
 def test_in_process_and_processes_modes_agree_with_avoidance_on(tmp_path):
     """The crossing at 90 deg with "mpc", 200 steps (the resolution starts at the first step):
     `fleet run` in-process and in processes mode give the same summary apart from timing,
-    the same events, and the resolution happened in both."""
+    the same events (in processes mode the agents' events of one step arrive in any order),
+    and the resolution happened in both."""
     import json
     import subprocess
     import sys
@@ -248,5 +249,5 @@ def test_in_process_and_processes_modes_agree_with_avoidance_on(tmp_path):
         events.append([(e["t_s"], e["aircraft_id"], e["kind"], e["reason"])
                        for e in read_run(out / "run.mcap").events])  # fmt: skip
     assert docs[0] == docs[1]
-    assert events[0] == events[1]
+    assert sorted(events[0]) == sorted(events[1])  # agents' events of a step come in any order
     assert {e[1] for e in events[0] if e[2] == "resolution_started"} == {"AC1", "AC2"}
