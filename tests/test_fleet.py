@@ -34,6 +34,7 @@ from fleet.analysis.summary import summary
 from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario
 from fleet.scenario.traffic import GeneratorError, TrafficSpec, generate
+from tests.conftest import line_scenario
 
 ORIGIN = (45.46, 9.19, 0.0)
 
@@ -562,42 +563,9 @@ def test_agents_announce_their_plan_with_the_tw_sizes() -> None:
 # ---------------------------------------------------------------------------------------------
 # traffic: ADS-B range, frames decoded once
 
-LINE = """
-[scenario]
-name = "line"
-seed = 5
-duration_s = 300
-origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
-[wind]
-preset = "thesis"
-[world]
-hold = "linearized"
-%s
-%s
-"""
-EAST = """
-[[aircraft]]
-id = "%s"
-model = "complex"
-params = "thesis-sim2"
-speed_kmh = 850
-initial = { x_km = %.3f, y_km = 0, z_km = 6, vx_kmh = 850, vy_kmh = 0, vz_kmh = 0 }
-tws = [
-    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 0 },
-    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 300 },
-]
-[aircraft.controller]
-Ts_s = 2
-horizon = 20
-program = "componentwise"
-"""
-
 
 def _line(traffic: str, xs_km: dict[str, float]):  # noqa: ANN202
-    from fleet.scenario import parse_scenario
-
-    body = "".join(EAST % (a, x, x, x + 850 * 300 / 3600) for a, x in xs_km.items())
-    return parse_scenario(LINE % (traffic, body), "line.toml")
+    return line_scenario({a: (x, 20, "componentwise") for a, x in xs_km.items()}, traffic)
 
 
 def test_the_traffic_picture_holds_the_aircraft_within_ads_b_range(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ from comms.mavlink.dialect import mavlink as M
 from fleet.run import node as agent_node
 from fleet.run.node import judge_intent
 from fleet.run.session import recording_for, run
-from fleet.scenario import parse_scenario
+from tests.conftest import line_scenario
 
 KEY = bytes(range(32))
 F32_RTOL = 2.0**-24  # a double rounded to the nearest float32
@@ -161,34 +161,6 @@ def test_encoders_synced_to_the_wall_clock_start_streams_a_receiver_takes() -> N
 # ---------------------------------------------------------------------------------------------
 # the flow: three aircraft on a line, C out of A's range
 
-LINE = """
-[scenario]
-name = "line"
-seed = 5
-duration_s = 300
-origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
-[wind]
-preset = "thesis"
-[world]
-hold = "linearized"
-%s
-"""
-EAST = """
-[[aircraft]]
-id = "%s"
-model = "complex"
-params = "thesis-sim2"
-speed_kmh = 850
-initial = { x_km = %.3f, y_km = 0, z_km = 6, vx_kmh = 850, vy_kmh = 0, vz_kmh = 0 }
-tws = [
-    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 0 },
-    { x_km = %.3f, y_km = 0, z_km = 6, t_s = 300 },
-]
-[aircraft.controller]
-Ts_s = 2
-horizon = %d
-program = "%s"
-"""
 R_KM = 150 * M_PER_NM / 1e3
 # B 1 km inside A's 150 NM range, C 1 km outside it (2 km from B); B flies a 2-norm program
 # and another horizon
@@ -201,10 +173,7 @@ NEIGHBOURS = {"A": {"B"}, "B": {"A", "C"}, "C": {"B"}}
 
 
 def _line():  # noqa: ANN202
-    body = "".join(
-        EAST % (a, x, x, x + 850 * 300 / 3600, m, prog) for a, (x, m, prog) in LINE_AC.items()
-    )
-    return parse_scenario(LINE % body, "line.toml")
+    return line_scenario(LINE_AC)
 
 
 class Spy:
