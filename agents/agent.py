@@ -223,23 +223,22 @@ class Agent:
         x = linear_state(state)
         ground_v = x[3:6] + wf[0] + self._ws_last  # air velocity plus the wind estimate
 
-        def plan_positions(tt: Array) -> Array:
-            """The plan at tt: from its samples every Ts (made once) when tt lies on them."""
-            k0 = (tt[0] - self.plan.t_start) / self.ts
-            i0 = round(k0)
-            if self._plan_grid_of is not self.plan:  # a new plan: new samples
-                self._plan_grid, self._plan_grid_of = None, self.plan
-            grid = self._plan_grid
-            if (abs(k0 - i0) > 1e-9 or i0 < 0 or grid is None or i0 + len(tt) > len(grid)
-                    or abs(tt[-1] - tt[0] - self.ts * (len(tt) - 1)) > 1e-6):  # fmt: skip
-                if grid is None and abs(k0 - i0) <= 1e-9:
-                    n = int(np.ceil((self.plan.t_end - self.plan.t_start) / self.ts)) + len(tt) + 1
-                    self._plan_grid = self.plan.track(self.plan.t_start + self.ts * np.arange(n))[0]
-                    return plan_positions(tt)
-                return self.plan.track(tt)[0]
-            return grid[i0 : i0 + len(tt)]
+        return self.assurance.step(t, x[0:3], ground_v, self._plan_at, traffic)
 
-        return self.assurance.step(t, x[0:3], ground_v, plan_positions, traffic)
+    def _plan_at(self, tt: Array) -> Array:
+        """The plan's positions at times tt (the assurance's look-ahead, every Ts): from its
+        samples every Ts from its start, made once per plan, when tt lies on them."""
+        p = self.plan
+        if self._plan_grid_of is not p:
+            n = int(np.ceil((p.t_end - p.t_start + self.assurance.minima.lookahead_s) / self.ts))
+            self._plan_grid = p.track(p.t_start + self.ts * np.arange(n + 2))[0]
+            self._plan_grid_of = p
+        grid = self._plan_grid
+        k0 = (tt[0] - p.t_start) / self.ts
+        i0 = round(k0)
+        on_grid = (abs(k0 - i0) <= 1e-9 and 0 <= i0 and i0 + len(tt) <= len(grid)
+                   and abs(tt[-1] - tt[0] - self.ts * (len(tt) - 1)) <= 1e-6)  # fmt: skip
+        return grid[i0 : i0 + len(tt)] if on_grid else p.track(tt)[0]
 
     def step(
         self, t: float, state: Array, traffic: Picture | list[OtherAircraft] | None = None

@@ -269,23 +269,6 @@ def reach_mask(
     return near
 
 
-def reachable(
-    own_p: Array,
-    own_v: Array,
-    picture: Picture,
-    r_m: float,
-    lookahead_s: float,
-    vr_m: float = np.inf,
-) -> list[OtherAircraft]:
-    """The others of the picture :func:`reach_mask` keeps: the candidates of :func:`detect`
-    (paths turn, hence r_m well above the minimum: REACH_MARGIN_M)."""
-    if not len(picture.keys):
-        return []
-    near = reach_mask(own_p, own_v, picture.positions, picture.velocities, r_m, lookahead_s,
-                      vr_m)  # fmt: skip
-    return [picture.make(int(j)) for j in np.flatnonzero(near)]
-
-
 def level(v: Array) -> Array:
     """The velocity with a vertical speed under VS_LEVEL_MS taken as 0 (level flight)."""
     if abs(v[2]) >= VS_LEVEL_MS:
@@ -390,14 +373,18 @@ class SeparationAssurance:
         times = t + self.ts * np.arange(n_t)
         if not isinstance(picture, Picture):
             picture = Picture.of(picture)
-        others = reachable(own_p, own_v, picture, mn.h_m + REACH_MARGIN_M, mn.lookahead_s,
-                           mn.v_m + VERTICAL_REACH_MARGIN_M)  # fmt: skip
+        near = reach_mask(own_p, own_v, picture.positions, picture.velocities,
+                          mn.h_m + REACH_MARGIN_M, mn.lookahead_s,
+                          mn.v_m + VERTICAL_REACH_MARGIN_M)  # fmt: skip
+        idx = np.flatnonzero(near)
+        others = [picture.make(int(j)) for j in idx]
+        pos, vel = picture.positions[idx], picture.velocities[idx]
         own_path = plan(times)
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
         if others:  # the state-based detection of the analysis on the ADS-B states
-            st = state_based_own(own_p, level(own_v), np.array([o.position for o in others]),
-                                 np.array([level(o.velocity) for o in others]), mn.h_m, mn.v_m,
-                                 mn.lookahead_s)  # fmt: skip
+            lv = vel.copy()
+            lv[np.abs(lv[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
+            st = state_based_own(own_p, level(own_v), pos, lv, mn.h_m, mn.v_m, mn.lookahead_s)
             seen = {c.key for c in plain}
             for (_, j), t_in, t_out, t_cpa, d_cpa in zip(st.pairs, st.t_in, st.t_out, st.t_cpa,
                                                         st.d_cpa, strict=True):  # fmt: skip
@@ -415,13 +402,12 @@ class SeparationAssurance:
             if self._known[key] >= CLEAR_STEPS:
                 del self._known[key]
         if self.mode == "mvp":
-            return self._mvp(t, own_p, own_v, others, out)
+            return self._mvp(t, own_p, own_v, others, pos, vel, out)
         if self.mode == "none" or not others:
             return out
         by_key = {o.key: o for o in others}
         # the minima grown by the margin and by each other's largest broadcast bound
-        bh = np.array([o.bounds(times)[0].max() for o in others])
-        bv = np.array([o.bounds(times)[1].max() for o in others])
+        bh, bv = np.array([[b.max() for b in o.bounds(times)] for o in others]).T
         grown = detect(t, times, own_path, others, mn.h_m * (1 + RESO_MARGIN) + bh,
                        mn.v_m * (1 + RESO_MARGIN) + bv)  # fmt: skip
         conflicts = {c.key: c for c in grown}
@@ -450,8 +436,8 @@ class SeparationAssurance:
         return out
 
     def _mvp(
-        self, t: float, own_p: Array, own_v: Array, others: list[OtherAircraft],
-        out: AvoidanceStep,
+        self, t: float, own_p: Array, own_v: Array, others: list[OtherAircraft], pos: Array,
+        vel: Array, out: AvoidanceStep,
     ) -> AvoidanceStep:  # fmt: skip
         """BlueSky's loop: MVP on its state-based conflicts; a resolved intruder stays active
         until ``still_active`` (resumenav) lets it go; while any is, the aircraft flies the
@@ -459,19 +445,16 @@ class SeparationAssurance:
         by_key = {o.key: o for o in others}
         new_v, dv = own_v, np.zeros((0, 3))
         if others:
-            p = np.array([o.position for o in others])
-            v = np.array([o.velocity for o in others])
-            new_v, dv = mvp_velocity(own_p, own_v, p, v, self.mvp_settings, *self.envelope)
+            new_v, dv = mvp_velocity(own_p, own_v, pos, vel, self.mvp_settings, *self.envelope)
         for o, d in zip(others, dv, strict=True):
             if np.any(d) and o.key not in self.active:
                 self.active[o.key] = Resolution(o.key, np.zeros(3), False, t, (t, t))
                 out.events.append(("resolution_started", f"{o.key} mvp"))
         for key in list(self.active):
             o = by_key.get(key)
+            s = self.mvp_settings
             keep = o is not None and bool(
-                still_active(own_p, own_v, o.position[None], o.velocity[None], self.mvp_settings)[
-                    0
-                ]  # fmt: skip
+                still_active(own_p, own_v, o.position[None], o.velocity[None], s)[0]
             )
             if not keep:
                 r = self.active.pop(key)
