@@ -6,7 +6,9 @@ agents may consume them without the comms package.
 An intent made at step k holds the sender's predicted positions at t_k + i Ts, i = 1..M
 ((3.32) with its MPC's u and the mean scenario wind, ``AgentStep.predicted``), the bounds h
 of its position error there (``AgentStep.mpc.h``: component-wise (h_L, h_l, h_v), or the
-2-norm's sqrt(h) in all three columns) and the next TW of its plan.
+2-norm's sqrt(h) in all three columns), the next TW of its plan, and the separating
+half-spaces it keeps against the aircraft it is resolving conflicts with (avoidance "mpc"), so
+that each of those keeps to the other side (agents.avoidance).
 """
 
 from __future__ import annotations
@@ -31,6 +33,20 @@ class NextTW(NamedTuple):
     x: float
     y: float
     z: float
+
+
+class Resolving(NamedTuple):
+    """A conflict the sender is resolving: the intruder's ICAO address, the time the
+    resolution began [s], the conflict window [s] and the unit normal (ENU) of the half-space
+    it keeps, pointing from the intruder to the sender's side."""
+
+    icao: int
+    t_s: float
+    t_in: float
+    t_out: float
+    nx: float
+    ny: float
+    nz: float
 
 
 class _TWLike(Protocol):
@@ -72,8 +88,9 @@ class Intent:
     """One aircraft's intent made at control step ``step`` (time ``t_s``): ``positions``
     (M, 3) ENU [m] at t_s + i ``ts_s``, i = 1..M, and ``bounds`` (M, 3) [m] on its position
     error there (along-track L, lateral l, vertical v; with ``two_norm`` the 2-norm's
-    sqrt(h) in all three); ``next_tw`` None once its plan has none left. ``icao`` is the
-    aircraft's ICAO address, as in its ADS-B reports. Arrays are read-only."""
+    sqrt(h) in all three); ``next_tw`` None once its plan has none left; ``resolutions`` the
+    conflicts it is resolving. ``icao`` is the aircraft's ICAO address, as in its ADS-B
+    reports. Arrays are read-only."""
 
     icao: int
     step: int
@@ -83,6 +100,7 @@ class Intent:
     bounds: Array
     two_norm: bool = False
     next_tw: NextTW | None = None
+    resolutions: tuple[Resolving, ...] = ()
 
     def __post_init__(self) -> None:
         p = np.asarray(self.positions, dtype=float)
@@ -95,6 +113,8 @@ class Intent:
         object.__setattr__(self, "bounds", _frozen(b, b.shape))
         if self.next_tw is not None and not isinstance(self.next_tw, NextTW):
             object.__setattr__(self, "next_tw", NextTW(*self.next_tw))
+        res = sorted((Resolving(*r) for r in self.resolutions), key=lambda r: r.icao)
+        object.__setattr__(self, "resolutions", tuple(res))  # by intruder: one order
 
     @property
     def horizon(self) -> int:
@@ -117,17 +137,49 @@ class Intent:
         bh = b[:, 0] if self.two_norm else np.hypot(b[:, 0], b[:, 1])
         return bh, b[:, 2]
 
+    @functools.cached_property
+    def z_span(self) -> tuple[float, float]:
+        """The altitudes [m] the intent spans: its positions' and its next TW's."""
+        z = self.positions[:, 2]
+        lo, hi = float(z.min()), float(z.max())
+        if self.next_tw is not None:
+            lo, hi = min(lo, self.next_tw.z), max(hi, self.next_tw.z)
+        return (lo, hi)
+
     @property
     def first_bound(self) -> Array:
         """The step-1 bounds (3,) [m]."""
         return self.bounds[0]
 
+    def resolving(self, icao: int) -> Resolving | None:
+        """Its resolution against the aircraft ``icao``, if it is resolving one."""
+        for r in self.resolutions:
+            if r.icao == icao:
+                return r
+        return None
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Intent):
             return NotImplemented
         return (
-            (self.icao, self.step, self.t_s, self.ts_s, self.two_norm, self.next_tw)
-            == (other.icao, other.step, other.t_s, other.ts_s, other.two_norm, other.next_tw)
+            (
+                self.icao,
+                self.step,
+                self.t_s,
+                self.ts_s,
+                self.two_norm,
+                self.next_tw,
+                self.resolutions,
+            )
+            == (
+                other.icao,
+                other.step,
+                other.t_s,
+                other.ts_s,
+                other.two_norm,
+                other.next_tw,
+                other.resolutions,
+            )
             and np.array_equal(self.positions, other.positions)
             and np.array_equal(self.bounds, other.bounds, equal_nan=True)
         )
@@ -135,4 +187,4 @@ class Intent:
     __hash__ = None  # type: ignore[assignment]
 
 
-__all__ = ["Intent", "NextTW", "horizon_bounds", "next_tw"]
+__all__ = ["Intent", "NextTW", "Resolving", "horizon_bounds", "next_tw"]

@@ -91,6 +91,46 @@ def test_an_intent_round_trips_through_its_frames(m: int, two_norm: bool, key: b
     assert not got.positions.flags.writeable and not got.bounds.flags.writeable
 
 
+def test_an_intent_carries_its_resolutions() -> None:
+    """TWFLEET_RESOLUTION: one per conflict the sender resolves, after the path messages;
+    times as doubles (exact), normals as floats; the header counts them."""
+    res = ((icao_address("AC2"), 60.0, 61.5, 400.25, 0.6, -0.8, 0.0),
+           (icao_address("AC9"), 70.0, 80.0, 90.0, 0.0, 0.0, -1.0))  # fmt: skip
+    it = dataclasses.replace(_intent(20, False), resolutions=res)
+    msgs = MavDecoder().decode(MavEncoder(*system_ids(6)).intent(it))
+    assert msgs[0].resolutions == 2
+    assert [x.get_msgId() for x in msgs[-2:]] == [M.MAVLINK_MSG_ID_TWFLEET_RESOLUTION] * 2
+    got = assemble_intent(msgs[0], msgs[:0:-1], Intent)
+    f32 = [tuple(np.float32(v).item() if i >= 4 else v for i, v in enumerate(r)) for r in res]
+    # bounds as floats (the round-trip test above); resolutions sorted by intruder, in any order
+    assert got == dataclasses.replace(it, bounds=got.bounds, resolutions=f32)
+    assert got.resolving(icao_address("AC9")).nz == -1.0
+    assert got.resolving(icao_address("AC2"))[:4] == res[0][:4]
+    assert got.resolving(icao_address("AC3")) is None
+    np.testing.assert_allclose(got.resolving(icao_address("AC2"))[4:], res[0][4:], rtol=F32_RTOL)
+
+    # the header's count, foreign, repeated, non-unit, empty-window, self-aimed or doubled
+    # ones make no intent
+    def frames(r: tuple) -> list:
+        return MavDecoder().decode(
+            MavEncoder(*system_ids(6)).intent(dataclasses.replace(it, resolutions=r))
+        )
+
+    other = MavDecoder().decode(
+        MavEncoder(*system_ids(6)).intent(dataclasses.replace(it, step=42, resolutions=res))
+    )
+    head, body = msgs[0], msgs[1:]
+    cases = [(head, body[:-1]), (head, [*body, body[-1]]), (head, [*body[:-1], other[-1]])]
+    a2 = icao_address("AC2")
+    for r in [((a2, 1.0, 2.0, 3.0, 0.6, 0.6, 0.0),), ((a2, 1.0, 5.0, 3.0, 1.0, 0.0, 0.0),),
+              ((it.icao, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0),), (res[0], res[0])]:  # fmt: skip
+        f = frames(r)
+        cases.append((f[0], f[1:]))
+    for h, paths in cases:
+        with pytest.raises(IntentError):
+            assemble_intent(h, paths, Intent)
+
+
 def test_horizon_bounds_and_the_next_tw() -> None:
     h2 = np.array([[4.0], [np.nan], [-1e-12]])
     b, two = horizon_bounds(h2, 3)

@@ -66,7 +66,14 @@ def _clip(v: float, lo: int, hi: int) -> int:
 
 
 INTENT_CHUNK = 6  # horizon steps per TWFLEET_INTENT_PATH (36 bytes each; 227 of 255 bytes)
-INTENT_IDS = frozenset((M.MAVLINK_MSG_ID_TWFLEET_INTENT, M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH))
+INTENT_IDS = frozenset(
+    (
+        M.MAVLINK_MSG_ID_TWFLEET_INTENT,
+        M.MAVLINK_MSG_ID_TWFLEET_INTENT_PATH,
+        M.MAVLINK_MSG_ID_TWFLEET_RESOLUTION,
+    )
+)
+RESOLUTIONS_MAX = 255  # TWFLEET_INTENT.resolutions is a uint8
 _F32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -87,6 +94,8 @@ class IntentLike(Protocol):
     bounds: np.ndarray  # (M, 3) [m]
     two_norm: bool
     next_tw: tuple[int, float, float, float, float] | None  # (index, t, x, y, z)
+    # the conflicts it resolves: (intruder ICAO address, t began, t_in, t_out [s], nx, ny, nz)
+    resolutions: Sequence[tuple[int, float, float, float, float, float, float]]
 
 
 class MavEncoder:
@@ -165,7 +174,8 @@ class MavEncoder:
 
     def intent(self, it: IntentLike) -> bytes:
         """The frames of one intent: TWFLEET_INTENT, then ceil(M / 6) TWFLEET_INTENT_PATH
-        in horizon order. Positions go as doubles (exact), bounds as floats."""
+        in horizon order, then a TWFLEET_RESOLUTION per conflict it resolves. Positions go as
+        doubles (exact), bounds and normals as floats."""
         pos = np.asarray(it.positions, dtype=float)
         b = np.asarray(it.bounds, dtype=float)
         m = len(pos)
@@ -177,6 +187,10 @@ class MavEncoder:
         tw = (0, 0.0, 0.0, 0.0, 0.0) if nt is None else (int(nt[0]), *(float(v) for v in nt[1:5]))
         if not 0 <= tw[0] <= 255:
             raise ValueError(f"a TW index is 1..255; got {tw[0]}")
+        res = list(getattr(it, "resolutions", ()))
+        if len(res) > RESOLUTIONS_MAX:
+            raise ValueError(f"an intent carries at most {RESOLUTIONS_MAX} resolutions; got "
+                             f"{len(res)}")  # fmt: skip
         kind = M.TWFLEET_BOUND_TWO_NORM if it.two_norm else M.TWFLEET_BOUND_COMPONENTWISE
         icao, step = int(it.icao), int(it.step)
         b1 = [_f32(v) for v in b[0].tolist()]
@@ -184,7 +198,16 @@ class MavEncoder:
         out = [
             self.pack(
                 mav.twfleet_intent_encode(
-                    icao, step, float(it.t_s), float(it.ts_s), m, kind, *b1, tw[0], *tw[1:]
+                    icao,
+                    step,
+                    float(it.t_s),
+                    float(it.ts_s),
+                    m,
+                    kind,
+                    *b1,
+                    tw[0],
+                    *tw[1:],
+                    len(res),
                 )
             )
         ]
@@ -194,6 +217,9 @@ class MavEncoder:
             p, h = pos[i0 : i0 + n].T.tolist(), b[i0 : i0 + n].T.tolist()
             cols = [c + pad[n:] for c in p] + [[_f32(v) for v in c] + pad[n:] for c in h]
             out.append(self.pack(mav.twfleet_intent_path_encode(icao, step, i0 + 1, n, *cols)))
+        for r in res:
+            out.append(self.pack(mav.twfleet_resolution_encode(
+                icao, step, int(r[0]), *(float(v) for v in r[1:7]))))  # fmt: skip
         return b"".join(out)
 
 
@@ -482,12 +508,32 @@ T = TypeVar("T")
 
 
 def assemble_intent(header: object, paths: Sequence[object], make: Callable[..., T]) -> T:
-    """One aircraft's intent from its decoded TWFLEET_INTENT and TWFLEET_INTENT_PATH messages
-    of one step (the paths in any order): ``make`` (e.g. agents.traffic.Intent) called with
-    icao, step, t_s, ts_s, positions (M, 3), bounds (M, 3), two_norm and next_tw ((index, t,
-    x, y, z) or None). IntentError unless the paths are of the header's aircraft and step and
-    cover the horizon 1..M once each, and the header's first-step bounds are the path's."""
+    """One aircraft's intent from its decoded TWFLEET_INTENT, TWFLEET_INTENT_PATH and
+    TWFLEET_RESOLUTION messages of one step (the others in any order): ``make`` (e.g.
+    agents.traffic.Intent) called with icao, step, t_s, ts_s, positions (M, 3), bounds (M, 3),
+    two_norm, next_tw ((index, t, x, y, z) or None) and resolutions ((intruder, t, t_in,
+    t_out, nx, ny, nz) each). IntentError unless the paths are of the header's aircraft and
+    step and cover the horizon 1..M once each, the header's first-step bounds are the
+    path's, and the resolutions are as many as the header says, of distinct intruders, with
+    unit normals and windows."""
     icao, step, m = header.icao_address, header.step, header.horizon
+    res_id = M.MAVLINK_MSG_ID_TWFLEET_RESOLUTION
+    res = [p for p in paths if p.get_msgId() == res_id]
+    paths = [p for p in paths if p.get_msgId() != res_id]
+    if len(res) != (header.resolutions or 0):
+        raise IntentError(f"{len(res)} resolution messages, the header says {header.resolutions}")
+    resolutions = []
+    for r in res:
+        if r.icao_address != icao or r.step != step:
+            raise IntentError("a resolution message of another aircraft or step")
+        n = (r.nx, r.ny, r.nz)
+        if not abs(math.hypot(*n) - 1.0) < 1e-5 or r.intruder_icao == icao:
+            raise IntentError(f"a resolution with normal {n} against {r.intruder_icao}")
+        if not r.t_in <= r.t_out:
+            raise IntentError(f"a resolution's window {r.t_in} .. {r.t_out} is empty")
+        resolutions.append((r.intruder_icao, r.t, r.t_in, r.t_out, *n))
+    if len({r[0] for r in resolutions}) != len(resolutions):
+        raise IntentError("two resolutions against one aircraft")
     if m < 1:
         raise IntentError("an empty horizon")
     if header.bound_kind not in (M.TWFLEET_BOUND_COMPONENTWISE, M.TWFLEET_BOUND_TWO_NORM):
@@ -521,6 +567,7 @@ def assemble_intent(header: object, paths: Sequence[object], make: Callable[...,
         bounds=b,
         two_norm=header.bound_kind == M.TWFLEET_BOUND_TWO_NORM,
         next_tw=tw,
+        resolutions=tuple(resolutions),
     )
 
 
@@ -548,6 +595,7 @@ __all__ = [
     "FrameCache",
     "INTENT_CHUNK",
     "INTENT_IDS",
+    "RESOLUTIONS_MAX",
     "IntentError",
     "IntentLike",
     "M",

@@ -83,6 +83,8 @@
       <field type="double" name="tw_x" units="m">Next TW centre, ENU east.</field>
       <field type="double" name="tw_y" units="m">Next TW centre, ENU north.</field>
       <field type="double" name="tw_z" units="m">Next TW centre, ENU up.</field>
+      <extensions/>
+      <field type="uint8_t" name="resolutions">TWFLEET_RESOLUTION messages of the same step that follow the path messages: the conflicts the aircraft is resolving (0 for a sender without the field).</field>
     </message>
     <message id="42105" name="TWFLEET_INTENT_PATH">
       <description>Up to 6 horizon steps of an intent (a MAVLink 2 payload holds at most 255 bytes): the predicted positions at t + i Ts, i = first..first + count - 1 ((3.32) with the MPC's u and the mean scenario wind), and the bounds h on the position error there. Entries past count are 0.</description>
@@ -96,6 +98,18 @@
       <field type="float[6]" name="h_along" units="m">Bound h_L (component-wise) or sqrt(h) (2-norm); NaN when the MPC gave none.</field>
       <field type="float[6]" name="h_lateral" units="m">Bound h_l (component-wise) or sqrt(h) (2-norm).</field>
       <field type="float[6]" name="h_vertical" units="m">Bound h_v (component-wise) or sqrt(h) (2-norm).</field>
+    </message>
+    <message id="42106" name="TWFLEET_RESOLUTION">
+      <description>One conflict an aircraft is resolving at control step k (avoidance "mpc"), part of its intent: the separating half-space it keeps against the intruder, so that the intruder keeps to the other side: it resolves the same conflict, over the same window, and adopts -n when this resolution began first, or at the same time with the smaller callsign.</description>
+      <field type="uint32_t" name="icao_address">ICAO address of the aircraft the intent is of.</field>
+      <field type="uint32_t" name="step">Control step k the intent was made at.</field>
+      <field type="uint32_t" name="intruder_icao">ICAO address of the aircraft it separates from.</field>
+      <field type="double" name="t" units="s">Simulation time the resolution began.</field>
+      <field type="double" name="t_in" units="s">Simulation time the conflict window begins (the first predicted sample in conflict).</field>
+      <field type="double" name="t_out" units="s">Simulation time the conflict window ends.</field>
+      <field type="float" name="nx">Unit normal of the half-space, pointing from the intruder to the own side, ENU east.</field>
+      <field type="float" name="ny">Unit normal, ENU north.</field>
+      <field type="float" name="nz">Unit normal, ENU up (+-1 for a vertical half-space).</field>
     </message>
   </messages>
 </mavlink>
