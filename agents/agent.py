@@ -25,13 +25,19 @@ from agents.models import GAMMA, MASS, PSI, V, linear_state
 from agents.mpc import SIM2_WEIGHTS, ComponentwiseMPC, MPCResult, MPCWeights, TwoNormMPC
 from agents.params import AircraftParams
 from agents.statespace_mpc import StateSpaceComponentwiseMPC, StateSpaceTwoNormMPC
-from agents.trajectory.planner import Trajectory
+from agents.trajectory.planner import PlanError, Trajectory
+from agents.trajectory.replan import replan
 from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
 WIND_MODELS = ("ar-rls", "field", "ar1", "none")
 SEPARATION_SLOTS = 4  # rows per horizon step set up for avoidance "mpc" (more grow them)
 SLACK_EVENT_M = 1e-3  # a separation slack above this is an event
+# once its resolutions are over, an aircraft this far from its plan [m] re-plans through its
+# remaining TWs (agents.trajectory.replan): the MPC would otherwise chase a reference it
+# lags by kilometres, and detect conflicts on a plan it no longer flies
+REPLAN_M = 500.0
+REPLAN_LEAD_S = 30.0  # a TW closer in time than this is not planned through
 # how the scenario programs are written for piqp: states as variables (the default) or
 # condensed on the inputs (the reference the tests compare against)
 FORMULATIONS = ("state-space", "condensed")
@@ -157,6 +163,8 @@ class Agent:
         self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
         self._last: MPCResult | None = None
         self._age = 0  # steps since the last solved MPC
+        self.tws = list(plan.tws)  # the scenario's TWs (a re-plan starts from the state)
+        self._resolved = False  # resolutions since the last (re)plan
         self._plan_grid: Array | None = None  # the plan every Ts from its start (assurance)
         self._plan_grid_of: Trajectory | None = None
 
@@ -225,6 +233,26 @@ class Agent:
 
         return self.assurance.step(t, x[0:3], ground_v, self._plan_at, traffic)
 
+    def _replan(self, t: float, state: Array, wf: Array) -> tuple[str, str] | None:
+        """Re-plan from the state through the remaining TWs when it is over REPLAN_M from the
+        plan; the event ("replanned" or "replan_failed", detail), None when near enough."""
+        x = linear_state(state)
+        off = float(np.linalg.norm(x[0:3] - self.plan.track(np.array([t]))[0][0]))
+        if off <= REPLAN_M:
+            return None
+        ground_v = x[3:6] + wf[0] + self._ws_last
+        try:
+            new, index = replan(self.tws, self.plan, t, x[0:3], ground_v, REPLAN_LEAD_S)
+        except PlanError as exc:
+            return "replan_failed", f"{off:.0f} m from the plan: {exc}"
+        self.plan = new
+        left = [i + 1 for i, tw in enumerate(self.tws) if tw.t_s >= t + REPLAN_LEAD_S]
+        missed = [i for i in left if i not in index]
+        return "replanned", (f"{off:.0f} m from the plan: from ({x[0]:.0f}, {x[1]:.0f}, "
+                             f"{x[2]:.0f}) m through TW {index[0]}..{index[-1]}"
+                             + (f"; TW {', '.join(map(str, missed))} out of reach, missed"
+                                if missed else ""))  # fmt: skip
+
     def _plan_at(self, tt: Array) -> Array:
         """The plan's positions at times tt (the assurance's look-ahead, every Ts): from its
         samples every Ts from its start, made once per plan, when tt lies on them."""
@@ -272,6 +300,15 @@ class Agent:
         sep = None
         if assured is not None:
             events += assured.events
+            if assured.active:
+                self._resolved = True
+            elif self._resolved:  # its resolutions are over: back to the plan, or a new one
+                self._resolved = False
+                ev = self._replan(t, state, wf)
+                if ev is not None:
+                    events.append(ev)
+                    if ev[0] == "replanned":
+                        ref_pos, psi_r = self.plan.track(t + self.ts * np.arange(1, self.m + 1))
             if assured.reference is not None:  # mvp: its velocity is the reference
                 ref_pos, psi_r = assured.reference
             if len(assured.rows.steps):

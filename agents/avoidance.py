@@ -59,6 +59,9 @@ TURN_RIGHT_WEIGHT = 0.2  # the right-hand term of the normal against r_cpa / h (
 # below this the normal's two terms are noise (r_cpa < 0.1 h and tracks within 30 deg: an
 # overtaking on one line, where each side's r_cpa comes from its own velocity estimate)
 SAME_LINE = 0.1
+# a vertical half-space when the paths are this much of the vertical minimum apart at the
+# closest approach (and stay in that order over the conflict window)
+VERTICAL_FRACTION = 0.9
 CLEAR_STEPS = 5  # steps with the plan clear of an intruder before its resolution ends
 CONTINUATION_ROWS = 4  # times beyond the horizon per intruder (straight continuations)
 CONTINUATION_STEP = 3  # the early step whose straight continuation is asked too (k+4)
@@ -73,6 +76,9 @@ VERTICAL_REACH_MARGIN_M = 400.0
 # 0 (the vertical wind moves a level aircraft by ~1 m/s, which over the look-ahead of 300 s
 # would invent 300 m of vertical separation, or of conflict)
 VS_LEVEL_MS = 1.5
+# an intruder's normal within this of -n (per component; its intent carries it as float32)
+# is already the other side of the own one
+ADOPT_ATOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,17 @@ class Minima:
     h_m: float = 9260.0
     v_m: float = 304.8
     lookahead_s: float = 300.0
+
+
+@dataclass(frozen=True)
+class TheirResolution:
+    """Another aircraft's resolution against the own one, as its intent carries it: the time
+    it began [s], its unit normal (3,) (from the own aircraft to it) and its conflict window
+    (absolute times [s])."""
+
+    t_s: float
+    normal: Array
+    window: tuple[float, float]
 
 
 @dataclass(frozen=True)
@@ -98,6 +115,8 @@ class OtherAircraft:
     bound_h: Array | None = None  # (L,) [m]
     bound_v: Array | None = None  # (L,) [m]
     next_tw: tuple[float, Array] | None = None  # (t [s], position (3,))
+    # its own resolution against this aircraft, from its intent
+    resolving: TheirResolution | None = None
 
     def positions(self, t: Array, t_now: float) -> Array:
         """Its expected positions (T, 3) at times t: the intent, then straight to its next TW
@@ -123,6 +142,16 @@ class OtherAircraft:
         before = t < kt[0]
         out[before] = kp[0] + (t[before] - kt[0])[:, None] * self.velocity
         return out
+
+    def z_span(self) -> tuple[float, float]:
+        """The altitudes [m] its intent spans (its horizon and next TW); NaN without one."""
+        if self.path is None or len(self.path) == 0:
+            return (np.nan, np.nan)
+        z = self.path[:, 2]
+        lo, hi = float(z.min()), float(z.max())
+        if self.next_tw is not None:
+            lo, hi = min(lo, float(self.next_tw[1][2])), max(hi, float(self.next_tw[1][2]))
+        return (lo, hi)
 
     def bounds(self, t: Array) -> tuple[Array, Array]:
         """Its broadcast bounds (horizontal, vertical) [m] at times t (the last beyond)."""
@@ -234,12 +263,18 @@ class Picture:
     positions: Array
     velocities: Array
     make: Callable[[int], OtherAircraft]
+    # (n, 2) the altitudes [m] each one's intent spans (its horizon and next TW; NaN without
+    # an intent), and which ones resolve a conflict with the own aircraft (their intents say)
+    z_span: Array | None = None
+    resolving: NDArray[np.intp] | None = None
 
     @classmethod
     def of(cls, others: list[OtherAircraft]) -> Picture:
         p = np.array([o.position for o in others]).reshape(-1, 3)
         v = np.array([o.velocity for o in others]).reshape(-1, 3)
-        return cls([o.key for o in others], p, v, others.__getitem__)
+        span = np.array([o.z_span() for o in others]).reshape(-1, 2)
+        mine = np.flatnonzero([o.resolving is not None for o in others])
+        return cls([o.key for o in others], p, v, others.__getitem__, span, mine)
 
 
 def reach_mask(
@@ -250,11 +285,14 @@ def reach_mask(
     r_m: float,
     lookahead_s: float,
     vr_m: float = np.inf,
+    own_z: tuple[float, float] | None = None,
+    z_span: Array | None = None,
 ) -> NDArray[np.bool_]:
     """Which of the aircraft at p, v (n, 3) come within r_m horizontally of own_p, own_v in
     [0, lookahead] on straight lines, and within vr_m vertically at some time of it (level
-    flight as level) (vectorized; the candidates of the path detection, and the aircraft
-    whose intents the world forwards to the own one)."""
+    flight as level; the altitudes also span ``own_z`` (lo, hi), the own plan's, and each
+    one's ``z_span`` (n, 2), its intent's, where not NaN) (vectorized; the candidates of the
+    path detection)."""
     dp, dv = p[:, 0:2] - own_p[0:2], v[:, 0:2] - own_v[0:2]
     vv = np.einsum("nc,nc->n", dv, dv)
     tc = np.clip(-np.einsum("nc,nc->n", dp, dv) / np.maximum(vv, 1e-12), 0.0, lookahead_s)
@@ -263,8 +301,15 @@ def reach_mask(
     if np.isfinite(vr_m):
         vz = np.where(np.abs(v[:, 2]) < VS_LEVEL_MS, 0.0, v[:, 2])
         own_vz = own_v[2] if abs(own_v[2]) >= VS_LEVEL_MS else 0.0
-        dz0, dz1 = p[:, 2] - own_p[2], p[:, 2] - own_p[2] + (vz - own_vz) * lookahead_s
-        apart = (np.minimum(dz0, dz1) >= vr_m) | (np.maximum(dz0, dz1) <= -vr_m)
+        z1 = p[:, 2] + vz * lookahead_s
+        b_lo, b_hi = np.minimum(p[:, 2], z1), np.maximum(p[:, 2], z1)
+        if z_span is not None and len(z_span):
+            b_lo, b_hi = np.fmin(b_lo, z_span[:, 0]), np.fmax(b_hi, z_span[:, 1])
+        a0, a1 = own_p[2], own_p[2] + own_vz * lookahead_s
+        a_lo, a_hi = min(a0, a1), max(a0, a1)
+        if own_z is not None:
+            a_lo, a_hi = min(a_lo, own_z[0]), max(a_hi, own_z[1])
+        apart = (b_lo - a_hi >= vr_m) | (a_lo - b_hi >= vr_m)
         near &= ~apart
     return near
 
@@ -276,38 +321,41 @@ def level(v: Array) -> Array:
     return np.array([v[0], v[1], 0.0])
 
 
-def state_cpa(own_p: Array, own_v: Array, p: Array, v: Array) -> tuple[float, Array]:
-    """The closest point of approach of the straight relative motion (state-based, as
-    BlueSky's StateBased CD; level flight as level): its time t_cpa >= 0 [s] from now and own
-    minus other there."""
-    dp, dv = own_p - p, level(own_v) - level(v)
-    vv = float(dv[0:2] @ dv[0:2])
-    t_cpa = max(0.0, -float(dp[0:2] @ dv[0:2]) / vv) if vv > 1e-12 else 0.0
-    return t_cpa, dp + t_cpa * dv
-
-
 def half_space_normal(
-    own_p: Array, own_v: Array, other: OtherAircraft, own_key: str, h_m: float, v_m: float
+    r: Array,
+    own_v: Array,
+    other_v: Array,
+    own_key: str,
+    other_key: str,
+    h_m: float,
+    v_m: float,
+    level_order: bool = True,
 ) -> tuple[Array, bool]:
-    """The separating normal (3,) against ``other``, and whether it is vertical (module doc),
-    from the two ADS-B states, so that the other aircraft, from its side, finds exactly -n:
-    vertical (+-z) when the states' closest approach is at least half the vertical minimum
-    apart; else horizontal, along r_cpa / h + TURN_RIGHT_WEIGHT (right_own - right_other)
-    (both terms change sign with the roles: head-on, where r_cpa ~ 0, both turn right), and
-    where that is under SAME_LINE (one track, one line) the smaller key turns right, the
-    other left."""
-    _, r = state_cpa(own_p, own_v, other.position, other.velocity)
-    if abs(r[2]) >= 0.5 * v_m:
+    """The separating normal (3,) against another aircraft, and whether it is vertical
+    (module doc), from the predicted geometry at the closest approach: r own minus other
+    there, the two ground velocities there; ``level_order`` False when one is above the other
+    at some time of the conflict window and below it at another (their paths cross in
+    altitude: keeping them on their sides vertically would mean swapping their levels
+    first). Antisymmetric, so that the other aircraft, from its side, finds -n: vertical
+    (+-z) when r is at least half the vertical minimum high and the order holds;
+    else horizontal, along r / h + TURN_RIGHT_WEIGHT (right_own - right_other) (both terms
+    change sign with the roles: head-on, where r ~ 0, both turn right), and where that is
+    under SAME_LINE (one track, one line) the smaller key turns to the tracks' common right,
+    the other left."""
+    if abs(r[2]) >= VERTICAL_FRACTION * v_m and level_order:
         return np.array([0.0, 0.0, 1.0 if r[2] > 0 else -1.0]), True
 
     def right(v: Array) -> Array:
         s = np.hypot(v[0], v[1])
         return np.array([v[1], -v[0], 0.0]) / s if s > 0 else np.array([0.0, -1.0, 0.0])
 
-    turn = right(own_v) - right(other.velocity)
+    turn = right(own_v) - right(other_v)
     n = np.array([r[0], r[1], 0.0]) / h_m + TURN_RIGHT_WEIGHT * turn
     if np.hypot(n[0], n[1]) < SAME_LINE:  # one track, one line: the keys decide
-        n = right(own_v) if own_key < other.key else -right(own_v)
+        both = right(own_v) + right(other_v)  # the tracks' common right-hand side
+        if np.hypot(both[0], both[1]) < 1e-9:
+            both = right(own_v) if own_key < other_key else -right(own_v)  # opposite tracks
+        n = both if own_key < other_key else -both
     return n / np.hypot(n[0], n[1]), False
 
 
@@ -331,6 +379,8 @@ class AvoidanceStep:
     conflicts: list[Conflict] = field(default_factory=list)
     reference: tuple[Array, Array] | None = None  # mvp: (positions (M, 3), headings (M,))
     active: list[str] = field(default_factory=list)  # intruders being resolved
+    # mpc: (intruder, t began [s], window (t_in, t_out) [s], normal (3,)) of each, for the intent
+    resolving: list[tuple[str, float, tuple[float, float], Array]] = field(default_factory=list)
 
 
 class SeparationAssurance:
@@ -373,25 +423,32 @@ class SeparationAssurance:
         times = t + self.ts * np.arange(n_t)
         if not isinstance(picture, Picture):
             picture = Picture.of(picture)
+        own_path = plan(times)
         near = reach_mask(own_p, own_v, picture.positions, picture.velocities,
                           mn.h_m + REACH_MARGIN_M, mn.lookahead_s,
-                          mn.v_m + VERTICAL_REACH_MARGIN_M)  # fmt: skip
+                          mn.v_m + VERTICAL_REACH_MARGIN_M,
+                          (float(own_path[:, 2].min()), float(own_path[:, 2].max())),
+                          picture.z_span)  # fmt: skip
+        if picture.resolving is not None:  # those resolving with this one stay candidates
+            near[picture.resolving] = True
+        if self.active:  # ... and those it resolves with
+            near |= np.isin(picture.keys, list(self.active))
         idx = np.flatnonzero(near)
         others = [picture.make(int(j)) for j in idx]
         pos, vel = picture.positions[idx], picture.velocities[idx]
-        own_path = plan(times)
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
-        if others:  # the state-based detection of the analysis on the ADS-B states
+        by_state: dict[str, Conflict] = {}  # the state-based detection on the ADS-B states
+        if others:
             lv = vel.copy()
             lv[np.abs(lv[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
             st = state_based_own(own_p, level(own_v), pos, lv, mn.h_m, mn.v_m, mn.lookahead_s)
-            seen = {c.key for c in plain}
             for (_, j), t_in, t_out, t_cpa, d_cpa in zip(st.pairs, st.t_in, st.t_out, st.t_cpa,
                                                         st.d_cpa, strict=True):  # fmt: skip
-                if others[j - 1].key not in seen:
-                    plain.append(Conflict(others[j - 1].key, t + max(float(t_in), 0.0),
-                                          t + float(t_out), t + float(t_cpa), float(d_cpa),
-                                          "state"))  # fmt: skip
+                key = others[j - 1].key
+                by_state[key] = Conflict(key, t + max(float(t_in), 0.0), t + float(t_out),
+                                         t + float(t_cpa), float(d_cpa), "state")  # fmt: skip
+            seen = {c.key for c in plain}
+            plain += [c for k, c in by_state.items() if k not in seen]
         out = AvoidanceStep(SeparationRows.none(), conflicts=plain)
         for c in plain:  # an event when new, or back after CLEAR_STEPS steps without
             if c.key not in self._known:
@@ -412,25 +469,59 @@ class SeparationAssurance:
                        mn.v_m * (1 + RESO_MARGIN) + bv)  # fmt: skip
         conflicts = {c.key: c for c in grown}
         for key, c in conflicts.items():
-            if key not in self.active:
-                n, vert = half_space_normal(own_p, own_v, by_key[key], self.key, mn.h_m, mn.v_m)
-                self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), by_key[key])
+            o = by_key[key]
+            if key not in self.active:  # the geometry at the closest approach predicted
+                t_cpa, t_end = self._closest(t, c, plan, o)
+                at = np.array([t_cpa - self.ts, t_cpa, *np.linspace(c.t_in, t_end, 5)])
+                p_own, p_other = plan(at), o.positions(at, t)
+                dz = p_own[1:, 2] - p_other[1:, 2]
+                n, vert = half_space_normal(p_own[1] - p_other[1],
+                                            (p_own[1] - p_own[0]) / self.ts,
+                                            (p_other[1] - p_other[0]) / self.ts,
+                                            self.key, key, mn.h_m, mn.v_m,
+                                            level_order=bool(np.all(dz * dz[0] > 0)))  # fmt: skip
+                self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), o)
                 side = "vertical" if vert else "horizontal"
                 out.events.append(("resolution_started", f"{key} {self.mode} {side} n = "
                                    f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"))  # fmt: skip
             r = self.active[key]  # the window only grows: a resolution ends past all of it
             r.clear, r.window = 0, (min(r.window[0], c.t_in), max(r.window[1], c.t_out))
+        for o in others:  # resolve with those resolving against this one (cooperative)
+            their = o.resolving
+            if their is None or o.key in self.active or t > their.window[1]:
+                continue
+            n = -np.asarray(their.normal, dtype=float)
+            self.active[o.key] = Resolution(o.key, n, bool(abs(n[2]) > 0.5), t, their.window, o)
+            out.events.append(("resolution_started", f"{o.key} {self.mode} joined: n = "
+                               f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"))  # fmt: skip
+        for key, r in self.active.items():  # keep to the other side of a leading resolution
+            o = by_key.get(key)
+            if o is not None and o.resolving is not None:  # the pair's window: both of theirs
+                w = o.resolving.window
+                r.window = (min(r.window[0], w[0]), max(r.window[1], w[1]))
+            n = self._leader(r, o) if o is not None else None
+            if n is not None:
+                r.normal, r.vertical = n, bool(abs(n[2]) > 0.5)
+                out.events.append(("resolution_adopted", f"{key} n = ({n[0]:.3f}, {n[1]:.3f}, "
+                                   f"{n[2]:.3f}): the other side of its half-space"))  # fmt: skip
         for key in list(self.active):
             if key in conflicts:
                 continue
-            # the plan is clear of it (it may be the intruder's own resolution): keep the
-            # half-space over the last window until that window is past, then end
             r = self.active[key]
+            c = by_state.get(key)
+            if c is not None:  # the plan is clear, the aircraft is not (it lags its plan)
+                r.clear, r.window = 0, (min(r.window[0], c.t_in), max(r.window[1], c.t_out))
+                continue
+            # the plan and the state are clear of it (it may be the intruder's own
+            # resolution): keep the half-space over the last window until that window is
+            # past, then end
             r.clear += 1
             if (r.clear >= CLEAR_STEPS and t > r.window[1]) or key not in by_key:
                 del self.active[key]
                 out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
         out.active = sorted(self.active)
+        out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal)
+                         for k in out.active]  # fmt: skip
         live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
         out.rows = self._rows(t, live, by_key, plan)
         return out
@@ -470,6 +561,36 @@ class SeparationAssurance:
             out.reference = (own_p[None] + tt[:, None] * v[None],
                              np.full(self.m, np.arctan2(v[1], v[0])))  # fmt: skip
         return out
+
+    def _closest(
+        self, t: float, c: Conflict, plan: Callable[[Array], Array], o: OtherAircraft
+    ) -> tuple[float, float]:
+        """The time of the closest approach of the plan and the other's expected path after
+        the conflict begins, and the time the conflict ends, searched over one more
+        look-ahead beyond the detection's when its window reaches the end of it (a crossing
+        300 s ahead: the relative position at the look-ahead's end is not the geometry of
+        the encounter)."""
+        horizon_end = t + self.minima.lookahead_s
+        if c.t_out < horizon_end - self.ts:
+            return c.t_cpa, c.t_out
+        tt = c.t_in + self.ts * np.arange(int(np.ceil(self.minima.lookahead_s / self.ts)) + 1)
+        rel = plan(tt) - o.positions(tt, t)
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        i = int(np.argmin(d))
+        out = np.flatnonzero((d[i:] >= self.minima.h_m) | (np.abs(rel[i:, 2]) >= self.minima.v_m))
+        return float(tt[i]), float(tt[i + out[0]] if len(out) else tt[-1])
+
+    def _leader(self, r: Resolution, other: OtherAircraft) -> Array | None:
+        """The normal to take against ``other`` when its intent shows a resolution against
+        this aircraft that leads (began first, or at the same time with the smaller key) and
+        is not already the other side of this one's: its -n. None to keep this one's."""
+        if other.resolving is None:
+            return None
+        t0, n = other.resolving.t_s, other.resolving.normal
+        leads = t0 < r.started_s - 1e-9 or (abs(t0 - r.started_s) <= 1e-9 and other.key < self.key)
+        if not leads or np.allclose(r.normal, -np.asarray(n), atol=ADOPT_ATOL):
+            return None
+        return -np.asarray(n, dtype=float)
 
     def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
         """The conflict of a resolution whose plan is clear now: its last window."""

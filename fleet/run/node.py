@@ -1,6 +1,7 @@
 """One aircraft's Agent on the bus: it receives its exact state (TWFLEET_STATE), the traffic
-(ADSB_VEHICLE) and the traffic's intents (TWFLEET_INTENT + _INTENT_PATH) as MAVLink, controls,
-and answers with its own intent, TWFLEET_MPC_STATUS and TWFLEET_COMMAND; it publishes its own
+(ADSB_VEHICLE) and the traffic's intents (TWFLEET_INTENT + _INTENT_PATH + _RESOLUTION) as
+MAVLink, controls, and answers with its own intent, TWFLEET_MPC_STATUS and TWFLEET_COMMAND; it
+publishes its own
 telemetry (horizon, control, wind samples, traffic picture, fallback events) as protobuf. The
 same node runs in the world's process (in-process mode, where the bus calls it synchronously)
 or in its own process (comms.zenoh_bus, fleet.run.agent_process).
@@ -12,7 +13,8 @@ MAVLink keys (comms side, not recorded in the MCAP):
                                       agents signed them), then its own TWFLEET_STATE, at k
     twfleet/<run>/mav/<id>/telemetry  world -> ground: HEARTBEAT, GLOBAL_POSITION_INT, ...
     twfleet/<run>/mav/<id>/command    agent -> world: its intent (TWFLEET_INTENT +
-                                      TWFLEET_INTENT_PATH), TWFLEET_MPC_STATUS, TWFLEET_COMMAND
+                                      TWFLEET_INTENT_PATH + TWFLEET_RESOLUTION),
+                                      TWFLEET_MPC_STATUS, TWFLEET_COMMAND
     twfleet/<run>/mav/<id>/plan       agent -> world: its TWs (TWFLEET_TW), "ready"
 """
 
@@ -23,9 +25,9 @@ import time
 
 import numpy as np
 
-from agents.agent import Agent
-from agents.avoidance import OtherAircraft, Picture
-from agents.traffic import Intent, horizon_bounds, next_tw
+from agents.agent import Agent, AgentStep
+from agents.avoidance import OtherAircraft, Picture, TheirResolution
+from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
 from comms.geodetic import geodetic_to_enu
 from comms.keys import mav_key
@@ -207,7 +209,7 @@ class AgentNode:
         aircraft's ENU position and ground velocity (ADSB_VEHICLE: course over ground from
         north, ground speed, vertical speed); for the candidates it asks, with its intent if
         it came (predicted positions; bounds: horizontal hypot(L, l), or the 2-norm's; its
-        next TW)."""
+        next TW; its resolution against this aircraft)."""
         items = list(self.traffic.items())
         if not items:
             return Picture([], np.zeros((0, 3)), np.zeros((0, 3)), lambda j: None)
@@ -218,6 +220,7 @@ class AgentNode:
                                [r.ver_velocity_ms for r in rep]])  # fmt: skip
         pos = np.array([p for _, (_, p) in items], dtype=float)
         keys = [r.callsign for r in rep]
+        own = self._own_icao
 
         def make(j: int) -> OtherAircraft:
             it = self.intents.get(items[j][0])
@@ -225,12 +228,19 @@ class AgentNode:
                 return OtherAircraft(keys[j], pos[j], vel[j])
             bh, bv = it.separation_bounds
             tw = it.next_tw
+            r = it.resolving(own)
             return OtherAircraft(
                 keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
                 bound_v=bv, next_tw=None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z)),
+                resolving=None if r is None else TheirResolution(
+                    r.t_s, np.array([r.nx, r.ny, r.nz]), (r.t_in, r.t_out)),
             )  # fmt: skip
 
-        return Picture(keys, pos, vel, make)
+        its = [self.intents.get(a) for a, _ in items]
+        span = np.array([(np.nan, np.nan) if it is None else it.z_span for it in its])
+        mine = np.flatnonzero([it is not None and bool(it.resolutions) and
+                               it.resolving(own) is not None for it in its])  # fmt: skip
+        return Picture(keys, pos, vel, make, span, mine)
 
     def _intents(self, parts: list, adsb: dict[int, object]) -> dict[int, Intent]:
         """The intents of a payload's frames, by the aircraft they claim; each aircraft's
@@ -339,7 +349,8 @@ class AgentNode:
             positions=st.predicted,
             bounds=bounds,
             two_norm=two_norm,
-            next_tw=next_tw(self.agent.plan.tws, t),
+            next_tw=next_tw(self.agent.tws, t),
+            resolutions=self._resolutions(st),
         )
         self.enc.sync()
         frames = (
@@ -358,11 +369,21 @@ class AgentNode:
         self.steps_done = k + 1
         self.bus.publish(self._command_key, frames)
 
+    def _resolutions(self, st: AgentStep) -> tuple[Resolving, ...]:
+        """The conflicts the step resolves (avoidance "mpc"), for the intent: by the
+        intruders' ICAO addresses (their callsigns in this step's traffic picture)."""
+        res = st.avoidance.resolving if st.avoidance is not None else []
+        if not res:
+            return ()
+        icao = {r.callsign: a for a, (r, _) in self.traffic.items()}
+        return tuple(Resolving(icao[k], t0, *w, *(float(v) for v in n))
+                     for k, t0, w, n in res if k in icao)  # fmt: skip
+
     # -- start and end -----------------------------------------------------------------------
 
     def announce(self) -> None:
         """Publish the plan (TWFLEET_TW frames): the world takes it as 'ready'."""
-        tws = self.agent.plan.tws
+        tws = self.agent.tws
         sizes = self.tw_sizes or [(0.0, 0.0)] * len(tws)
         frames = b"".join(
             self.enc.tw(i + 1, len(tws), float(tw.t_s), np.asarray(tw.position), *sizes[i])

@@ -1,0 +1,134 @@
+"""Separation assurance between two cooperative aircraft (agents.avoidance): the half-space a
+pair keeps is one plane (the intruder's broadcast resolution is joined or adopted, -n), and
+the re-plan from the state through the remaining TWs (agents.trajectory.replan)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.avoidance import (
+    Minima,
+    OtherAircraft,
+    SeparationAssurance,
+    TheirResolution,
+    half_space_normal,
+)
+from agents.params import preset
+from agents.trajectory import TW, PlanError, design_limits, plan
+from agents.trajectory.replan import replan
+
+TS, M = 2.0, 20
+EAST = np.array([200.0, 0.0, 0.0])
+
+
+def _straight(p0: np.ndarray, v: np.ndarray, t0: float = 0.0):  # noqa: ANN202
+    return lambda tt: p0[None] + (np.asarray(tt) - t0)[:, None] * v[None]
+
+
+def _assurance(key: str = "AC2") -> SeparationAssurance:
+    return SeparationAssurance("mpc", Minima(), key, M, TS)
+
+
+def test_a_resolution_broadcast_against_it_is_joined_on_the_other_side():
+    """Nothing to detect on its own (the other flies 50 km to the north, parallel), yet its
+    intent resolves against this aircraft: this one keeps to the other side (-n) over the
+    same window, and its rows hold at the window's horizon steps."""
+    own_p = np.array([0.0, 0.0, 8000.0])
+    other = OtherAircraft("AC1", own_p + [0.0, 50e3, 0.0], EAST,
+                          resolving=TheirResolution(0.0, np.array([0.0, 1.0, 0.0]),
+                                                    (10.0, 30.0)))  # fmt: skip
+    sa = _assurance()
+    out = sa.step(0.0, own_p, EAST, _straight(own_p, EAST), [other])
+    assert out.conflicts == []
+    assert [k for k, _ in out.events] == ["resolution_started"]
+    assert "joined" in out.events[0][1]
+    np.testing.assert_array_equal(sa.active["AC1"].normal, [0.0, -1.0, 0.0])
+    assert sa.active["AC1"].window == (10.0, 30.0)
+    # the rows: at the steps whose times t + (s + 1) Ts fall in [t_in - Ts, t_out + Ts]
+    np.testing.assert_array_equal(out.rows.steps, np.arange(3, 16))
+    assert np.all(out.rows.normals == [0.0, -1.0, 0.0])
+    assert [(k, t0, w) for k, t0, w, _ in out.resolving] == [("AC1", 0.0, (10.0, 30.0))]
+
+
+def _head_on(t: float, own_x: float, other_x: float) -> tuple:
+    own_p = np.array([own_x, 0.0, 8000.0])
+    return own_p, OtherAircraft("AC1", np.array([other_x, 0.0, 8000.0]), -EAST)
+
+
+@pytest.mark.parametrize(("t_theirs", "their_key", "adopts"),
+                         [(-2.0, "AC1", True), (0.0, "AC1", True), (0.0, "AC3", False),
+                          (2.0, "AC1", False)])  # fmt: skip
+def test_the_leading_resolution_of_a_pair_gives_its_normal(t_theirs, their_key, adopts):
+    """Head-on, 60 km apart: this one starts its own resolution; the other's broadcast one is
+    adopted (-n) when it began first, or at the same time with the smaller key."""
+    sa = _assurance("AC2")
+    own_p, other = _head_on(0.0, 0.0, 60e3)
+    other = OtherAircraft(their_key, other.position, other.velocity)
+    out = sa.step(0.0, own_p, EAST, _straight(own_p, EAST), [other])
+    assert [k for k, _ in out.events if k.startswith("resolution")] == ["resolution_started"]
+    mine = sa.active[their_key].normal.copy()
+    assert mine[2] == 0.0 and abs(np.hypot(*mine[:2]) - 1) < 1e-12
+    theirs = np.array([0.6, 0.8, 0.0])
+    p1 = own_p + TS * EAST
+    other1 = OtherAircraft(their_key, other.position - TS * EAST, -EAST,
+                           resolving=TheirResolution(t_theirs, theirs, (100.0, 200.0)))  # fmt: skip
+    out = sa.step(TS, p1, EAST, _straight(own_p, EAST), [other1])
+    adopted = [d for k, d in out.events if k == "resolution_adopted"]
+    if adopts:
+        assert len(adopted) == 1
+        np.testing.assert_array_equal(sa.active[their_key].normal, -theirs)
+    else:
+        assert adopted == []
+        np.testing.assert_array_equal(sa.active[their_key].normal, mine)
+    assert sa.active[their_key].window[1] >= 200.0  # the pair's window: both of theirs
+
+
+def test_the_normal_is_antisymmetric():
+    """Each rule of half_space_normal changes sign with the roles (module docstring)."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        r = rng.normal(0, 4000, 3) * rng.choice([0.0, 1.0], 3)
+        va, vb = rng.normal(0, 200, 3), rng.normal(0, 200, 3)
+        order = bool(rng.integers(2))
+        na, ka = half_space_normal(r, va, vb, "AC1", "AC2", 9260.0, 304.8, order)
+        nb, kb = half_space_normal(-r, vb, va, "AC2", "AC1", 9260.0, 304.8, order)
+        assert ka == kb
+        np.testing.assert_allclose(na, -nb, atol=1e-12)
+    n, vertical = half_space_normal(np.array([0.0, 0, 400.0]), EAST, -EAST, "a", "b", 9260, 304.8)
+    assert vertical and n.tolist() == [0.0, 0.0, 1.0]
+    n, vertical = half_space_normal(np.array([0.0, 0, 400.0]), EAST, -EAST, "a", "b", 9260, 304.8,
+                                    level_order=False)  # fmt: skip
+    assert not vertical and n[1] < -0.99  # head-on: turn right (east-bound: to the south)
+
+
+def _plan():  # noqa: ANN202
+    p = preset("thesis-sim2")
+    lim = design_limits(p, 780 / 3.6)
+    v = 780 / 3.6
+    tws = [TW(np.array([0.0, 0.0, 8000.0]), 0.0), TW(np.array([v * 300, 0.0, 8000.0]), 300.0),
+           TW(np.array([v * 600, 0.0, 8000.0]), 600.0),
+           TW(np.array([v * 900, 20e3, 8000.0]), 900.0)]  # fmt: skip
+    return tws, plan(tws, lim, 0.0)
+
+
+def test_a_replan_starts_at_the_state_and_crosses_the_remaining_tws_on_time():
+    tws, traj = _plan()
+    pos = traj.track(np.array([100.0]))[0][0] + [-2000.0, 3000.0, 0.0]  # lagging, 3 km left
+    new, index = replan(tws, traj, 100.0, pos, np.array([210.0, -10.0, 0.0]), 30.0)
+    assert index == [2, 3, 4]
+    np.testing.assert_allclose(new.track(np.array([100.0]))[0][0], pos, atol=1e-6)
+    for i in index:
+        np.testing.assert_allclose(new.track(np.array([tws[i - 1].t_s]))[0][0],
+                                   tws[i - 1].position, atol=1e-3)  # fmt: skip
+    assert new.limits is traj.limits
+
+
+def test_a_tw_out_of_reach_is_left_out_and_none_left_is_an_error():
+    tws, traj = _plan()
+    pos = traj.track(np.array([250.0]))[0][0] - [5e3, 0.0, 0.0]  # 5 km behind, 50 s to go
+    new, index = replan(tws, traj, 250.0, pos, EAST, 30.0)
+    assert index == [3, 4]  # TW 2 cannot be reached by its time: missed, the others met
+    np.testing.assert_allclose(new.track(np.array([600.0]))[0][0], tws[2].position, atol=1e-3)
+    with pytest.raises(PlanError, match="no TW left"):
+        replan(tws, traj, 880.0, pos, EAST, 30.0)
