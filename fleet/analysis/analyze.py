@@ -12,6 +12,7 @@ import numpy as np
 
 from agents.detection import intent_based, los_events, state_based
 from agents.units import M_PER_FT, M_PER_NM
+from fleet.analysis.resolutions import against_plan, resolutions_by_pair
 from fleet.analysis.separation import (
     alert_quality,
     conflict_events,
@@ -153,6 +154,10 @@ def analyze_log(
     for a in acs[1:]:
         if not np.array_equal(a.t[:n_t], t):
             raise LogError(f"{log.contents.path}: aircraft {a.id} is not on the run's time grid")
+    try:  # the aircraft's parameters, for the plan's fuel
+        params = {ac.id: ac.params for ac in scenario_from_log(log).aircraft}
+    except LogError:
+        params = {}
     pos = np.stack([a.state[:n_t, 0:3] for a in acs], axis=1)  # (T, N, 3)
     vel = np.stack([ground_velocity(a)[:n_t] for a in acs], axis=1)
     h, v = h_nm * M_PER_NM, v_ft * M_PER_FT
@@ -224,6 +229,8 @@ def analyze_log(
             "intent": alert_quality(c_intent, los),
         },
         "tw_compliance": {a.id: tw_compliance(a.tw_crossings) for a in acs},
+        "resolutions": resolutions_by_pair(log.events),
+        "against_plan": {a.id: against_plan(a, params.get(a.id), log.events) for a in acs},
         "aircraft": ids,
         "time_s": [float(t[0]), float(t[-1])],
         "min_separation_range_nm": MIN_SEP_RANGE_NM,
