@@ -2,7 +2,12 @@
 
 Entities (ENU metres, SI everywhere):
 
-    world/aircraft/<id>              Points3D: the current position
+    world/aircraft/<id>              Points3D: the current position, coloured by the resolution
+        state: the aircraft's palette colour when free, amber while a conflict is detected
+        (no resolution yet), red while resolving (logs/resolution_state.py)
+    world/aircraft/<id>/zone         Cylinders3D (wireframe): the protected zone, radius h/2 and
+        half-height v/2 (two zones touching = the separation minima), only at the steps the
+        aircraft is in conflict or resolving, an empty batch (nothing drawn) otherwise
     world/aircraft/<id>/trajectory   LineStrips3D (static): the whole true trajectory
     world/aircraft/<id>/horizon      LineStrips3D: the MPC's predicted horizon at each step
     world/aircraft/<id>/wind         Arrows3D: truth wind at the aircraft (WIND_ARROW_S s long)
@@ -11,6 +16,7 @@ Entities (ENU metres, SI everywhere):
     plots/<id>/error/{L,l,v}, plots/<id>/bound/{L,l,v}     |xi| and h (Fig. 5.4, 5.12); for
         the 2-norm programs plots/<id>/error/norm and plots/<id>/bound/norm (sqrt h)
     plots/<id>/tas, tas_ref [m/s]; gamma, phi, alpha [deg]; thrust [kN]; solve_ms [ms]
+    plots/<id>/resolution_state      0 free, 1 conflict detected, 2 resolving
 
 Everything time-varying goes in with ``send_columns`` (one call per entity and component).
 """
@@ -21,6 +27,7 @@ import numpy as np
 import rerun as rr
 
 from logs.reader import AircraftLog, RunLog
+from logs.resolution_state import CONFLICT, FREE, RESOLVING, resolution_states
 
 WIND_ARROW_S = 200.0  # arrow length per m/s of wind [m]
 PALETTE = np.array(
@@ -38,6 +45,8 @@ PALETTE = np.array(
     ],
     dtype=np.uint8,
 )
+AMBER = np.array((255, 191, 0), dtype=np.uint8)  # conflict detected, no resolution yet
+RED = np.array((214, 39, 40), dtype=np.uint8)  # resolving
 
 
 def tw_rectangles(plan: object) -> list[np.ndarray]:
@@ -67,18 +76,59 @@ def _scalars(path: str, t: np.ndarray, steps: np.ndarray, values: np.ndarray) ->
         rr.send_columns(path, indexes=_times(t, steps), columns=rr.Scalars.columns(scalars=values))
 
 
-def log_aircraft(a: AircraftLog, colour: np.ndarray) -> None:
+def state_colours(colour: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """(K, 3) uint8: ``colour`` where free, AMBER in conflict, RED while resolving."""
+    out = np.tile(np.asarray(colour, dtype=np.uint8), (len(states), 1))
+    out[states == CONFLICT] = AMBER
+    out[states == RESOLVING] = RED
+    return out
+
+
+def log_zone(a: AircraftLog, states: np.ndarray, h_m: float, v_m: float) -> None:
+    """The protected zone (radius h/2, length v: two zones touching = the minima) at the steps
+    the aircraft is in conflict or resolving; an empty batch at the others clears it."""
+    on = states != FREE
+    if not on.any():
+        return
+    n = int(on.sum())
+    cols = rr.Cylinders3D.columns(
+        centers=a.state[on, 0:3],
+        lengths=np.full(n, v_m),
+        radii=np.full(n, h_m / 2),
+        colors=np.where((states[on] == RESOLVING)[:, None], RED, AMBER),
+        fill_mode=[rr.components.FillMode.MajorWireframe] * n,
+    )
+    rr.send_columns(
+        f"world/aircraft/{a.id}/zone",
+        indexes=_times(a.t, a.step),
+        columns=cols.partition(on.astype(np.int64)),
+    )
+
+
+def log_aircraft(
+    a: AircraftLog,
+    colour: np.ndarray,
+    states: np.ndarray | None = None,
+    minima_m: tuple[float, float] | None = None,
+) -> None:
+    """One aircraft's entities; ``states`` (resolution_states on ``a.t``, default all free)
+    colour its point, and with ``minima_m`` = (h, v) its protected zone is drawn."""
     base = f"world/aircraft/{a.id}"
     k1 = len(a.t)
     if k1 == 0:
         return
+    states = np.full(k1, FREE) if states is None else np.asarray(states)
     rr.send_columns(
         base,
         indexes=_times(a.t, a.step),
         columns=rr.Points3D.columns(
-            positions=a.state[:, 0:3], colors=np.tile(colour, (k1, 1)), radii=np.full(k1, 400.0)
+            positions=a.state[:, 0:3],
+            colors=state_colours(colour, states),
+            radii=np.full(k1, 400.0),
         ),
     )
+    if minima_m is not None:
+        log_zone(a, states, *minima_m)
     rr.log(f"{base}/trajectory", rr.LineStrips3D([a.state[:, 0:3]], colors=[colour]), static=True)
     rr.send_columns(
         f"{base}/wind",
@@ -126,13 +176,22 @@ def log_aircraft(a: AircraftLog, colour: np.ndarray) -> None:
     if a.plan is None or a.plan.model == "complex":
         _scalars(f"{plots}/alpha", tc, sc, np.degrees(a.inputs[:, 2]))
     _scalars(f"{plots}/solve_ms", tc, sc, a.solve_ms)
+    _scalars(f"{plots}/resolution_state", a.t, a.step, states.astype(np.float64))
 
 
 def log_run(log: RunLog) -> None:
-    """Log the whole run into the current recording."""
+    """Log the whole run into the current recording; the zones' minima are the [separation]
+    of the log's scenario (its defaults for a log without one)."""
+    from fleet.analysis.analyze import log_separation  # here: fleet imports logs
+
+    sep = log_separation(log)
+    own: dict[str, list[dict]] = {}
+    for e in log.events:
+        own.setdefault(e["aircraft_id"], []).append(e)
     rr.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for i, a in enumerate(log.aircraft.values()):
-        log_aircraft(a, PALETTE[i % len(PALETTE)])
+        states = resolution_states(own.get(a.id, []), a.id, a.t)
+        log_aircraft(a, PALETTE[i % len(PALETTE)], states, (sep.h_m, sep.v_m))
     if log.events:
         t = np.array([e["t_s"] for e in log.events])
         steps = np.array([e["step"] for e in log.events])
@@ -175,4 +234,14 @@ def replay(
     return url
 
 
-__all__ = ["WIND_ARROW_S", "log_run", "replay", "tw_rectangles"]
+__all__ = [
+    "AMBER",
+    "RED",
+    "WIND_ARROW_S",
+    "log_aircraft",
+    "log_run",
+    "log_zone",
+    "replay",
+    "state_colours",
+    "tw_rectangles",
+]

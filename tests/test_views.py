@@ -1,11 +1,15 @@
-"""The separation-assurance views: the resolution state of each step from the events."""
+"""The separation-assurance views: the resolution state of each step from the events, the
+protected zones and state colours of `fleet replay`."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
+import pytest
 
+from logs.reader import RunLog
 from logs.resolution_state import (
     CONFLICT_HOLD_S,
     ResolutionInterval,
@@ -66,3 +70,71 @@ def test_a_restart_continues_and_an_unmatched_end_is_ignored() -> None:
     t = np.arange(0.0, 16.0, 2.0)
     assert resolution_states(events, "AC1", t).tolist() == [0, 0, 2, 2, 2, 0, 0, 0]
     assert resolution_intervals(events, "AC1") == [ResolutionInterval("AC2", 4.0, 10.0)]
+
+
+def test_state_colours() -> None:
+    from logs.replay import AMBER, PALETTE, RED, state_colours
+
+    got = state_colours(PALETTE[1], np.array([0, 1, 2, 0]))
+    assert got.dtype == np.uint8
+    assert np.array_equal(got, [PALETTE[1], AMBER, RED, PALETTE[1]])
+    assert tuple(AMBER) == (255, 191, 0) and tuple(RED) == (214, 39, 40)
+
+
+@pytest.fixture(scope="module")
+def crossing(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunLog, Path]:
+    """The 90-degree crossing with "mpc" for 190 steps: both aircraft resolve from step 0 and
+    end their resolutions at steps 174 and 175 (as tests/test_avoidance.py flies it)."""
+    from fleet.run.session import recording_for, run
+    from fleet.scenario import parse_scenario
+    from fleet.scenario.encounters import encounter
+
+    sc = parse_scenario(encounter("crossing-90", "mpc"), "<encounter crossing-90>")
+    path = tmp_path_factory.mktemp("views") / "crossing.mcap"
+    with recording_for(sc, "views-crossing", path=path) as rec:
+        run(sc, steps=190, recording=rec)
+    return rec.log(), path
+
+
+def _rgba(c: np.ndarray) -> int:
+    r, g, b = (int(x) for x in c)
+    return (r << 24) | (g << 16) | (b << 8) | 0xFF
+
+
+def test_replay_draws_the_protected_zone_while_in_conflict(crossing, tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    from fleet.analysis.analyze import log_separation
+    from logs.replay import PALETTE, RED, replay
+
+    log, _ = crossing
+    rrd = tmp_path / "crossing.rrd"
+    replay(log, rrd=str(rrd))
+    sep = log_separation(log)
+    store = RrdReader(rrd).stream().collect()
+    for i, (aid, a) in enumerate(log.aircraft.items()):
+        states = resolution_states(log.events, aid, a.t)
+        assert {0, 2} <= set(states.tolist())  # resolving, then free again after its end
+        zone = f"/world/aircraft/{aid}/zone"
+        table = store.reader(index="step", contents=zone).to_arrow_table()
+        steps = table.column("step").to_pylist()
+        assert steps == a.step.tolist()  # a row at every step: a cylinder or an empty batch
+        centers = table.column(f"{zone}:Cylinders3D:centers").to_pylist()
+        radii = table.column(f"{zone}:Cylinders3D:radii").to_pylist()
+        lengths = table.column(f"{zone}:Cylinders3D:lengths").to_pylist()
+        for k, s in enumerate(states):
+            if s == 0:
+                assert centers[k] == [] and radii[k] == [] and lengths[k] == []
+            else:
+                assert np.array_equal(centers[k][0], a.state[k, 0:3].astype(np.float32))
+                assert radii[k] == [pytest.approx(sep.h_m / 2)]
+                assert lengths[k] == [pytest.approx(sep.v_m)]  # half-height v/2
+        point = f"/world/aircraft/{aid}"
+        table = store.reader(index="step", contents=point).to_arrow_table()
+        colours = [c[0] for c in table.column(f"{point}:Points3D:colors").to_pylist()]
+        want = [_rgba(RED) if s == 2 else _rgba(PALETTE[i]) for s in states]
+        assert colours == want
+        series = f"/plots/{aid}/resolution_state"
+        table = store.reader(index="step", contents=series).to_arrow_table()
+        got = [v[0] for v in table.column(f"{series}:Scalars:scalars").to_pylist()]
+        assert got == states.astype(float).tolist()
