@@ -1,5 +1,6 @@
 """The separation-assurance views: the resolution state of each step from the events, the
-protected zones and state colours of `fleet replay`."""
+protected zones and state colours of `fleet replay`, the resolutions on `fleet analyze --plot`'s
+plan view."""
 
 from __future__ import annotations
 
@@ -138,3 +139,30 @@ def test_replay_draws_the_protected_zone_while_in_conflict(crossing, tmp_path: P
         table = store.reader(index="step", contents=series).to_arrow_table()
         got = [v[0] for v in table.column(f"{series}:Scalars:scalars").to_pylist()]
         assert got == states.astype(float).tolist()
+
+
+def test_analyze_plot_marks_every_resolution(crossing, tmp_path: Path) -> None:
+    from fleet.analysis.analyze import analyze_log
+    from logs.separation_plots import plot_plan_view, plot_separation
+
+    log, _ = crossing
+    doc = analyze_log(log)
+    paths = plot_separation(log, doc, tmp_path / "png")
+    assert [p.name for p in paths] == ["separation.png", "plan_view.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+    started = [e for e in log.events if e["kind"] == "resolution_started"]
+    assert len(started) == 2
+    assert plot_plan_view(log, doc, tmp_path / "plan.png") == len(started)
+
+
+def test_fleet_analyze_plot_from_the_mcap(crossing, tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from fleet.cli import main
+
+    _, path = crossing
+    out = tmp_path / "png"
+    r = CliRunner().invoke(main, ["analyze", str(path), "--plot", str(out)])
+    assert r.exit_code == 0, r.output
+    assert (out / "plan_view.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
