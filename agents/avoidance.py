@@ -76,6 +76,9 @@ VERTICAL_REACH_MARGIN_M = 400.0
 # 0 (the vertical wind moves a level aircraft by ~1 m/s, which over the look-ahead of 300 s
 # would invent 300 m of vertical separation, or of conflict)
 VS_LEVEL_MS = 1.5
+# a new horizontal half-space whose normal points against a kept one's by more than this
+# (cosine) takes its other side (SeparationAssurance._compatible)
+SQUEEZE_DOT = 0.2
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
@@ -480,6 +483,8 @@ class SeparationAssurance:
                                             (p_other[1] - p_other[0]) / self.ts,
                                             self.key, key, mn.h_m, mn.v_m,
                                             level_order=bool(np.all(dz * dz[0] > 0)))  # fmt: skip
+                if not vert:
+                    n = self._compatible(n)
                 self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), o)
                 side = "vertical" if vert else "horizontal"
                 out.events.append(("resolution_started", f"{key} {self.mode} {side} n = "
@@ -561,6 +566,18 @@ class SeparationAssurance:
             out.reference = (own_p[None] + tt[:, None] * v[None],
                              np.full(self.m, np.arctan2(v[1], v[0])))  # fmt: skip
         return out
+
+    def _compatible(self, n: Array) -> Array:
+        """The side of a new horizontal half-space that the ones already kept allow: -n
+        when n points against one of them (n . n_a < -SQUEEZE_DOT: the aircraft would be
+        squeezed between two intruders) and -n against none as much. The intruder takes the
+        other side either way (it adopts the normal of the resolution that began first)."""
+        kept = [r.normal for r in self.active.values() if not r.vertical]
+        if not kept:
+            return n
+        worst = min(float(n @ a) for a in kept)
+        worst_flipped = min(float(-n @ a) for a in kept)
+        return -n if worst < -SQUEEZE_DOT and worst_flipped > worst else n
 
     def _closest(
         self, t: float, c: Conflict, plan: Callable[[Array], Array], o: OtherAircraft

@@ -251,3 +251,28 @@ def test_in_process_and_processes_modes_agree_with_avoidance_on(tmp_path):
     assert docs[0] == docs[1]
     assert sorted(events[0]) == sorted(events[1])  # agents' events of a step come in any order
     assert {e[1] for e in events[0] if e[2] == "resolution_started"} == {"AC1", "AC2"}
+
+
+MC_RUNS = 20  # Monte Carlo runs of the 90-degree crossing per mode (each its own wind draw)
+
+
+@pytest.mark.slow
+def test_monte_carlo_on_the_90_degree_crossing(tmp_path):
+    """`fleet montecarlo` on the crossing at 90 deg: with "none" every run loses separation
+    (P(LoS) = 1), with "mpc" none does (P(LoS) = 0 over MC_RUNS wind draws, and its
+    Clopper-Pearson upper bound at beta = 1e-6 is 1 - beta^(1/n), 0.499 for 20 runs)."""
+    from fleet.analysis.montecarlo import clopper_pearson_upper, run_montecarlo
+    from fleet.scenario import parse_scenario
+    from fleet.scenario.encounters import encounter
+
+    got = {}
+    for mode in ("none", "mpc"):
+        sc = parse_scenario(encounter("crossing-90", mode), f"<crossing-90 {mode}>")
+        doc = run_montecarlo(sc, MC_RUNS, tmp_path / mode, jobs=2, steps=250)
+        (pair,) = doc["pairs"]
+        got[mode] = pair
+    assert got["none"]["p_los"] == 1.0
+    assert got["mpc"]["p_los"] == 0.0
+    upper = 1.0 - 1e-6 ** (1.0 / MC_RUNS)
+    assert got["mpc"]["p_los_upper"] == pytest.approx(upper, rel=1e-9)
+    assert clopper_pearson_upper(0, MC_RUNS, 1e-6) == pytest.approx(0.4988, abs=1e-4)
