@@ -7,6 +7,7 @@ single_blas_thread()
 
 from bench import (  # noqa: E402
     bench_analysis,
+    bench_avoidance,
     bench_fleet,
     bench_logs,
     bench_mpc,
@@ -25,6 +26,7 @@ for mod in (
     bench_fleet,
     bench_analysis,
     bench_logs,
+    bench_avoidance,
 ):
     mod.main()
     print()
