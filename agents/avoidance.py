@@ -96,12 +96,14 @@ class Minima:
 @dataclass(frozen=True)
 class TheirResolution:
     """Another aircraft's resolution against the own one, as its intent carries it: the time
-    it began [s], its unit normal (3,) (from the own aircraft to it) and its conflict window
-    (absolute times [s])."""
+    it began [s], its unit normal (3,) (from the own aircraft to it), its conflict window
+    (absolute times [s]) and the plane of the pair."""
 
     t_s: float
     normal: Array
     window: tuple[float, float]
+    # the pair's plane it keeps to: n . p = c0 + c1 (tau - t_ref) at time tau, (c0, c1, t_ref)
+    plane: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -371,6 +373,8 @@ class Resolution:
     window: tuple[float, float]  # the conflict window last found (absolute times [s])
     other0: OtherAircraft | None = None  # the intruder as it was when the resolution began
     clear: int = 0  # consecutive steps with the plan clear of this intruder
+    follower: bool = False  # it keeps to the other side of the intruder's plane (-n)
+    plane: tuple[float, float] = (0.0, 0.0)  # n . p = c0 + c1 (tau - t) at the last step t
 
 
 @dataclass
@@ -382,8 +386,11 @@ class AvoidanceStep:
     conflicts: list[Conflict] = field(default_factory=list)
     reference: tuple[Array, Array] | None = None  # mvp: (positions (M, 3), headings (M,))
     active: list[str] = field(default_factory=list)  # intruders being resolved
-    # mpc: (intruder, t began [s], window (t_in, t_out) [s], normal (3,)) of each, for the intent
-    resolving: list[tuple[str, float, tuple[float, float], Array]] = field(default_factory=list)
+    # mpc: (intruder, t began [s], window (t_in, t_out) [s], normal (3,), plane (c0 [m], c1
+    # [m/s]) at t) of each, for the intent
+    resolving: list[tuple[str, float, tuple[float, float], Array, tuple[float, float]]] = field(
+        default_factory=list
+    )
 
 
 class SeparationAssurance:
@@ -496,7 +503,8 @@ class SeparationAssurance:
             if their is None or o.key in self.active or t > their.window[1]:
                 continue
             n = -np.asarray(their.normal, dtype=float)
-            self.active[o.key] = Resolution(o.key, n, bool(abs(n[2]) > 0.5), t, their.window, o)
+            self.active[o.key] = Resolution(o.key, n, bool(abs(n[2]) > 0.5), t, their.window, o,
+                                            follower=True)  # fmt: skip
             out.events.append(("resolution_started", f"{o.key} {self.mode} joined: n = "
                                f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"))  # fmt: skip
         for key, r in self.active.items():  # keep to the other side of a leading resolution
@@ -506,7 +514,7 @@ class SeparationAssurance:
                 r.window = (min(r.window[0], w[0]), max(r.window[1], w[1]))
             n = self._leader(r, o) if o is not None else None
             if n is not None:
-                r.normal, r.vertical = n, bool(abs(n[2]) > 0.5)
+                r.normal, r.vertical, r.follower = n, bool(abs(n[2]) > 0.5), True
                 out.events.append(("resolution_adopted", f"{key} n = ({n[0]:.3f}, {n[1]:.3f}, "
                                    f"{n[2]:.3f}): the other side of its half-space"))  # fmt: skip
         for key in list(self.active):
@@ -525,10 +533,10 @@ class SeparationAssurance:
                 del self.active[key]
                 out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
         out.active = sorted(self.active)
-        out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal)
-                         for k in out.active]  # fmt: skip
         live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
         out.rows = self._rows(t, live, by_key, plan)
+        out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal, r.plane)
+                         for k in out.active]  # fmt: skip
         return out
 
     def _mvp(
@@ -609,6 +617,30 @@ class SeparationAssurance:
             return None
         return -np.asarray(n, dtype=float)
 
+    def _plane(
+        self, t: float, r: Resolution, o: OtherAircraft, at_t: Array, plan: Callable[[Array], Array]
+    ) -> Array:
+        """The pair's plane n . p at the times at_t (the rows'), and r.plane set to it: the
+        leader's broadcast one, on its other side (-c), when this aircraft follows it; else
+        the line c0 + c1 (tau - t) fitted to n . the midpoint of the two unresolved paths
+        (its plan, the intruder's expected path when the resolution began), which it
+        broadcasts. One plane for both, whatever either path did since."""
+        their = o.resolving
+        if (r.follower and their is not None and their.plane is not None
+                and np.allclose(r.normal, -their.normal, atol=ADOPT_ATOL)):  # fmt: skip
+            c0, c1, t_ref = their.plane
+            r.plane = (-(c0 + c1 * (t - t_ref)), -c1)
+            return -(c0 + c1 * (at_t - t_ref))
+        o0 = r.other0 if r.other0 is not None else o
+        raw = 0.5 * (plan(at_t) + o0.positions(at_t, r.started_s)) @ r.normal
+        dt = at_t - t
+        if np.ptp(dt) > 1e-6:
+            c1, c0 = np.polyfit(dt, raw, 1)
+        else:
+            c1, c0 = 0.0, float(raw.mean())
+        r.plane = (float(c0), float(c1))
+        return c0 + c1 * dt
+
     def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
         """The conflict of a resolution whose plan is clear now: its last window."""
         lo, hi = self.active[key].window
@@ -649,15 +681,14 @@ class SeparationAssurance:
             at_t, st_i = np.concatenate(at), np.concatenate(st).astype(np.intp)
             if not len(at_t):
                 continue
-            o0 = r.other0 if r.other0 is not None else o
-            mid = 0.5 * (plan(at_t) + o0.positions(at_t, r.started_s))
+            base = self._plane(t, r, o, at_t, plan)
             bh, bv = o.bounds(at_t)
             need = (0.5 * mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
                     else 0.5 * mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
             steps += st_i.tolist()
             taus += np.maximum(at_t - t_steps[st_i], 0.0).tolist()
             normals += [r.normal] * len(at_t)
-            offsets += (mid @ r.normal + need).tolist()
+            offsets += (base + need).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),

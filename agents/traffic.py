@@ -38,7 +38,8 @@ class NextTW(NamedTuple):
 class Resolving(NamedTuple):
     """A conflict the sender is resolving: the intruder's ICAO address, the time the
     resolution began [s], the conflict window [s] and the unit normal (ENU) of the half-space
-    it keeps, pointing from the intruder to the sender's side."""
+    it keeps, pointing from the intruder to the sender's side, and the pair's plane: n . p =
+    offset + offset_rate (tau - t) at time tau, t the intent's time."""
 
     icao: int
     t_s: float
@@ -47,6 +48,8 @@ class Resolving(NamedTuple):
     nx: float
     ny: float
     nz: float
+    offset: float = 0.0
+    offset_rate: float = 0.0
 
 
 class _TWLike(Protocol):

@@ -28,6 +28,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TypedDict
 
+import numpy as np
+
 from agents import agent as agent_mod
 from agents import avoidance as avoidance_mod
 from fleet.run.inprocess import InProcessHost
@@ -45,6 +47,7 @@ COST_SIZES = ((10, 3, 2, STEPS_10), (100, 10, 5, STEPS_100))
 TABLE_TRAFFIC = (20, 4, 2)  # the table's generated traffic: aircraft, crossings, merges
 TABLE_SEEDS = (1, 2, 3, 4, 5)
 WORKERS = 2  # the table's flights at a time (the machine's cores)
+BEYOND_LAST_TW_S = 30.0  # the table's flights go on past the last TW, so that it is crossed
 
 
 def with_avoidance(text: str, mode: str) -> str:
@@ -243,8 +246,11 @@ def fly_numbers(scenario: str, mode: str, text: str) -> Numbers:
 
     sc = parse_scenario(text, f"<{scenario} {mode}>")
     run_id = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{scenario}-{mode}")
+    last = max(ac.tws[-1].t_s for ac in sc.aircraft)
+    ts = min(ac.controller.ts_s for ac in sc.aircraft)
+    steps = int(np.ceil((last + BEYOND_LAST_TW_S) / ts))  # so that the last TWs are crossed
     with recording_for(sc, run_id) as rec:
-        run(sc, recording=rec)
+        run(sc, steps=steps, recording=rec)
     return numbers_of(analyze_log(rec.log()), sc, scenario, mode)
 
 

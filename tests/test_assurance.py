@@ -32,12 +32,12 @@ def _assurance(key: str = "AC2") -> SeparationAssurance:
 
 def test_a_resolution_broadcast_against_it_is_joined_on_the_other_side():
     """Nothing to detect on its own (the other flies 50 km to the north, parallel), yet its
-    intent resolves against this aircraft: this one keeps to the other side (-n) over the
-    same window, and its rows hold at the window's horizon steps."""
+    intent resolves against this aircraft: this one keeps to the other side (-n) of the same
+    plane over the same window, its rows at the window's horizon steps."""
     own_p = np.array([0.0, 0.0, 8000.0])
     other = OtherAircraft("AC1", own_p + [0.0, 50e3, 0.0], EAST,
                           resolving=TheirResolution(0.0, np.array([0.0, 1.0, 0.0]),
-                                                    (10.0, 30.0)))  # fmt: skip
+                                                    (10.0, 30.0), (25e3, 10.0, -2.0)))  # fmt: skip
     sa = _assurance()
     out = sa.step(0.0, own_p, EAST, _straight(own_p, EAST), [other])
     assert out.conflicts == []
@@ -48,7 +48,13 @@ def test_a_resolution_broadcast_against_it_is_joined_on_the_other_side():
     # the rows: at the steps whose times t + (s + 1) Ts fall in [t_in - Ts, t_out + Ts]
     np.testing.assert_array_equal(out.rows.steps, np.arange(3, 16))
     assert np.all(out.rows.normals == [0.0, -1.0, 0.0])
-    assert [(k, t0, w) for k, t0, w, _ in out.resolving] == [("AC1", 0.0, (10.0, 30.0))]
+    # its plane is the sender's, from the other side: -y >= -(25 km + 10 m/s (tau + 2 s)) +
+    # half the minimum grown by 5 % (the sender's intent gives no bound)
+    tau = TS * (out.rows.steps + 1)
+    np.testing.assert_allclose(out.rows.offsets, -(25e3 + 10.0 * (tau + 2.0)) + 0.5 * 9260 * 1.05)
+    assert [(k, t0, w, pl) for k, t0, w, _, pl in out.resolving] == [
+        ("AC1", 0.0, (10.0, 30.0), (-25020.0, -10.0))
+    ]
 
 
 def _head_on(t: float, own_x: float, other_x: float) -> tuple:

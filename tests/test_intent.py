@@ -94,20 +94,22 @@ def test_an_intent_round_trips_through_its_frames(m: int, two_norm: bool, key: b
 def test_an_intent_carries_its_resolutions() -> None:
     """TWFLEET_RESOLUTION: one per conflict the sender resolves, after the path messages;
     times as doubles (exact), normals as floats; the header counts them."""
-    res = ((icao_address("AC2"), 60.0, 61.5, 400.25, 0.6, -0.8, 0.0),
-           (icao_address("AC9"), 70.0, 80.0, 90.0, 0.0, 0.0, -1.0))  # fmt: skip
+    res = ((icao_address("AC2"), 60.0, 61.5, 400.25, 0.6, -0.8, 0.0, 1234.5 + 1 / 3, -12.25),
+           (icao_address("AC9"), 70.0, 80.0, 90.0, 0.0, 0.0, -1.0, 8000.0, 0.1))  # fmt: skip
     it = dataclasses.replace(_intent(20, False), resolutions=res)
     msgs = MavDecoder().decode(MavEncoder(*system_ids(6)).intent(it))
     assert msgs[0].resolutions == 2
     assert [x.get_msgId() for x in msgs[-2:]] == [M.MAVLINK_MSG_ID_TWFLEET_RESOLUTION] * 2
     got = assemble_intent(msgs[0], msgs[:0:-1], Intent)
-    f32 = [tuple(np.float32(v).item() if i >= 4 else v for i, v in enumerate(r)) for r in res]
+    f32 = [tuple(np.float32(v).item() if i in (4, 5, 6, 8) else v for i, v in enumerate(r))
+           for r in res]  # fmt: skip
     # bounds as floats (the round-trip test above); resolutions sorted by intruder, in any order
     assert got == dataclasses.replace(it, bounds=got.bounds, resolutions=f32)
     assert got.resolving(icao_address("AC9")).nz == -1.0
     assert got.resolving(icao_address("AC2"))[:4] == res[0][:4]
     assert got.resolving(icao_address("AC3")) is None
     np.testing.assert_allclose(got.resolving(icao_address("AC2"))[4:], res[0][4:], rtol=F32_RTOL)
+    assert got.resolving(icao_address("AC2")).offset == 1234.5 + 1 / 3  # a double: exact
 
     # the header's count, foreign, repeated, non-unit, empty-window, self-aimed or doubled
     # ones make no intent
@@ -123,7 +125,8 @@ def test_an_intent_carries_its_resolutions() -> None:
     cases = [(head, body[:-1]), (head, [*body, body[-1]]), (head, [*body[:-1], other[-1]])]
     a2 = icao_address("AC2")
     for r in [((a2, 1.0, 2.0, 3.0, 0.6, 0.6, 0.0),), ((a2, 1.0, 5.0, 3.0, 1.0, 0.0, 0.0),),
-              ((it.icao, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0),), (res[0], res[0])]:  # fmt: skip
+              ((it.icao, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0),), (res[0], res[0]),
+              ((a2, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0, float("nan"), 0.0),)]:  # fmt: skip
         f = frames(r)
         cases.append((f[0], f[1:]))
     for h, paths in cases:

@@ -94,8 +94,9 @@ class IntentLike(Protocol):
     bounds: np.ndarray  # (M, 3) [m]
     two_norm: bool
     next_tw: tuple[int, float, float, float, float] | None  # (index, t, x, y, z)
-    # the conflicts it resolves: (intruder ICAO address, t began, t_in, t_out [s], nx, ny, nz)
-    resolutions: Sequence[tuple[int, float, float, float, float, float, float]]
+    # the conflicts it resolves: (intruder ICAO address, t began, t_in, t_out [s], nx, ny, nz,
+    # the plane's offset [m] at t_s and its rate [m/s])
+    resolutions: Sequence[tuple[int, float, float, float, float, float, float, float, float]]
 
 
 class MavEncoder:
@@ -219,7 +220,7 @@ class MavEncoder:
             out.append(self.pack(mav.twfleet_intent_path_encode(icao, step, i0 + 1, n, *cols)))
         for r in res:
             out.append(self.pack(mav.twfleet_resolution_encode(
-                icao, step, int(r[0]), *(float(v) for v in r[1:7]))))  # fmt: skip
+                icao, step, int(r[0]), *(float(v) for v in r[1:9]))))  # fmt: skip
         return b"".join(out)
 
 
@@ -512,10 +513,10 @@ def assemble_intent(header: object, paths: Sequence[object], make: Callable[...,
     TWFLEET_RESOLUTION messages of one step (the others in any order): ``make`` (e.g.
     agents.traffic.Intent) called with icao, step, t_s, ts_s, positions (M, 3), bounds (M, 3),
     two_norm, next_tw ((index, t, x, y, z) or None) and resolutions ((intruder, t, t_in,
-    t_out, nx, ny, nz) each). IntentError unless the paths are of the header's aircraft and
-    step and cover the horizon 1..M once each, the header's first-step bounds are the
-    path's, and the resolutions are as many as the header says, of distinct intruders, with
-    unit normals and windows."""
+    t_out, nx, ny, nz, offset, offset_rate) each). IntentError unless the paths are of the
+    header's aircraft and step and cover the horizon 1..M once each, the header's first-step
+    bounds are the path's, and the resolutions are as many as the header says, of distinct
+    intruders, with unit normals, windows and finite planes."""
     icao, step, m = header.icao_address, header.step, header.horizon
     res_id = M.MAVLINK_MSG_ID_TWFLEET_RESOLUTION
     res = [p for p in paths if p.get_msgId() == res_id]
@@ -531,7 +532,9 @@ def assemble_intent(header: object, paths: Sequence[object], make: Callable[...,
             raise IntentError(f"a resolution with normal {n} against {r.intruder_icao}")
         if not r.t_in <= r.t_out:
             raise IntentError(f"a resolution's window {r.t_in} .. {r.t_out} is empty")
-        resolutions.append((r.intruder_icao, r.t, r.t_in, r.t_out, *n))
+        if not (math.isfinite(r.offset) and math.isfinite(r.offset_rate)):
+            raise IntentError(f"a resolution's plane {r.offset}, {r.offset_rate} is not finite")
+        resolutions.append((r.intruder_icao, r.t, r.t_in, r.t_out, *n, r.offset, r.offset_rate))
     if len({r[0] for r in resolutions}) != len(resolutions):
         raise IntentError("two resolutions against one aircraft")
     if m < 1:

@@ -110,6 +110,8 @@
       <field type="float" name="nx">Unit normal of the half-space, pointing from the intruder to the own side, ENU east.</field>
       <field type="float" name="ny">Unit normal, ENU north.</field>
       <field type="float" name="nz">Unit normal, ENU up (+-1 for a vertical half-space).</field>
+      <field type="double" name="offset" units="m">The pair's plane: n . p = offset + offset_rate (tau - t_k) at time tau, t_k the intent's time; the sender keeps n . p at least half the minimum (plus the intruder's bound) above it, the intruder as far below.</field>
+      <field type="float" name="offset_rate" units="m/s">Rate of the plane's offset.</field>
     </message>
   </messages>
 </mavlink>

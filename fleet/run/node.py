@@ -233,7 +233,8 @@ class AgentNode:
                 keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
                 bound_v=bv, next_tw=None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z)),
                 resolving=None if r is None else TheirResolution(
-                    r.t_s, np.array([r.nx, r.ny, r.nz]), (r.t_in, r.t_out)),
+                    r.t_s, np.array([r.nx, r.ny, r.nz]), (r.t_in, r.t_out),
+                    (r.offset, r.offset_rate, it.t_s)),
             )  # fmt: skip
 
         its = [self.intents.get(a) for a, _ in items]
@@ -376,8 +377,8 @@ class AgentNode:
         if not res:
             return ()
         icao = {r.callsign: a for a, (r, _) in self.traffic.items()}
-        return tuple(Resolving(icao[k], t0, *w, *(float(v) for v in n))
-                     for k, t0, w, n in res if k in icao)  # fmt: skip
+        return tuple(Resolving(icao[k], t0, *w, *(float(v) for v in n), *plane)
+                     for k, t0, w, n, plane in res if k in icao)  # fmt: skip
 
     # -- start and end -----------------------------------------------------------------------
 
