@@ -154,7 +154,7 @@ def test_idle_separation_slots_shrink_and_still_take_rows():
 # --- designed encounters, closed loop ---------------------------------------------------------
 
 
-def _fly_encounter(kind: str, avoidance: str) -> tuple:
+def _fly_encounter(kind: str, avoidance: str, steps: int | None = None) -> tuple:
     """Fly one designed encounter in-process; its records, summary and events."""
     from fleet.analysis.summary import summary_from_log
     from fleet.run.session import recording_for, run
@@ -163,7 +163,7 @@ def _fly_encounter(kind: str, avoidance: str) -> tuple:
 
     sc = parse_scenario(encounter(kind, avoidance), f"<encounter {kind}>")
     with recording_for(sc, f"enc-{kind}") as rec:
-        recs = run(sc, recording=rec)
+        recs = run(sc, steps=steps, recording=rec)
     log = rec.log()
     return sc, recs, summary_from_log(log), log.events
 
@@ -195,12 +195,27 @@ def test_a_designed_encounter_without_avoidance_loses_separation(kind):
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_designed_encounter_with_mpc_avoidance_keeps_separation(kind):
     """Avoidance "mpc": no loss of separation, every aircraft resolved (resolution_started,
-    then resolution_ended), every limit ratio within 1 + 1e-9, no agent lost."""
-    sc, recs, doc, events = _fly_encounter(kind, "mpc")
+    then resolution_ended), every limit ratio within 1 + 1e-9, no agent lost, and each TW met
+    within its tolerances (through the re-plans) or named missed by a re-plan (flown 30 s
+    past the last TW)."""
+    sc, recs, doc, events = _fly_encounter(kind, "mpc", steps=315)
     assert _losses(sc, recs) == []
-    for a in doc["aircraft"]:
+    missed = {  # (aircraft, TW) a re-plan left out as out of reach
+        (e["aircraft_id"], int(i))
+        for e in events
+        if e["kind"] == "replanned" and "out of reach" in e["reason"]
+        for i in e["reason"].split("; TW ")[1].split(" out of reach")[0].split(", ")
+    }
+    for a, ac in zip(doc["aircraft"], sc.aircraft, strict=True):
         assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9, (a["id"], a["limit_ratio_max"])
         assert a["agent_lost_at_s"] is None
+        crossed = {c["index"]: c for c in a["tw"]}
+        for i, tw in enumerate(ac.tws, start=1):
+            c = crossed.get(i)
+            met = c is not None and (abs(c["time_error_s"]) <= tw.time_tol_s
+                                     and abs(c["lateral_miss_m"]) <= tw.half_width_m
+                                     and abs(c["vertical_miss_m"]) <= tw.half_height_m)  # fmt: skip
+            assert met or (ac.id, i) in missed, (ac.id, i, c)
     for kind_ in ("resolution_started", "resolution_ended"):
         assert {e["aircraft_id"] for e in events if e["kind"] == kind_} == {
             r.aircraft_id for r in recs
