@@ -636,8 +636,17 @@ def replay_cmd(
         raise click.UsageError("choose at least one of --rrd, --spawn, --serve-web")
     log = _read_log(mcap_file)
     t0 = time.perf_counter()
+    from fleet.analysis.analyze import log_separation
+
+    sep = log_separation(log)  # the protected zones of the log's scenario
     url = replay(
-        log, rrd=rrd, spawn=spawn, serve_web=serve_web, web_port=web_port, grpc_port=grpc_port
+        log,
+        rrd=rrd,
+        spawn=spawn,
+        serve_web=serve_web,
+        web_port=web_port,
+        grpc_port=grpc_port,
+        zone_m=(sep.h_m, sep.v_m),
     )
     n = sum(len(a.t) for a in log.aircraft.values())
     click.echo(

@@ -26,10 +26,12 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
+from agents.units import M_PER_FT, M_PER_NM
 from logs.reader import AircraftLog, RunLog
 from logs.resolution_state import CONFLICT, FREE, RESOLVING, resolution_states
 
 WIND_ARROW_S = 200.0  # arrow length per m/s of wind [m]
+ZONE_M = (5.0 * M_PER_NM, 1000.0 * M_PER_FT)  # the default minima (h, v) of the zones [m]
 PALETTE = np.array(
     [
         (31, 119, 180),
@@ -179,19 +181,16 @@ def log_aircraft(
     _scalars(f"{plots}/resolution_state", a.t, a.step, states.astype(np.float64))
 
 
-def log_run(log: RunLog) -> None:
-    """Log the whole run into the current recording; the zones' minima are the [separation]
-    of the log's scenario (its defaults for a log without one)."""
-    from fleet.analysis.analyze import log_separation  # here: fleet imports logs
-
-    sep = log_separation(log)
+def log_run(log: RunLog, zone_m: tuple[float, float] = ZONE_M) -> None:
+    """Log the whole run into the current recording; ``zone_m``: the separation minima (h, v)
+    [m] the protected zones are drawn for (the CLI gives the log's scenario's)."""
     own: dict[str, list[dict]] = {}
     for e in log.events:
         own.setdefault(e["aircraft_id"], []).append(e)
     rr.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for i, a in enumerate(log.aircraft.values()):
         states = resolution_states(own.get(a.id, []), a.id, a.t)
-        log_aircraft(a, PALETTE[i % len(PALETTE)], states, (sep.h_m, sep.v_m))
+        log_aircraft(a, PALETTE[i % len(PALETTE)], states, zone_m)
     if log.events:
         t = np.array([e["t_s"] for e in log.events])
         steps = np.array([e["step"] for e in log.events])
@@ -206,10 +205,11 @@ def replay(
     serve_web: bool = False,
     web_port: int | None = None,
     grpc_port: int = 9876,
+    zone_m: tuple[float, float] = ZONE_M,
 ) -> str | None:
     """Build the recording and send it to the chosen sinks: an .rrd file, a spawned native
     viewer, and/or a gRPC server on 127.0.0.1 with a web viewer (returns its URL; the caller
-    keeps the process alive while it is watched)."""
+    keeps the process alive while it is watched); ``zone_m`` as in :func:`log_run`."""
     rec = rr.RecordingStream("twfleet", recording_id=log.run_id)
     sinks: list = []
     if rrd:
@@ -226,7 +226,7 @@ def replay(
         raise ValueError("replay needs a sink: an .rrd path, spawn or serve_web")
     rr.set_sinks(*sinks, recording=rec)
     with rec:
-        log_run(log)
+        log_run(log, zone_m)
     if serve_web:
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
     else:

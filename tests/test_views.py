@@ -110,8 +110,8 @@ def test_replay_draws_the_protected_zone_while_in_conflict(crossing, tmp_path: P
 
     log, _ = crossing
     rrd = tmp_path / "crossing.rrd"
-    replay(log, rrd=str(rrd))
     sep = log_separation(log)
+    replay(log, rrd=str(rrd), zone_m=(sep.h_m, sep.v_m))
     store = RrdReader(rrd).stream().collect()
     for i, (aid, a) in enumerate(log.aircraft.items()):
         states = resolution_states(log.events, aid, a.t)
