@@ -122,6 +122,8 @@ class OtherAircraft:
     next_tw: tuple[float, Array] | None = None  # (t [s], position (3,))
     # its own resolution against this aircraft, from its intent
     resolving: TheirResolution | None = None
+    # the normals (k, 3) of the half-spaces it keeps against third aircraft (its intent)
+    kept: Array | None = None
 
     def positions(self, t: Array, t_now: float) -> Array:
         """Its expected positions (T, 3) at times t: the intent, then straight to its next TW
@@ -490,8 +492,14 @@ class SeparationAssurance:
                                             (p_other[1] - p_other[0]) / self.ts,
                                             self.key, key, mn.h_m, mn.v_m,
                                             level_order=bool(np.all(dz * dz[0] > 0)))  # fmt: skip
+                if vert and self._score(n, o) < -SQUEEZE_DOT:  # a vertical squeeze: horizontal
+                    n, vert = half_space_normal(p_own[1] - p_other[1],
+                                                (p_own[1] - p_own[0]) / self.ts,
+                                                (p_other[1] - p_other[0]) / self.ts,
+                                                self.key, key, mn.h_m, mn.v_m,
+                                                level_order=False)  # fmt: skip
                 if not vert:
-                    n = self._compatible(n)
+                    n = self._compatible(n, o)
                 self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), o)
                 side = "vertical" if vert else "horizontal"
                 out.events.append(("resolution_started", f"{key} {self.mode} {side} n = "
@@ -575,17 +583,23 @@ class SeparationAssurance:
                              np.full(self.m, np.arctan2(v[1], v[0])))  # fmt: skip
         return out
 
-    def _compatible(self, n: Array) -> Array:
-        """The side of a new horizontal half-space that the ones already kept allow: -n
-        when n points against one of them (n . n_a < -SQUEEZE_DOT: the aircraft would be
-        squeezed between two intruders) and -n against none as much. The intruder takes the
-        other side either way (it adopts the normal of the resolution that began first)."""
-        kept = [r.normal for r in self.active.values() if not r.vertical]
-        if not kept:
-            return n
-        worst = min(float(n @ a) for a in kept)
-        worst_flipped = min(float(-n @ a) for a in kept)
-        return -n if worst < -SQUEEZE_DOT and worst_flipped > worst else n
+    def _score(self, n: Array, o: OtherAircraft) -> float:
+        """How well a new normal n against ``o`` agrees with the half-spaces already kept:
+        the smallest cosine of n with this aircraft's, and of -n (o's side) with o's (its
+        intent's); 1 when none are kept. Below -SQUEEZE_DOT one of the two would be squeezed
+        between two intruders."""
+        dots = [float(n @ r.normal) for r in self.active.values()]
+        if o.kept is not None and len(o.kept):
+            dots += (-(np.asarray(o.kept) @ n)).tolist()
+        return min(dots, default=1.0)
+
+    def _compatible(self, n: Array, o: OtherAircraft) -> Array:
+        """The side of a new horizontal half-space that the ones already kept allow (this
+        aircraft's, and o's from its intent): -n when n scores below -SQUEEZE_DOT and -n
+        scores better. The intruder takes the other side either way (it adopts the normal of
+        the resolution that began first)."""
+        score = self._score(n, o)
+        return -n if score < -SQUEEZE_DOT and self._score(-n, o) > score else n
 
     def _closest(
         self, t: float, c: Conflict, plan: Callable[[Array], Array], o: OtherAircraft

@@ -138,3 +138,21 @@ def test_a_tw_out_of_reach_is_left_out_and_none_left_is_an_error():
     np.testing.assert_allclose(new.track(np.array([600.0]))[0][0], tws[2].position, atol=1e-3)
     with pytest.raises(PlanError, match="no TW left"):
         replan(tws, traj, 880.0, pos, EAST, 30.0)
+
+
+@pytest.mark.parametrize(("kept", "vertical"), [(None, True), ([[0.0, 0.0, -1.0]], False)])
+def test_a_vertical_half_space_that_would_squeeze_the_intruder_turns_horizontal(kept, vertical):
+    """Head-on with the other 300 m above: vertical (this one below, it above), unless its
+    intent shows it already keeps below a third aircraft; then horizontal (head-on: to the
+    right, south for this east-bound one)."""
+    own_p = np.array([0.0, 0.0, 8000.0])
+    other = OtherAircraft("AC1", np.array([60e3, 0.0, 8300.0]), -EAST,
+                          kept=None if kept is None else np.array(kept))  # fmt: skip
+    sa = _assurance("AC2")
+    sa.step(0.0, own_p, EAST, _straight(own_p, EAST), [other])
+    r = sa.active["AC1"]
+    assert r.vertical is vertical
+    if vertical:
+        assert r.normal.tolist() == [0.0, 0.0, -1.0]
+    else:
+        assert r.normal[2] == 0.0 and r.normal[1] < -0.99

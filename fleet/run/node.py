@@ -232,6 +232,8 @@ class AgentNode:
             return OtherAircraft(
                 keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
                 bound_v=bv, next_tw=None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z)),
+                kept=np.array([[q.nx, q.ny, q.nz] for q in it.resolutions if q.icao != own]
+                              ).reshape(-1, 3),
                 resolving=None if r is None else TheirResolution(
                     r.t_s, np.array([r.nx, r.ny, r.nz]), (r.t_in, r.t_out),
                     (r.offset, r.offset_rate, it.t_s)),
