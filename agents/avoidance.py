@@ -13,13 +13,18 @@ time (its tracking error bound: hypot(h_L, h_l) horizontally, h_v vertically).
 
 Resolution "mpc". One separating half-space per intruder, chosen when its conflict starts and
 kept until it ends (so that the program does not jump between sides):
-  * vertical, n = +-z, when the plan and the intruder's path are already at least half the
-    vertical minimum apart at the closest approach (widening that gap is cheapest);
-  * otherwise horizontal: n along the horizontal relative position at the closest approach
-    (own minus intruder); when that is under HEAD_ON_FRACTION of the minimum (head-on, or a
-    crossing designed to meet), n is the bisector of the two aircraft's right-hand
-    directions ("both turn right"), and for the same track (overtaking) the aircraft with the
-    smaller key turns right, the other left.
+  * vertical, n = +-z, when the plan and the intruder's path are already VERTICAL_FRACTION
+    of the vertical minimum apart at the closest approach and keep that order over the
+    window (widening that gap is cheapest), unless that would squeeze either aircraft
+    between one above and one below (SeparationAssurance._score);
+  * otherwise horizontal (half_space_normal): along the relative position at the closest
+    approach plus TURN_RIGHT_WEIGHT times the right-hand directions' difference (head-on,
+    or a crossing designed to meet: "both turn right"); on one track and line the smaller
+    key to the tracks' common right, the other left; the side flipped when it points
+    against the half-spaces already kept.
+The pair keeps one plane: the resolution that began first leads (its normal adopted, its
+plane broadcast in TWFLEET_RESOLUTION); one found in an intent against this aircraft is
+joined.
 Both aircraft are cooperative, each taking half: every rule is antisymmetric (the intruder,
 from its side, finds -n), so the two never mirror each other into a new conflict, and each
 keeps to its side of the plane through the midpoint of the two unresolved paths (its own
@@ -50,6 +55,7 @@ from numpy.typing import NDArray
 from agents.detection import intent_based_own, state_based_own
 from agents.mpc import SeparationRows
 from agents.mvp import MVPSettings, mvp_velocity, still_active
+from agents.traffic import altitude_span
 
 Array = NDArray[np.float64]
 
@@ -154,11 +160,8 @@ class OtherAircraft:
         """The altitudes [m] its intent spans (its horizon and next TW); NaN without one."""
         if self.path is None or len(self.path) == 0:
             return (np.nan, np.nan)
-        z = self.path[:, 2]
-        lo, hi = float(z.min()), float(z.max())
-        if self.next_tw is not None:
-            lo, hi = min(lo, float(self.next_tw[1][2])), max(hi, float(self.next_tw[1][2]))
-        return (lo, hi)
+        tw = self.next_tw
+        return altitude_span(self.path[:, 2], None if tw is None else tw[1][2])
 
     def bounds(self, t: Array) -> tuple[Array, Array]:
         """Its broadcast bounds (horizontal, vertical) [m] at times t (the last beyond)."""
@@ -344,7 +347,8 @@ def half_space_normal(
     at some time of the conflict window and below it at another (their paths cross in
     altitude: keeping them on their sides vertically would mean swapping their levels
     first). Antisymmetric, so that the other aircraft, from its side, finds -n: vertical
-    (+-z) when r is at least half the vertical minimum high and the order holds;
+    (+-z) when r is at least VERTICAL_FRACTION of the vertical minimum high and the order
+    holds;
     else horizontal, along r / h + TURN_RIGHT_WEIGHT (right_own - right_other) (both terms
     change sign with the roles: head-on, where r ~ 0, both turn right), and where that is
     under SAME_LINE (one track, one line) the smaller key turns to the tracks' common right,
@@ -360,9 +364,10 @@ def half_space_normal(
     n = np.array([r[0], r[1], 0.0]) / h_m + TURN_RIGHT_WEIGHT * turn
     if np.hypot(n[0], n[1]) < SAME_LINE:  # one track, one line: the keys decide
         both = right(own_v) + right(other_v)  # the tracks' common right-hand side
-        if np.hypot(both[0], both[1]) < 1e-9:
-            both = right(own_v) if own_key < other_key else -right(own_v)  # opposite tracks
-        n = both if own_key < other_key else -both
+        if np.hypot(both[0], both[1]) < 1e-9:  # opposite tracks: each to its right
+            n = right(own_v)
+        else:
+            n = both if own_key < other_key else -both
     return n / np.hypot(n[0], n[1]), False
 
 
@@ -487,17 +492,12 @@ class SeparationAssurance:
                 at = np.array([t_cpa - self.ts, t_cpa, *np.linspace(c.t_in, t_end, 5)])
                 p_own, p_other = plan(at), o.positions(at, t)
                 dz = p_own[1:, 2] - p_other[1:, 2]
-                n, vert = half_space_normal(p_own[1] - p_other[1],
-                                            (p_own[1] - p_own[0]) / self.ts,
-                                            (p_other[1] - p_other[0]) / self.ts,
-                                            self.key, key, mn.h_m, mn.v_m,
-                                            level_order=bool(np.all(dz * dz[0] > 0)))  # fmt: skip
+                geometry = (p_own[1] - p_other[1], (p_own[1] - p_own[0]) / self.ts,
+                            (p_other[1] - p_other[0]) / self.ts, self.key, key, mn.h_m,
+                            mn.v_m)  # fmt: skip
+                n, vert = half_space_normal(*geometry, bool(np.all(dz * dz[0] > 0)))
                 if vert and self._score(n, o) < -SQUEEZE_DOT:  # a vertical squeeze: horizontal
-                    n, vert = half_space_normal(p_own[1] - p_other[1],
-                                                (p_own[1] - p_own[0]) / self.ts,
-                                                (p_other[1] - p_other[0]) / self.ts,
-                                                self.key, key, mn.h_m, mn.v_m,
-                                                level_order=False)  # fmt: skip
+                    n, vert = half_space_normal(*geometry, level_order=False)
                 if not vert:
                     n = self._compatible(n, o)
                 self.active[key] = Resolution(key, n, vert, t, (c.t_in, c.t_out), o)

@@ -67,6 +67,14 @@ def next_tw(tws: Sequence[_TWLike], t: float) -> NextTW | None:
     return None
 
 
+def altitude_span(z: Array, tw_z: float | None) -> tuple[float, float]:
+    """The altitudes [m] a path spans: its points' z and its next TW's (None: none)."""
+    lo, hi = float(np.min(z)), float(np.max(z))
+    if tw_z is not None:
+        lo, hi = min(lo, float(tw_z)), max(hi, float(tw_z))
+    return (lo, hi)
+
+
 def horizon_bounds(h: Array, m: int) -> tuple[Array, bool]:
     """The bounds of an intent, (M, 3) [m], from an MPC's h: component-wise (M, 3) as they
     are; a 2-norm program's (M, 1) squared distance [m^2] as sqrt(h) in all three columns
@@ -143,11 +151,7 @@ class Intent:
     @functools.cached_property
     def z_span(self) -> tuple[float, float]:
         """The altitudes [m] the intent spans: its positions' and its next TW's."""
-        z = self.positions[:, 2]
-        lo, hi = float(z.min()), float(z.max())
-        if self.next_tw is not None:
-            lo, hi = min(lo, self.next_tw.z), max(hi, self.next_tw.z)
-        return (lo, hi)
+        return altitude_span(self.positions[:, 2], None if self.next_tw is None else self.next_tw.z)
 
     @property
     def first_bound(self) -> Array:
@@ -190,4 +194,4 @@ class Intent:
     __hash__ = None  # type: ignore[assignment]
 
 
-__all__ = ["Intent", "NextTW", "Resolving", "horizon_bounds", "next_tw"]
+__all__ = ["Intent", "NextTW", "Resolving", "altitude_span", "horizon_bounds", "next_tw"]
