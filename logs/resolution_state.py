@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,11 +28,13 @@ FREE, CONFLICT, RESOLVING = 0, 1, 2
 @dataclass(frozen=True)
 class ResolutionInterval:
     """One resolution of an aircraft against one intruder: [start_s, end_s); end_s = inf when
-    the log ends before the resolution does."""
+    the log ends before the resolution does; ``how`` the rest of its start event's reason
+    ("mpc horizontal n = (...)", "mvp", ...)."""
 
     intruder: str
     start_s: float
     end_s: float
+    how: str = field(default="", compare=False)
 
 
 def _intruder(reason: str) -> str:
@@ -51,15 +53,16 @@ def resolution_intervals(events: Iterable[Mapping], aircraft_id: str) -> list[Re
     """The aircraft's resolutions, by start time. A second ``resolution_started`` against an
     intruder already being resolved continues that resolution; a ``resolution_ended`` with no
     open resolution of its intruder is ignored."""
-    open_: dict[str, float] = {}
+    open_: dict[str, tuple[float, str]] = {}
     out: list[ResolutionInterval] = []
     for e in _own(events, aircraft_id):
         who, t = _intruder(e["reason"]), float(e["t_s"])
         if e["kind"] == "resolution_started":
-            open_.setdefault(who, t)
+            open_.setdefault(who, (t, str(e["reason"]).partition(" ")[2]))
         elif e["kind"] == "resolution_ended" and who in open_:
-            out.append(ResolutionInterval(who, open_.pop(who), t))
-    out.extend(ResolutionInterval(who, t0, math.inf) for who, t0 in open_.items())
+            t0, how = open_.pop(who)
+            out.append(ResolutionInterval(who, t0, t, how))
+    out.extend(ResolutionInterval(who, t0, math.inf, how) for who, (t0, how) in open_.items())
     return sorted(out, key=lambda r: (r.start_s, r.intruder))
 
 

@@ -6,6 +6,7 @@ SI inside; the analysis document gives metres, kilograms and seconds (``fleet an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,8 +14,7 @@ import numpy as np
 from agents import linearization as fl
 from agents.params import AircraftParams
 from logs.reader import AircraftLog
-
-RESOLUTION_KINDS = ("resolution_started", "resolution_ended", "resolution_adopted")
+from logs.resolution_state import resolution_intervals
 
 
 @dataclass(frozen=True)
@@ -30,22 +30,13 @@ class ResolutionSpan:
 
 
 def resolution_spans(events: list[dict]) -> list[ResolutionSpan]:
-    """The resolutions of the log's events (each event's reason begins with the intruder's
-    id), in the order they started."""
-    open_: dict[tuple[str, str], tuple[float, str]] = {}
-    out: list[ResolutionSpan] = []
-    for e in sorted(events, key=lambda e: e["t_s"]):
-        kind = e["kind"]
-        if kind not in ("resolution_started", "resolution_ended"):
-            continue
-        intruder, _, rest = str(e["reason"]).partition(" ")
-        key = (e["aircraft_id"], intruder)
-        if kind == "resolution_started":
-            open_.setdefault(key, (float(e["t_s"]), rest))
-        elif key in open_:
-            t0, how = open_.pop(key)
-            out.append(ResolutionSpan(key[0], intruder, t0, float(e["t_s"]), how))
-    out += [ResolutionSpan(a, b, t0, None, how) for (a, b), (t0, how) in open_.items()]
+    """The resolutions of the log's events (logs.resolution_state.resolution_intervals of
+    each aircraft), in the order they started."""
+    out = [
+        ResolutionSpan(aid, r.intruder, r.start_s, None if math.isinf(r.end_s) else r.end_s, r.how)
+        for aid in dict.fromkeys(e["aircraft_id"] for e in events)
+        for r in resolution_intervals(events, aid)
+    ]
     return sorted(out, key=lambda r: (r.start_s, r.aircraft, r.intruder))
 
 
@@ -130,7 +121,6 @@ def against_plan(a: AircraftLog, params: AircraftParams | None, events: list[dic
 
 
 __all__ = [
-    "RESOLUTION_KINDS",
     "ResolutionSpan",
     "against_plan",
     "flown_fuel_kg",
