@@ -28,9 +28,10 @@ def level_state(z=6000.0, v=230.0, psi=0.7, gamma=0.0, m=150e3) -> np.ndarray:
     return np.array([[0.0, 0.0, z, v, psi, gamma, m]])
 
 
-LINE = """
+# a 300 s scenario in the thesis wind: name, extra tables, then the [[aircraft]] tables
+SCENARIO = """
 [scenario]
-name = "line"
+name = "%s"
 seed = 5
 duration_s = 300
 origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
@@ -66,4 +67,4 @@ def line_scenario(aircraft: dict[str, tuple[float, int, str]], extra: str = ""):
 
     body = "".join(EAST % (a, x, x, x + 850 * 300 / 3600, m, prog)
                    for a, (x, m, prog) in aircraft.items())  # fmt: skip
-    return parse_scenario(LINE % (extra, body), "line.toml")
+    return parse_scenario(SCENARIO % ("line", extra, body), "line.toml")

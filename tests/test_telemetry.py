@@ -23,6 +23,7 @@ from fleet.run.session import recording_for, run
 from fleet.scenario import load_scenario, resolve_scenario_path
 from logs.reader import LogError, read_mcap, read_run
 from logs.recorder import McapRecorder
+from tests.conftest import SCENARIO
 
 RERUN = Path(sys.executable).with_name("rerun")
 
@@ -438,18 +439,6 @@ def test_progress_bar_only_on_a_terminal_and_not_with_quiet(monkeypatch) -> None
     assert cli._progress(10, quiet=False, what="x").disable
 
 
-TWO = """
-[scenario]
-name = "two-aircraft"
-seed = 5
-duration_s = 300
-origin = { lat_deg = 45.46, lon_deg = 9.19, alt_m = 0.0 }
-[wind]
-preset = "thesis"
-[world]
-hold = "linearized"
-%s
-"""
 AIRCRAFT = """
 [[aircraft]]
 id = "%s"
@@ -473,7 +462,7 @@ def test_two_aircraft_fly_in_lockstep_and_are_recorded_apart(tmp_path: Path) -> 
     from fleet.scenario import parse_scenario
 
     body = "".join(AIRCRAFT % (i, x, x, x + 20, x + 60) for i, x in (("AC1", -60), ("B-2", -20)))
-    sc = parse_scenario(TWO % body, "two.toml")
+    sc = parse_scenario(SCENARIO % ("two-aircraft", "", body), "two.toml")
     bus = InProcessBus()
     with recording_for(sc, "two", bus=bus, path=tmp_path / "two.mcap") as recording:
         recs = run(sc, steps=6, recording=recording)
@@ -502,7 +491,7 @@ def test_aircraft_with_different_ts_cannot_share_a_lockstep_run() -> None:
     body = AIRCRAFT % ("AC1", -60, -60, -40, 0) + (AIRCRAFT % ("AC2", -20, -20, 0, 40)).replace(
         "Ts_s = 2", "Ts_s = 5"
     )
-    sc = parse_scenario(TWO % body, "two.toml")
+    sc = parse_scenario(SCENARIO % ("two-aircraft", "", body), "two.toml")
     with pytest.raises(RunError, match=r"two.toml: aircraft\[1\].controller.Ts_s"):
         run(sc, steps=2)
 
