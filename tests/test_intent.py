@@ -473,3 +473,95 @@ def test_processes_mode_forwards_and_keeps_the_same_intents(tmp_path: Path) -> N
         ri, rp = log_i.aircraft[a].report, log_p.aircraft[a].report
         assert {**ri, "telemetry_published": 0} == {**rp, "telemetry_published": 0}
         assert np.array_equal(log_i.aircraft[a].state, log_p.aircraft[a].state)
+
+
+# ---------------------------------------------------------------------------------------------
+# a step's traffic decoded once per process (the workers' host) equals each payload parsed whole
+
+
+ORIGIN = (45.0, 9.0, 0.0)
+
+
+def _step_frames(n: int, edit=None):  # noqa: ANN001, ANN202
+    """Aircraft 1..n's ADSB_VEHICLE (world, link 0) and intent frames (agents, link 1) of a
+    step, as StepTraffic holds them; ``edit(j, frames)`` changes aircraft j's intent frames."""
+    from comms.mavlink.codec import aircraft_frames
+    from fleet.run.node import AGENT_LINK
+
+    adsb, intents = {}, {}
+    for j in range(1, n + 1):
+        state = np.array([3e4 * j, -2e4 * j, 6e3 + 300 * j, 230.0, 0.3 * j, 0.0, 1.5e5])
+        world = MavEncoder(*system_ids(j), KEY, link_id=0)
+        adsb[j] = aircraft_frames(world, f"AC{j}", 4.0, state, np.zeros(3), 0.5, 0.0, 0.0,
+                                  ORIGIN)[1]  # fmt: skip
+        it = dataclasses.replace(_intent(13, j % 2 == 0, seed=j), icao=icao_address(f"AC{j}"))
+        frames = split_frames(MavEncoder(*system_ids(j), KEY, link_id=AGENT_LINK).intent(it))
+        if edit is not None:
+            frames = edit(j, frames)
+        if frames:
+            intents[j] = b"".join(frames)
+    return adsb, intents
+
+
+def _intake_node(own: int):  # noqa: ANN202
+    from comms.mavlink.codec import FrameCache
+    from fleet.run.node import AgentNode
+
+    return AgentNode(
+        None, aircraft_id=f"AC{own}", index=own, bus=InProcessBus(), run_id="r",
+        origin=ORIGIN, model="simple", key=KEY, frame_cache=FrameCache(KEY),
+    )  # fmt: skip
+
+
+def _forged_path(j: int, frames: list[bytes]) -> list[bytes]:
+    if j == 2:  # a path frame re-signed with another key
+        it = dataclasses.replace(_intent(13, True, seed=2), icao=icao_address("AC2"))
+        frames[1] = split_frames(MavEncoder(*system_ids(2), bytes(32 * [7]), 1).intent(it))[1]
+    return frames
+
+
+def _claims_another(j: int, frames: list[bytes]) -> list[bytes]:
+    if j == 3:  # AC3's agent sends an intent claiming AC1
+        it = dataclasses.replace(_intent(13, False, seed=3), icao=icao_address("AC1"))
+        return split_frames(MavEncoder(*system_ids(3), KEY, 1).intent(it))
+    return frames
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [None, _forged_path, _claims_another, lambda j, f: f[:-1] if j == 1 else f,
+     lambda j, f: f[:1] + f if j == 4 else f],
+    ids=["clean", "bad-signature", "claims-another", "truncated", "repeated"],
+)  # fmt: skip
+def test_a_step_decoded_once_per_process_gives_each_agent_its_payloads_picture(edit) -> None:
+    """shared_traffic + AgentNode.take_step (the workers' path) leave each receiver with the
+    traffic, intents and decoder counts that parsing its whole payload gives (_on_state),
+    forged and broken intents included: per receiver the aircraft in its range."""
+    from fleet.run.node import END, shared_traffic
+    from fleet.run.workers import _payload
+
+    adsb, intents = _step_frames(5, edit)
+    frames = {j: (adsb[j], intents.get(j, b"")) for j in adsb}
+    table = shared_traffic(frames, MavDecoder(KEY), ORIGIN)
+    if edit is None:
+        assert all(e is not None and e.intent is not None for e in table.entries)
+    drops = 0
+    for own, others in [(6, [1, 2, 3, 4, 5]), (7, [2, 4]), (8, [1, 3, 5]), (9, [])]:
+        state = MavEncoder(*system_ids(own), KEY, link_id=0).state(END, 0.0, np.zeros(7))
+        whole, shared = _intake_node(own), _intake_node(own)
+        whole._on_state(whole._state_key, _payload(frames, others, state))
+        shared.take_step(table, others, state, lambda o=others, s=state: _payload(frames, o, s))
+        assert whole.ended.is_set() and shared.ended.is_set()
+        assert list(shared.traffic) == list(whole.traffic) == [icao_address(f"AC{j}")
+                                                               for j in others]  # fmt: skip
+        for a, (r, p) in whole.traffic.items():
+            assert shared.traffic[a][0] == r and np.array_equal(shared.traffic[a][1], p)
+        assert shared.intents == whole.intents
+        assert shared.dec.counts.as_dict() == whole.dec.counts.as_dict()
+        pw, ps = whole._picture(), shared._picture()
+        assert ps.keys == pw.keys and np.array_equal(ps.positions, pw.positions)
+        assert np.array_equal(ps.velocities, pw.velocities)
+        if edit is None and others:
+            assert len(shared.intents) == len(others)  # every intent whole
+        drops += whole.dec.counts.total_dropped
+    assert (drops == 0) == (edit is None)  # each broken intent is dropped by its receivers

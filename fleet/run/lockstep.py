@@ -68,6 +68,29 @@ class WorldRecord:
     source: np.ndarray | None = None  # (K, n) "agent" | "fallback" | "lost"
 
 
+@dataclass(frozen=True)
+class StepTraffic:
+    """One step's traffic for a host that delivers it whole: each aircraft's ADSB_VEHICLE
+    frame (by index), its intent frames of step k-1 (by index, those that came), and per live
+    agent (its id, the indices of the aircraft in its range, its TWFLEET_STATE frame). Agent i's
+    payload on the bus would be the frames of its range, their intents, then its state."""
+
+    adsb: list[bytes]
+    intents: dict[int, bytes]
+    agents: list[tuple[str, list[int], bytes]]
+
+    def payload(self, row: tuple[str, list[int], bytes]) -> bytes:
+        """The bus payload of one agent's row (what LockstepWorld publishes without a host)."""
+        _, others, state = row
+        frames = [self.adsb[j] for j in others]
+        frames += [self.intents[j] for j in others if j in self.intents]
+        frames.append(state)
+        return b"".join(frames)
+
+
+TrafficSink = Callable[[StepTraffic], None]
+
+
 def in_range(positions: np.ndarray, receivers: list[int], range_m: float | None) -> list[list[int]]:
     """For each receiver, the other aircraft within ``range_m`` of it (slant range in the ENU
     frame; None: every other one), in index order: a KD-tree query, O(K log K + pairs)."""
@@ -94,12 +117,15 @@ class LockstepWorld:
         bridge: FrameSink | None = None,
         alive: Callable[[str], str | None] | None = None,
         frame_cache: FrameCache | None = None,
+        deliver: TrafficSink | None = None,
     ) -> None:
         """``frame_cache``: the agents' FrameCache when they are in this process, so that the
-        intent frames the world decodes from their commands reach them decoded."""
+        intent frames the world decodes from their commands reach them decoded. ``deliver``:
+        a host that takes each step's traffic whole (a StepTraffic) instead of one payload per
+        agent on the bus (the workers' host: each worker gets each aircraft's frames once)."""
         self.sc, self.world, self.plans, self.bus = scenario, world, plans, bus
         self.run_id, self.telemetry, self.timeout_s = run_id, telemetry, float(timeout_s)
-        self.bridge = bridge
+        self.bridge, self.deliver = bridge, deliver
         acs = scenario.aircraft
         self.ids = [ac.id for ac in acs]
         self.index = {aid: i for i, aid in enumerate(self.ids)}
@@ -218,14 +244,17 @@ class LockstepWorld:
             return
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]
         near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
-        intents = intents or {}
-        for i, others in zip(live, near, strict=True):
-            # one payload: the traffic in ADS-B range, their intents, then the agent's state
-            frames = [adsb[j] for j in others]
-            if intents:
-                frames += [intents[j] for j in others if j in intents]
-            frames.append(self.enc[i].state(k, t, meas[i]))
-            self.bus.publish(mav_key(self.run_id, self.ids[i], "state"), b"".join(frames))
+        # one payload per agent: the traffic in ADS-B range, their intents, then its state
+        traffic = StepTraffic(
+            adsb, intents or {},
+            [(self.ids[i], others, self.enc[i].state(k, t, meas[i]))
+             for i, others in zip(live, near, strict=True)],
+        )  # fmt: skip
+        if self.deliver is not None:
+            self.deliver(traffic)
+            return
+        for row in traffic.agents:
+            self.bus.publish(mav_key(self.run_id, row[0], "state"), traffic.payload(row))
 
     def stop_agents(self) -> None:
         """Tell every live agent the run is over (a signed TWFLEET_STATE with step = END)."""

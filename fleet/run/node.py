@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,6 +42,7 @@ from comms.mavlink.codec import (
     TrafficReport,
     assemble_intent,
     icao_address,
+    split_frames,
     system_ids,
     traffic_report,
 )
@@ -88,6 +91,103 @@ def event_kind(reason: str) -> str:
     return "fallback"
 
 
+@dataclass(frozen=True)
+class SharedTraffic:
+    """One aircraft's frames of a step, decoded once for every agent of a process that has it
+    in range: its TrafficReport and ENU position, its intent (None: none came, or it makes
+    none), the frames accepted (its ADSB_VEHICLE and intent frames) and, of them, the intent
+    frames refused (``bad_intent``)."""
+
+    icao: int
+    report: TrafficReport
+    enu: np.ndarray
+    intent: Intent | None
+    frames: int
+    bad: int
+
+
+@dataclass(frozen=True)
+class SharedTable:
+    """A step's traffic decoded once per process, one row per aircraft (``index``: their
+    indices, ascending): the entries (None where one could not be shared) and, for the
+    pictures, their callsigns, ENU positions, ground velocities (as ``_picture`` makes them)
+    and intents' altitude spans, NaN where there is no entry or intent."""
+
+    index: np.ndarray
+    entries: list[SharedTraffic | None]
+    icao: np.ndarray
+    keys: list[str]
+    pos: np.ndarray
+    vel: np.ndarray
+    span: np.ndarray
+    resolves: np.ndarray  # the row's intent resolves conflicts (against someone)
+
+    def rows(self, others: list[int]) -> np.ndarray:
+        """The rows of the aircraft ``others`` (ascending indices, all in the table)."""
+        return np.searchsorted(self.index, np.asarray(others, dtype=np.intp))
+
+
+def ground_velocity(reports: list[TrafficReport]) -> np.ndarray:
+    """(n, 3) ENU ground velocities of ADSB_VEHICLE reports: course over ground from north,
+    ground speed, vertical speed."""
+    hdg = np.radians([r.heading_deg for r in reports])
+    gs = np.array([r.hor_velocity_ms for r in reports])
+    return np.column_stack([gs * np.sin(hdg), gs * np.cos(hdg),
+                            [r.ver_velocity_ms for r in reports]]).reshape(-1, 3)  # fmt: skip
+
+
+def shared_traffic(
+    frames: dict[int, tuple[bytes, bytes]], dec: MavDecoder, origin: tuple[float, float, float]
+) -> SharedTable:
+    """Each aircraft's (ADSB_VEHICLE, intent frames) of a step decoded once, by ``dec`` (the
+    process's decoder), with the ENU positions in one call. An aircraft whose frames are not
+    one clean ADSB_VEHICLE and intent frames of its own source claiming it gets None: its
+    receivers parse their payload whole, so that every drop is counted by every receiver as
+    without sharing (judge_intent is what they would make of the rest)."""
+    index = np.array(sorted(frames), dtype=np.intp)
+    entries: list[SharedTraffic | None] = [None] * len(index)
+    ok: list = []
+    for row, j in enumerate(index.tolist()):
+        adsb, intent = frames[j]
+        msgs = dec.decode(adsb)
+        if len(msgs) != 1 or msgs[0].get_msgId() != M.MAVLINK_MSG_ID_ADSB_VEHICLE:
+            continue
+        m = msgs[0]
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        parts = []
+        if intent:
+            split = split_frames(intent)
+            parts = dec.decode(intent) if split is not None else []
+            if split is None or len(parts) != len(split) or any(
+                p.get_msgId() not in INTENT_IDS or p.icao_address != m.ICAO_address
+                or (p.get_srcSystem(), p.get_srcComponent()) != src for p in parts
+            ):  # fmt: skip
+                continue
+        _, bad, it = judge_intent(parts, src) if parts else (0, 0, None)
+        ok.append((row, traffic_report(m), it, 1 + len(parts), bad))
+    n = len(index)
+    pos, vel, span = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 2), np.nan)
+    icao, keys, resolves = np.full(n, -1, dtype=np.int64), [""] * n, np.zeros(n, dtype=bool)
+    if ok:
+        at = [row for row, *_ in ok]
+        reps = [r for _, r, *_ in ok]
+        enu = geodetic_to_enu(
+            np.array([r.lat_deg for r in reps]),
+            np.array([r.lon_deg for r in reps]),
+            np.array([r.alt_m for r in reps]),
+            origin,
+        )
+        pos[at] = np.asarray(enu, dtype=float)
+        vel[at] = ground_velocity(reps)
+        for (row, r, it, k, bad), p in zip(ok, pos[at], strict=True):
+            entries[row] = SharedTraffic(r.icao, r, p, it, k, bad)
+            icao[row], keys[row] = r.icao, r.callsign
+            if it is not None:
+                span[row] = it.z_span
+                resolves[row] = bool(it.resolutions)
+    return SharedTable(index, entries, icao, keys, pos, vel, span, resolves)
+
+
 class AgentNode:
     def __init__(
         self,
@@ -121,14 +221,17 @@ class AgentNode:
         # traffic picture whose whole intent came with this step's state
         self.intents: dict[int, Intent] = {}
         self.intent: Intent | None = None  # the one this agent broadcast last
+        # the step's traffic as a SharedTable and this agent's rows of it (take_step), else None
+        self._shared: tuple[SharedTable, np.ndarray] | None = None
         self.published = 0  # protobuf telemetry messages
         self.steps_done = 0
         self._lock = threading.Lock()
         self._own_icao = icao_address(aircraft_id)
         self._command_key = mav_key(run_id, aircraft_id, "command")
+        self._state_key = mav_key(run_id, aircraft_id, "state")
         self.ended = threading.Event()
         self.started = threading.Event()  # the first state arrived: the world heard the plan
-        self._subs = [bus.subscribe(mav_key(run_id, aircraft_id, "state"), self._on_state)]
+        self._subs = [bus.subscribe(self._state_key, self._on_state)]
 
     # -- MAVLink in --------------------------------------------------------------------------
 
@@ -171,7 +274,44 @@ class AgentNode:
                     for (j, _), r in zip(new, made, strict=True):
                         entries[j] = r
                 self.traffic = {r.icao: (r, p) for r, p in entries}
+                self._shared = None
                 self.intents = self._intents(parts, adsb) if parts else {}
+        self._run(todo)
+
+    def take_step(
+        self, table: SharedTable, others: list[int], state: bytes, payload: Callable[[], bytes]
+    ) -> None:
+        """A step as a process that decoded its traffic once hands it over (shared_traffic):
+        the table, the aircraft in range (the world's order) and this agent's TWFLEET_STATE
+        frame. Equal to ``_on_state`` of the payload they make (``payload()``), counts
+        included; with a row that could not be shared (or this aircraft's own), that payload
+        is taken whole."""
+        rows = table.rows(others)
+        entries = [table.entries[r] for r in rows.tolist()]
+        if any(e is None for e in entries) or np.any(table.icao[rows] == self._own_icao):
+            self._on_state(self._state_key, payload())
+            return
+        todo = []
+        with self._lock:
+            for m in self.dec.decode(state):
+                if m.get_msgId() != M.MAVLINK_MSG_ID_TWFLEET_STATE:
+                    continue
+                if m.get_srcSystem() != self.sysid:
+                    self.dec.reject("wrong_source")
+                else:
+                    todo.append(m)
+            if todo:
+                self.traffic = {e.icao: (e.report, e.enu) for e in entries}
+                self.intents = {e.icao: e.intent for e in entries if e.intent is not None}
+                self._shared = (table, rows)
+                self.dec.counts.frames += sum(e.frames for e in entries)
+                bad = sum(e.bad for e in entries)
+                if bad:
+                    self.dec.reject("bad_intent", bad)
+        self._run(todo)
+
+    def _run(self, todo: list) -> None:
+        """The TWFLEET_STATEs a payload brought: control steps, or the end of the run."""
         if todo:
             self.started.set()
         for m in todo:
@@ -210,20 +350,27 @@ class AgentNode:
         north, ground speed, vertical speed); for the candidates it asks, with its intent if
         it came (predicted positions; bounds: horizontal hypot(L, l), or the 2-norm's; its
         next TW; its resolution against this aircraft)."""
-        items = list(self.traffic.items())
-        if not items:
-            return Picture([], np.zeros((0, 3)), np.zeros((0, 3)), lambda j: None)
-        rep = [r for _, (r, _) in items]
-        hdg = np.radians([r.heading_deg for r in rep])
-        gs = np.array([r.hor_velocity_ms for r in rep])
-        vel = np.column_stack([gs * np.sin(hdg), gs * np.cos(hdg),
-                               [r.ver_velocity_ms for r in rep]])  # fmt: skip
-        pos = np.array([p for _, (_, p) in items], dtype=float)
-        keys = [r.callsign for r in rep]
         own = self._own_icao
+        if self._shared is not None:  # the process's table: this agent's rows of it
+            table, rows = self._shared
+            keys = [table.keys[r] for r in rows.tolist()]
+            pos, vel, span = table.pos[rows], table.vel[rows], table.span[rows]
+            its = [table.entries[r].intent for r in rows.tolist()]
+            resolves = table.resolves[rows]
+        else:
+            items = list(self.traffic.items())
+            rep = [r for _, (r, _) in items]
+            vel = ground_velocity(rep)
+            pos = np.array([p for _, (_, p) in items], dtype=float).reshape(-1, 3)
+            keys = [r.callsign for r in rep]
+            its = [self.intents.get(a) for a, _ in items]
+            span = np.array([(np.nan, np.nan) if it is None else it.z_span for it in its])
+            resolves = np.array([it is not None and bool(it.resolutions) for it in its], bool)
+        if not keys:
+            return Picture([], np.zeros((0, 3)), np.zeros((0, 3)), lambda j: None)
 
         def make(j: int) -> OtherAircraft:
-            it = self.intents.get(items[j][0])
+            it = its[j]
             if it is None:
                 return OtherAircraft(keys[j], pos[j], vel[j])
             bh, bv = it.separation_bounds
@@ -239,10 +386,8 @@ class AgentNode:
                     (r.offset, r.offset_rate, it.t_s)),
             )  # fmt: skip
 
-        its = [self.intents.get(a) for a, _ in items]
-        span = np.array([(np.nan, np.nan) if it is None else it.z_span for it in its])
-        mine = np.flatnonzero([it is not None and bool(it.resolutions) and
-                               it.resolving(own) is not None for it in its])  # fmt: skip
+        mine = np.array([j for j in np.flatnonzero(resolves).tolist()
+                         if its[j].resolving(own) is not None], dtype=np.intp)  # fmt: skip
         return Picture(keys, pos, vel, make, span, mine)
 
     def _intents(self, parts: list, adsb: dict[int, object]) -> dict[int, Intent]:
@@ -283,12 +428,19 @@ class AgentNode:
             return
         from logs import schema as S
 
-        reps = [r for r, _ in self.traffic.values()]
+        if self._shared is not None:
+            table, rows = self._shared
+            at = rows.tolist()
+            reps = [table.entries[r].report for r in at]
+            pos = table.pos[rows]
+        else:
+            reps = [r for r, _ in self.traffic.values()]
+            pos = np.array([p for _, p in self.traffic.values()]).reshape(-1, 3)
         msg = S.Traffic(
             t_s=t, step=k, aircraft_id=self.id, known=len(reps), intents_known=len(self.intents)
         )
         if reps and self.traffic_log > 0:
-            rel = np.array([p for _, p in self.traffic.values()]) - state[None, 0:3]
+            rel = pos - state[None, 0:3]
             order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.traffic_log]
             for j in order:
                 r = reps[j]
@@ -405,4 +557,6 @@ class AgentNode:
             s.undeclare()
 
 
-__all__ = ["AGENT_LINK", "AgentNode", "event_kind", "judge_intent"]
+__all__ = [
+    "AGENT_LINK", "AgentNode", "SharedTraffic", "event_kind", "judge_intent", "shared_traffic",
+]  # fmt: skip

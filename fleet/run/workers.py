@@ -26,10 +26,10 @@ import numpy as np
 
 from comms.bus import InProcessBus
 from comms.keys import MAV, everything, mav_key, parse_key
-from comms.mavlink.codec import FrameCache
+from comms.mavlink.codec import FrameCache, MavDecoder
 from fleet.run.agents import make_agent
-from fleet.run.lockstep import LockstepWorld, WorldRecord
-from fleet.run.node import AgentNode
+from fleet.run.lockstep import LockstepWorld, StepTraffic, WorldRecord
+from fleet.run.node import AgentNode, shared_traffic
 from fleet.run.prepare import PreparedRun, Progress
 from fleet.scenario import Scenario
 from logs.publisher import Publisher
@@ -71,6 +71,14 @@ class _WorkerSetup:
     wind_samples: int
 
 
+STEP = "\x00step"  # the key of a step's traffic sent whole (no bus key starts with NUL)
+
+
+def _payload(traffic: dict[int, tuple[bytes, bytes]], others: list[int], state: bytes) -> bytes:
+    """The bus payload an agent's row of a step makes (fleet.run.lockstep.StepTraffic)."""
+    return b"".join([traffic[j][0] for j in others] + [traffic[j][1] for j in others] + [state])
+
+
 def _serve(conn: Connection, w: _WorkerSetup) -> None:
     """A worker: its agents' nodes on a local bus; each payload in, what they published out."""
     from fleet.run.threads import single_blas_thread
@@ -105,6 +113,18 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
         )
         for i, plan in zip(w.indices, w.plans, strict=True)
     ]
+    by_id = {nd.id: nd for nd in nodes}
+    shared = MavDecoder(w.key, frames)  # this process's decoding of each step's traffic
+
+    def take_step(step: tuple[dict[int, tuple[bytes, bytes]], list]) -> None:
+        # each aircraft's frames decoded once, every agent given its rows of them
+        traffic, rows = step
+        table = shared_traffic(traffic, shared, w.origin)
+        for aid, others, state in rows:
+            by_id[aid].take_step(
+                table, others, state, lambda o=others, s=state: _payload(traffic, o, s)
+            )
+
     for nd in nodes:
         nd.announce()
     conn.send(out[:])
@@ -115,7 +135,10 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
         except EOFError:  # the world is gone
             return
         for key, payload in batch:
-            bus.publish(key, payload)
+            if key == STEP:
+                take_step(payload)
+            else:
+                bus.publish(key, payload)
         if all(nd.ended.is_set() for nd in nodes):
             for nd in nodes:
                 nd.report()
@@ -218,6 +241,21 @@ class WorkersHost:
                 seen[w] = got = (now, why)
             return got[1]
 
+        def deliver(step: StepTraffic) -> None:
+            # each worker gets the frames of the aircraft its agents have in range once, and
+            # per agent the indices of those aircraft and its state
+            rows: list[list] = [[] for _ in conns]
+            for row in step.agents:
+                w = owner.get(row[0])
+                if w is not None and not done[w].is_set():
+                    rows[w].append(row)
+            for w, mine in enumerate(rows):
+                if mine:
+                    need = np.unique(np.concatenate([np.asarray(r[1], dtype=np.intp)
+                                                     for r in mine])).tolist()  # fmt: skip
+                    frames = {j: (step.adsb[j], step.intents.get(j, b"")) for j in need}
+                    outbox[w].put((STEP, (frames, mine)))
+
         sub = bus.subscribe(mav_key(run_id, "*", "state"), to_worker)
         pumps = [  # per worker: its messages out, its payloads in
             threading.Thread(target=fn, args=(w,), daemon=True)
@@ -227,6 +265,7 @@ class WorkersHost:
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=run_id, telemetry=recording.publisher,
             key=self.key, timeout_s=self.timeout_s, bridge=self.bridge, alive=alive,
+            deliver=deliver,
         )  # fmt: skip
         try:
             for th in pumps:
