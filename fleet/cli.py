@@ -104,13 +104,44 @@ def main() -> None:
     "--t-s", "t_s", default="0,600,1200", show_default=True, help="Times [s], comma-separated."
 )
 @click.option("--z-km", "z_km", default=6.0, show_default=True, type=float, help="Altitude [km].")
-@click.option("--json", "json_out", is_flag=True, help="Print the statistics as JSON.")
+@click.option(
+    "--json",
+    "json_out",
+    is_flag=False,
+    flag_value="-",
+    default=None,
+    metavar="[OUT.json]",
+    help="Print the statistics as JSON; with --probe, write the probes' winds to OUT.json.",
+)
+@click.option(
+    "--probe",
+    "probe_csv",
+    type=click.Path(dir_okay=False),
+    help="CSV of probes (lat_deg,lon_deg,alt_m,t_s): their forecast and truth wind (--json).",
+)
 @_bad_input
-def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool) -> None:
+def wind(
+    scenario: str,
+    plot: str | None,
+    t_s: str,
+    z_km: float,
+    json_out: str | None,
+    probe_csv: str | None,
+) -> None:
     """Draw the forecast and stochastic wind at one altitude (thesis Fig. 2.1, 2.2) and print
-    field statistics."""
+    field statistics; or, with --probe, write the wind at the probes to --json OUT.json."""
     from fleet.world.wind.build import build_truth_wind
     from fleet.world.wind.slice import slice_statistics, wind_slice
+
+    if probe_csv is not None:
+        from fleet.cli_wind import write_probes
+
+        if json_out in (None, "-"):
+            raise click.BadParameter("--probe needs --json OUT.json", param_hint="--json")
+        _out_file(click.get_current_context(), None, json_out)  # type: ignore[arg-type]
+        n = write_probes(_load(scenario), probe_csv, json_out)
+        click.echo(f"wrote {json_out} ({n} probes)", err=True)
+        return
 
     times = sorted(_floats(t_s, "--t-s"))
     if any(t < 0 for t in times):
@@ -141,8 +172,12 @@ def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool)
         "z_km": z_km,
         "times": stats,
     }
-    if json_out:
+    if json_out == "-":
         click.echo(json.dumps(header, indent=2))
+    elif json_out:
+        Path(_out_file(click.get_current_context(), None, json_out)).write_text(  # type: ignore[arg-type]
+            json.dumps(header, indent=2) + "\n"
+        )
     else:
         gr = header["grid"]
         click.echo(
@@ -167,7 +202,7 @@ def wind(scenario: str, plot: str | None, t_s: str, z_km: float, json_out: bool)
         from logs.wind_plot import plot_wind_slice
 
         out = plot_wind_slice(sl, plot, title=f"{sc.name}: truth wind (seed {sc.seed})")
-        click.echo(f"wrote {out}", err=json_out)
+        click.echo(f"wrote {out}", err=json_out == "-")
 
 
 @main.command("plan")

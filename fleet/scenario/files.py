@@ -17,6 +17,7 @@ k(z) = z/3 + 5 and kz(z) = 0.5 (z/3 + 5), wind standard deviation in km/h.
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import importlib.resources
 import math
@@ -219,6 +220,9 @@ class WindConfig:
     jet_speed_ms: float | None
     jet_direction_rad: float | None
     stochastic_scale: float
+    forecast: str = "synthetic"  # "synthetic" | "grib2"
+    grib2: tuple[str, ...] = ()  # GRIB2 paths (relative ones joined to the scenario's folder)
+    start_utc: datetime.datetime | None = None  # UTC time of t = 0 (None: first valid time)
 
 
 @dataclass(frozen=True)
@@ -322,6 +326,9 @@ class _WindIn(_Strict):
     jet_speed_kmh: float | None = None
     jet_direction_deg: float | None = None
     stochastic_scale: float = 1.0
+    forecast: Literal["synthetic", "grib2"] = "synthetic"
+    grib2: list[str] = []
+    start_utc: str | None = None
 
 
 class _WorldIn(_Strict):
@@ -802,6 +809,37 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
     )
 
 
+def _grib2_forecast(w: _WindIn, source: str) -> tuple[tuple[str, ...], datetime.datetime | None]:
+    """The GRIB2 forecast's files (joined to the scenario file's folder) and start time."""
+    if w.forecast != "grib2":
+        _need(not w.grib2, "wind.grib2", 'GRIB2 files need forecast = "grib2"')
+        _need(w.start_utc is None, "wind.start_utc", 'a start time needs forecast = "grib2"')
+        return (), None
+    _need(bool(w.grib2), "wind.grib2", 'forecast = "grib2" needs at least one GRIB2 file')
+    _need(
+        w.preset in ("thesis", "forecast-only"),
+        "wind.preset",
+        f'preset {_show(w.preset)} has no forecast; with forecast = "grib2" use "thesis" or '
+        '"forecast-only"',
+    )
+    folder = pathlib.Path(source).parent
+    paths = tuple(os.path.normpath(folder / p) for p in w.grib2)
+    if w.start_utc is None:
+        return paths, None
+    try:
+        start = datetime.datetime.fromisoformat(w.start_utc)
+    except ValueError:
+        start = None
+    _need(
+        start is not None and start.tzinfo is not None,
+        "wind.start_utc",
+        f'must be an ISO 8601 time with its zone, e.g. "2026-12-15T00:00:00Z", got '
+        f"{_show(w.start_utc)}",
+    )
+    assert start is not None
+    return paths, start.astimezone(datetime.UTC)
+
+
 def _build(f: _FileIn, source: str, text: str) -> Scenario:
     s = f.scenario
     _need(s.name.strip() != "", "scenario.name", "must be non-empty")
@@ -838,6 +876,7 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         "wind.stochastic_scale",
         f"must be >= 0, got {w.stochastic_scale:g}",
     )
+    grib2, start_utc = _grib2_forecast(w, source)
     wind = WindConfig(
         preset=w.preset,
         step_s=w.step_s,
@@ -848,6 +887,9 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
         if w.jet_direction_deg is None
         else math.radians(w.jet_direction_deg),
         stochastic_scale=w.stochastic_scale,
+        forecast=w.forecast,
+        grib2=grib2,
+        start_utc=start_utc,
     )
 
     wo = f.world

@@ -6,10 +6,11 @@ import dataclasses
 
 import numpy as np
 
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, ScenarioError
 from fleet.scenario.seeding import stream
 from fleet.world.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
-from fleet.world.wind.grid import WindGrid
+from fleet.world.wind.grid import Array, WindGrid
+from fleet.world.wind.regrid import CoverageError, Needs, regrid
 from fleet.world.wind.stochastic import THESIS, StochasticField
 from fleet.world.wind.truth import TruthWind
 
@@ -25,10 +26,37 @@ def scenario_extent(scenario: Scenario) -> tuple[float, float, float, float]:
     return arr[:, 0].min() - m, arr[:, 0].max() + m, arr[:, 1].min() - m, arr[:, 1].max() + m
 
 
+def grib2_needs(scenario: Scenario) -> Needs:
+    """What the run asks of a GRIB2 forecast: the origin, the altitudes flown and the times."""
+    zs = [ac.initial.position_m[2] for ac in scenario.aircraft]
+    zs += [tw.z_m for ac in scenario.aircraft for tw in ac.tws]
+    t0 = min(ac.tws[0].t_s for ac in scenario.aircraft)  # the run starts there (the lockstep)
+    o, start = scenario.origin, scenario.wind.start_utc
+    return Needs(
+        (o.lat_deg, o.lon_deg, o.alt_m),
+        (min(zs), max(zs)),
+        (t0, t0 + scenario.duration_s),
+        None if start is None else start.timestamp(),
+    )
+
+
+def grib2_forecast(scenario: Scenario, grid: WindGrid) -> tuple[Forecast, Array]:
+    """The scenario's GRIB2 forecast on ``grid`` (the members' mean) and its members' winds
+    (n_members, nt, n_points, 3); a file that cannot serve the run is a ScenarioError."""
+    from fleet.world.wind.grib2 import read_files
+
+    try:
+        return regrid(read_files(scenario.wind.grib2), grid, grib2_needs(scenario))
+    except CoverageError as e:
+        raise ScenarioError(e.file, e.key, e.reason) from None
+
+
 def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
     cfg = scenario.wind
     if cfg.preset in ("calm", "stochastic-only"):
         return calm_forecast(grid)
+    if cfg.forecast == "grib2":
+        return grib2_forecast(scenario, grid)[0]
     jet = JetParams.random(
         stream(scenario.seed, "wind", "forecast"), cfg.jet_speed_ms, cfg.jet_direction_rad
     )
