@@ -9,6 +9,7 @@ from bench import (  # noqa: E402
     bench_analysis,
     bench_avoidance,
     bench_fleet,
+    bench_grib2,
     bench_logs,
     bench_mpc,
     bench_plan,
@@ -19,6 +20,7 @@ from bench import (  # noqa: E402
 
 for mod in (
     bench_wind,
+    bench_grib2,
     bench_world,
     bench_plan,
     bench_mpc,

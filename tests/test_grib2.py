@@ -32,11 +32,13 @@ from fleet.world.wind.regrid import (
     rotate,
 )
 from tests.grib_files import (
+    LEVELS_HPA,
     GribSpec,
     LatLonGrid,
     grid_points,
     grid_x_axis_angle,
     lambert_around,
+    temperature_k,
     write_grib2,
 )
 
@@ -514,3 +516,20 @@ def test_wind_json_flag_still_prints_the_statistics_for_a_grib2_scenario(tmp_pat
     assert [t["t_s"] for t in data["times"]] == [0.0, 100.0]
     # at 6 km, x = y = 0: 12 + 6 = 18 m/s east, -4 + 3 = -1 m/s north (km/h in the statistics)
     assert 40.0 < data["times"][0]["forecast_speed_mean_kmh"] < 90.0
+
+
+def test_variables_on_other_level_sets_are_read_on_their_common_levels(tmp_path):
+    """t on more levels than u, v, w (one dataset cannot hold them: one pass per variable):
+    the levels common to all are kept, and t is right on them."""
+    a = _write(tmp_path, "a.grib2", GribSpec(LATLON, linear_wind, temperature=False))
+    more = GribSpec(LATLON, linear_wind, levels_hpa=(900, 850, 700, 600, 500, 300, 250),
+                    skip=("u", "v", "w"))  # fmt: skip
+    b = _write(tmp_path, "b.grib2", more)
+    both = tmp_path / "both.grib2"
+    both.write_bytes(open(a, "rb").read() + open(b, "rb").read())
+    f = read_grib2(str(both), "wind.grib2[0]")
+    np.testing.assert_array_equal(f.p_pa, np.array(LEVELS_HPA) * 100.0)
+    assert f.temperature_k is not None and f.temperature_k.shape == f.u.shape
+    lat, lon = grid_points(LATLON)
+    x, _ = _xy(lat, lon)
+    np.testing.assert_allclose(f.temperature_k[0, 0, 2], temperature_k(50000.0, x), atol=1e-3)

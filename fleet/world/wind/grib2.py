@@ -53,21 +53,33 @@ class GribFields:
     members: tuple[int, ...]  # perturbation numbers (one 0 for a deterministic file)
 
 
-def _open(path: str, key: str, short_name: str) -> Any:
-    """The file's isobaric messages of one shortName as an xarray Dataset (None if none)."""
+def _open(path: str, key: str, short_names: list[str]) -> Any:
+    """The file's isobaric messages of these shortNames as one xarray Dataset."""
     import xarray as xr
 
     kwargs = {
         "indexpath": "",  # never write an index file beside the data
         "squeeze": False,
         "errors": "raise",  # a corrupt message is an error, not a logged traceback
-        "filter_by_keys": {"typeOfLevel": LEVEL, "shortName": short_name},
+        "filter_by_keys": {"typeOfLevel": LEVEL, "shortName": short_names},
     }
+    return xr.open_dataset(path, engine="cfgrib", backend_kwargs=kwargs)
+
+
+def _open_variables(path: str, key: str, names: list[str]) -> dict[str, Any]:
+    """name -> a Dataset holding it (None if the file has none): one pass over the file, or,
+    when the variables do not form one dataset (other level sets), one pass per variable."""
+    from cfgrib.dataset import DatasetBuildError
+
     try:
-        ds = xr.open_dataset(path, engine="cfgrib", backend_kwargs=kwargs)
+        try:
+            ds = _open(path, key, names)
+            return {n: ds if n in ds.data_vars else None for n in names}
+        except DatasetBuildError:
+            found = {n: _open(path, key, [n]) for n in names}
+            return {n: ds if n in ds.data_vars else None for n, ds in found.items()}
     except Exception as e:  # cfgrib raises EOFError, ValueError, its own errors, ...
         raise ScenarioError(path, key, f"not a readable GRIB file ({e})") from None
-    return ds if short_name in ds.data_vars else None
 
 
 def _check_file(path: str, key: str) -> None:
@@ -93,9 +105,7 @@ def _array(ds: Any, name: str, horizontal: tuple[str, ...]) -> tuple[Array, Any]
 def read_grib2(path: str, key: str) -> GribFields:
     """Read one GRIB2 file's isobaric u, v, vertical velocity, gh and t."""
     _check_file(path, key)
-    found: dict[str, Any] = {}
-    for name in (*HORIZONTAL, *VERTICAL, *OPTIONAL):
-        found[name] = _open(path, key, name)
+    found = _open_variables(path, key, [*HORIZONTAL, *VERTICAL, *OPTIONAL])
     for name in HORIZONTAL:
         if found[name] is None:
             raise ScenarioError(
