@@ -30,7 +30,7 @@ from agents.trajectory.replan import replan
 from agents.wind_ar import ARRLS, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
-WIND_MODELS = ("ar-rls", "field", "ar1", "none")
+WIND_MODELS = ("ar-rls", "field", "ar1", "none", "ensemble")
 SEPARATION_SLOTS = 4  # rows per horizon step set up for avoidance "mpc" (more grow them)
 SLACK_EVENT_M = 1e-3  # a separation slack above this is an event
 # once its resolutions are over, an aircraft this far from its plan [m] re-plans through its
@@ -46,6 +46,9 @@ Array = NDArray[np.float64]
 # (positions (K, 3), times (T,)) -> the forecast wind averaged over the positions at each time,
 # (T, 3) [m/s] (fleet.world.wind.forecast.Forecast.mean_times)
 ForecastFn = Callable[[Array, Array], Array]
+# (positions (M, 3), times (M,)) -> the ensemble members' deviations from the forecast at each
+# position at its time, (n_members, M, 3) [m/s] (Forecast.member_deviations)
+EnsembleFn = Callable[[Array, Array], Array]
 
 
 @functools.lru_cache(maxsize=32)
@@ -130,10 +133,14 @@ class Agent:
         avoidance: str = "none",
         minima: Minima = Minima(),  # noqa: B008 (frozen, immutable)
         key: str = "",
+        ensemble: EnsembleFn | None = None,
     ) -> None:
         prog = programs.program(program)
         if wind_model not in WIND_MODELS:
             raise ValueError(f"unknown wind model {wind_model!r} (known: {', '.join(WIND_MODELS)})")
+        if wind_model == "ensemble" and ensemble is None:
+            raise ValueError('wind model "ensemble" needs a forecast with ensemble members')
+        self.ensemble = ensemble
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
         self.p, self.plan, self.ts, self.m = params, plan, float(ts), int(horizon)
@@ -204,6 +211,10 @@ class Agent:
             return np.zeros((1, m, 3))
         if self.wind_model == "none":
             return wf[None]
+        if self.wind_model == "ensemble":  # the members' deviations along the predicted path
+            assert self.ensemble is not None
+            pos = self._future_positions(state)
+            return wf[None] + self.ensemble(pos, t + self.ts * np.arange(m))
         ar = None
         if self.wind_model == "ar-rls" and self.ar.ready:
             ar = self.ar.scenarios(n, m, self.rng)  # None while the fit is explosive
@@ -294,7 +305,9 @@ class Agent:
         winds = self._winds(wf, state, t)
         ref_pos, psi_r = self.plan.track(t + self.ts * np.arange(1, self.m + 1))
         rest = None
-        if self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
+        if self.n_rest and self.wind_model == "ensemble":  # the members serve every step
+            rest = winds
+        elif self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
         assured = None if traffic is None else self._assure(t, state, wf, traffic)
         sep = None

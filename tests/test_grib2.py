@@ -533,3 +533,69 @@ def test_variables_on_other_level_sets_are_read_on_their_common_levels(tmp_path)
     lat, lon = grid_points(LATLON)
     x, _ = _xy(lat, lon)
     np.testing.assert_allclose(f.temperature_k[0, 0, 2], temperature_k(50000.0, x), atol=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# ensembles: the members as the MPC's scenarios
+
+OFFSETS = {0: 0.0, 1: 2.0, 2: -1.0, 3: 3.0}  # m/s toward local east, per perturbationNumber
+GEFS = {"gefs.grib2": GribSpec(LATLON, linear_wind, members=tuple(OFFSETS),
+                               member_offset_ms=OFFSETS.get)}  # fmt: skip
+
+
+def _ensemble_scenario(tmp_path, specs=GEFS):
+    path = _grib_scenario(tmp_path, specs)
+    text = open(path).read() + '[aircraft.controller]\nwind_model = "ensemble"\n'
+    (tmp_path / "ens.toml").write_text(text)
+    return str(tmp_path / "ens.toml")
+
+
+def test_member_deviations_along_a_path(tmp_path):
+    """Forecast.member_deviations: each member minus the mean, at each point at its time."""
+    f = read_grib2(_write(tmp_path, "gefs.grib2", GEFS["gefs.grib2"]), "wind.grib2[0]")
+    fc, members = regrid([f], GRID, NEEDS)
+    pos, lat, lon, _ = _sample_points(20)
+    t = np.linspace(0.0, 3600.0, 20)
+    dev = fc.member_deviations(pos, t)
+    assert dev.shape == (4, 20, 3)
+    g = meridian_convergence_rad(lat, lon, ORIGIN)
+    for k, off in enumerate(OFFSETS.values()):
+        e, n = rotate(dev[k, :, 0], dev[k, :, 1], -g)  # to local east/north
+        np.testing.assert_allclose(e, off - 1.0, atol=1e-3)
+        np.testing.assert_allclose(n, 0.0, atol=1e-3)
+    np.testing.assert_allclose(dev[..., 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(dev.sum(axis=0), 0.0, atol=1e-9)
+
+
+def test_ensemble_wind_model_uses_the_members_as_scenarios(tmp_path):
+    """wind_model = "ensemble": the agent's scenarios are the forecast plus each member's
+    deviation along the predicted path (4 members, 4 scenarios); a short closed loop flies
+    within the limits."""
+    from fleet.analysis.summary import summary
+    from fleet.run.agents import ensemble_of, make_agent
+    from fleet.run.session import run_single
+    from fleet.scenario.planning import plan_aircraft
+
+    sc = load_scenario(_ensemble_scenario(tmp_path))
+    assert sc.aircraft[0].controller.wind_model == "ensemble"
+    fc = build_truth_wind(sc).forecast
+    agent = make_agent(sc, sc.aircraft[0], plan_aircraft(sc.aircraft[0]), fc.mean_times,
+                       ensemble_of(fc))  # fmt: skip
+    ac = sc.aircraft[0]
+    state = np.array([*ac.initial.position_m, ac.speed_ms, 0.0, 0.0, ac.params.mass_kg])
+    wf = agent._forecast_model(state, 0.0)
+    winds = agent._winds(wf, state, 0.0)
+    assert winds.shape == (4, agent.m, 3)
+    np.testing.assert_allclose(winds - wf[None], fc.member_deviations(
+        agent._future_positions(state), agent.ts * np.arange(agent.m)), atol=1e-12)  # fmt: skip
+    s = summary(sc, run_single(sc, steps=30))["aircraft"][0]
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9 and s["fallbacks"] == 0
+
+
+def test_ensemble_wind_model_needs_members(tmp_path):
+    with pytest.raises(ScenarioError, match='"ensemble" needs a GRIB2 forecast'):
+        parse_scenario(_scenario_text("") + '[aircraft.controller]\nwind_model = "ensemble"\n')
+    path = _ensemble_scenario(tmp_path, RAP_F00_F01)
+    r = _fleet_wind(path)
+    assert r.returncode == 2 and "no ensemble members (perturbationNumber)" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     from comms.keys import mav_key
     from comms.mavlink.codec import FrameCache
     from comms.zenoh_bus import ZenohBus
-    from fleet.run.agents import make_agent
+    from fleet.run.agents import ensemble_of, make_agent
     from fleet.run.node import AgentNode
     from fleet.scenario import load_scenario
     from fleet.scenario.planning import plan_aircraft
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     nodes = []
     for aid in a.aircraft:
         ac = sc.aircraft[index[aid]]
-        agent = make_agent(sc, ac, plan_aircraft(ac), forecast)
+        agent = make_agent(sc, ac, plan_aircraft(ac), forecast, ensemble_of(fc))
         nodes.append(
             AgentNode(
                 agent,

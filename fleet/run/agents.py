@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.agent import Agent, ForecastFn
+from agents.agent import Agent, EnsembleFn, ForecastFn
 from agents.avoidance import Minima
 from agents.programs import program
 from agents.scenario_count import n_finite_horizon, n_receding
@@ -13,6 +13,7 @@ from agents.trajectory import Trajectory
 from fleet.scenario import AircraftConfig, Scenario
 from fleet.scenario.seeding import stream
 from fleet.world.tracking import tw_planes
+from fleet.world.wind.forecast import Forecast
 
 
 def scenario_count_rest(ac: AircraftConfig) -> int:
@@ -79,8 +80,17 @@ def mass_error(scenario: Scenario, ac: AircraftConfig) -> float:
     return float(np.clip(1.0 + ac.mass_error_std * g.standard_normal(), 0.5, 1.5))
 
 
+def ensemble_of(fc: Forecast | None) -> EnsembleFn | None:
+    """The members' deviations of a forecast with ensemble members (wind_model "ensemble")."""
+    return fc.member_deviations if fc is not None and fc.members is not None else None
+
+
 def make_agent(
-    scenario: Scenario, ac: AircraftConfig, plan: Trajectory, forecast: ForecastFn | None
+    scenario: Scenario,
+    ac: AircraftConfig,
+    plan: Trajectory,
+    forecast: ForecastFn | None,
+    ensemble: EnsembleFn | None = None,
 ) -> Agent:
     """The Agent of one aircraft, with its own random streams drawn from the scenario seed."""
     n = scenario_count(ac)
@@ -105,6 +115,7 @@ def make_agent(
         avoidance=ac.controller.avoidance,
         minima=Minima(sep.h_m, sep.v_m, sep.lookahead_s),
         key=ac.id,
+        ensemble=ensemble,
     )
 
 

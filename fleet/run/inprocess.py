@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from comms.mavlink.codec import FrameCache
-from fleet.run.agents import make_agent
+from fleet.run.agents import ensemble_of, make_agent
 from fleet.run.lockstep import LockstepWorld, WorldRecord
 from fleet.run.node import AgentNode
 from fleet.run.prepare import PreparedRun, Progress
@@ -36,7 +36,7 @@ class InProcessHost:
         frames = FrameCache(self.key)
         nodes = [
             AgentNode(
-                make_agent(sc, ac, plan, forecast),
+                make_agent(sc, ac, plan, forecast, ensemble_of(fc)),
                 aircraft_id=ac.id,
                 index=i,
                 bus=bus,

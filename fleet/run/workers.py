@@ -27,7 +27,7 @@ import numpy as np
 from comms.bus import InProcessBus
 from comms.keys import MAV, everything, mav_key, parse_key
 from comms.mavlink.codec import FrameCache
-from fleet.run.agents import make_agent
+from fleet.run.agents import ensemble_of, make_agent
 from fleet.run.lockstep import LockstepWorld, WorldRecord
 from fleet.run.node import AgentNode
 from fleet.run.prepare import PreparedRun, Progress
@@ -69,6 +69,7 @@ class _WorkerSetup:
     key: bytes | None
     traffic_log: int
     wind_samples: int
+    ensemble: object = None  # the forecast's members' deviations (wind_model "ensemble")
 
 
 def _serve(conn: Connection, w: _WorkerSetup) -> None:
@@ -90,7 +91,7 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
     frames = FrameCache(w.key)
     nodes = [
         AgentNode(
-            make_agent(sc, sc.aircraft[i], plan, w.forecast),
+            make_agent(sc, sc.aircraft[i], plan, w.forecast, w.ensemble),
             aircraft_id=sc.aircraft[i].id,
             index=i,
             bus=bus,
@@ -153,7 +154,7 @@ class WorkersHost:
             mine, theirs = ctx.Pipe()
             setup = _WorkerSetup(
                 sc, g, [prep.plans[i] for i in g], forecast, run_id, prep.origin, self.key,
-                self.traffic_log, recording.publisher.wind_samples,
+                self.traffic_log, recording.publisher.wind_samples, ensemble_of(fc),
             )  # fmt: skip
             p = ctx.Process(target=_serve, args=(theirs, setup), daemon=True)
             p.start()

@@ -65,7 +65,7 @@ MIN_SUBSTEPS = 10  # RK4 sub-step at most Ts/10
 MODELS = ("simple", "complex")
 PROGRAMS = PROGRAM_NAMES  # agents.programs: the table of Chapter 5's programs
 SCENARIO_RULES = ("finite-horizon", "receding")  # (5.15); (5.18)/(5.21)
-WIND_MODELS = ("ar-rls", "field", "ar1", "none")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2.2
+WIND_MODELS = ("ar-rls", "field", "ar1", "none", "ensemble")  # Sec. 5.2.2.1, 5.2.2.3, 5.2.2.2
 DREFS = ("timed", "shortest")
 HOLDS = ("inputs", "linearized")
 WIND_PRESETS = ("thesis", "calm", "forecast-only", "stochastic-only")
@@ -375,7 +375,7 @@ class _ControllerIn(_Strict):
     epsilon: float = 0.1
     beta: float = 1e-6
     scenarios: Any = "receding"  # str | int, checked in _build (a union would split the error)
-    wind_model: Literal["ar-rls", "field", "ar1", "none"] = "ar-rls"
+    wind_model: Literal["ar-rls", "field", "ar1", "none", "ensemble"] = "ar-rls"
     ar_order: int = 3
     forgetting: float = 0.992
     noise_variance: Literal["innovations", "thesis"] = "innovations"
@@ -937,6 +937,12 @@ def _build(f: _FileIn, source: str, text: str) -> Scenario:
     )
 
     _need(len(f.aircraft) >= 1, "aircraft", "need at least one [[aircraft]]")
+    for k, a in enumerate(f.aircraft):
+        _need(
+            a.controller.wind_model != "ensemble" or w.forecast == "grib2",
+            f"aircraft[{k}].controller.wind_model",
+            'wind model "ensemble" needs a GRIB2 forecast with members (forecast = "grib2")',
+        )
     aircraft: list[AircraftConfig] = []
     seen: dict[str, int] = {}
     for k, a in enumerate(f.aircraft):

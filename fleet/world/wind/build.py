@@ -46,9 +46,18 @@ def grib2_forecast(scenario: Scenario, grid: WindGrid) -> tuple[Forecast, Array]
     from fleet.world.wind.grib2 import read_files
 
     try:
-        return regrid(read_files(scenario.wind.grib2), grid, grib2_needs(scenario))
+        fc, members = regrid(read_files(scenario.wind.grib2), grid, grib2_needs(scenario))
     except CoverageError as e:
         raise ScenarioError(e.file, e.key, e.reason) from None
+    users = [ac.id for ac in scenario.aircraft if ac.controller.wind_model == "ensemble"]
+    if users and fc.members is None:
+        raise ScenarioError(
+            scenario.wind.grib2[0],
+            "wind.grib2[0]",
+            f"holds one forecast, no ensemble members (perturbationNumber): aircraft "
+            f'{", ".join(users)} use wind_model = "ensemble"',
+        )
+    return fc, members
 
 
 def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:

@@ -26,6 +26,7 @@ class Forecast:
     omega_pa_s: Array  # (nt, n_points)
     _: KW_ONLY
     temperature_k: Array  # (nt, n_points)
+    members: Array | None = None  # ensemble members' deviations from ``wind`` (nm, nt, n_points, 3)
 
     @classmethod
     def from_fields(
@@ -68,18 +69,28 @@ class Forecast:
     def sample_along(self, pos: Array, times: Array) -> Array:
         """Forecast wind (K, 3) [m/s] at each position (K, 3) [m] at its own time (K,) [s], as
         ``sample`` per point: a path's points at their times, one interpolation per field."""
+        return self._along(self.wind, pos, times)
+
+    def member_deviations(self, pos: Array, times: Array) -> Array:
+        """The ensemble members' deviations from the forecast (their mean), (n_members, K, 3)
+        [m/s], at each position (K, 3) at its own time (K,), as ``sample_along``."""
+        if self.members is None:
+            raise ValueError("this forecast has no ensemble members")
+        return np.stack([self._along(m, pos, times) for m in self.members])
+
+    def _along(self, wind: Array, pos: Array, times: Array) -> Array:
         idx, w = self.grid.weights(pos)
         ts = self.times_s
         t = np.clip(np.asarray(times, dtype=float), ts[0], ts[-1])
         if len(ts) == 1:
-            return interpolate(self.wind[0], idx, w)
+            return interpolate(wind[0], idx, w)
         i0 = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
         f = ((t - ts[i0]) / (ts[i0 + 1] - ts[i0]))[:, None]
         out = np.empty((len(t), 3))
         for i in np.unique(i0):
             m = i0 == i
-            a = interpolate(self.wind[i], idx[m], w[m])
-            b = interpolate(self.wind[i + 1], idx[m], w[m])
+            a = interpolate(wind[i], idx[m], w[m])
+            b = interpolate(wind[i + 1], idx[m], w[m])
             out[m] = (1.0 - f[m]) * a + f[m] * b
         return out
 

@@ -323,7 +323,9 @@ def regrid(files: list[GribFields], grid: WindGrid, needs: Needs) -> tuple[Forec
     else:
         temp = np.broadcast_to(temperature_at_pressure(p), (nt, grid.n_points)).copy()
     omega = -mean[..., 2] * density_from_pressure_temperature(p, temp) * G0  # w = -Omega/(rho g)
-    return Forecast(grid, times, mean, omega, temperature_k=temp), members
+    deviations = members - mean[None] if nm > 1 else None
+    fc = Forecast(grid, times, mean, omega, temperature_k=temp, members=deviations)
+    return fc, members
 
 
 def _check_altitudes(f: GribFields, z_src: Array, needs: Needs) -> None:
