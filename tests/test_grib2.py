@@ -599,3 +599,41 @@ def test_ensemble_wind_model_needs_members(tmp_path):
     r = _fleet_wind(path)
     assert r.returncode == 2 and "no ensemble members (perturbationNumber)" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_agent_processes_copy_keeps_the_grib2_files(tmp_path):
+    """--mode processes writes the scenario's text to its work folder: the copy names the
+    same GRIB2 files (absolute), so the agent processes read the forecast the world reads."""
+    from fleet.run.processes import _portable_text
+
+    sc = load_scenario(_grib_scenario(tmp_path, RAP_F00_F01))
+    other = tmp_path / "work"
+    other.mkdir()
+    (other / "scenario.toml").write_text(_portable_text(sc))
+    copy = load_scenario(other / "scenario.toml")
+    assert copy.wind == sc.wind and copy.aircraft == sc.aircraft
+    synthetic = parse_scenario(_scenario_text(""))
+    assert _portable_text(synthetic) == synthetic.text
+
+
+@pytest.mark.slow
+def test_processes_mode_flies_a_grib2_ensemble_scenario(tmp_path):
+    """The agent process reads the files too, and its agent uses the members."""
+    out = tmp_path / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "fleet", "run", _ensemble_scenario(tmp_path), "--out", str(out),
+         "--steps", "10", "--mode", "processes", "--quiet"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())["aircraft"][0]
+    assert s["fallbacks"] == 0
+
+
+def test_wind_json_with_a_path_writes_the_statistics_there(tmp_path):
+    out = tmp_path / "stats" / "wind.json"
+    r = CliRunner().invoke(main, ["wind", "thesis-sim2", "--t-s", "0,300", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    data = json.loads(out.read_text())
+    assert data["grid"]["nz"] == 37 and [t["t_s"] for t in data["times"]] == [0.0, 300.0]
+    assert "k(z)" in r.stdout  # the table still goes to stdout

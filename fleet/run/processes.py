@@ -26,8 +26,23 @@ from comms.keys import aircraft_key, parse_key
 from fleet.run.agent_process import KEY_ENV
 from fleet.run.lockstep import LockstepWorld, WorldRecord
 from fleet.run.prepare import PreparedRun, Progress
+from fleet.scenario import Scenario
 from logs import schema as S
 from logs.recording import Recording
+
+
+def _portable_text(sc: Scenario) -> str:
+    """The scenario's text for the agent processes' copy in the work folder: its GRIB2 paths
+    (relative to the scenario's own folder) made absolute."""
+    if not sc.wind.grib2:
+        return sc.text
+    import tomllib
+
+    import tomli_w
+
+    data = tomllib.loads(sc.text)
+    data["wind"]["grib2"] = list(sc.wind.grib2)
+    return tomli_w.dumps(data)
 
 
 @dataclass
@@ -72,7 +87,7 @@ class ProcessesHost:
         sc, ids = prep.scenario, prep.ids
         self.workdir.mkdir(parents=True, exist_ok=True)
         sc_file = self.workdir / "scenario.toml"
-        sc_file.write_text(sc.text)
+        sc_file.write_text(_portable_text(sc))
         n = self.agents_per_process
         groups = [ids[i : i + n] for i in range(0, len(ids), n)]
         env = dict(os.environ)

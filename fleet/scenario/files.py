@@ -810,7 +810,8 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
 
 
 def _grib2_forecast(w: _WindIn, source: str) -> tuple[tuple[str, ...], datetime.datetime | None]:
-    """The GRIB2 forecast's files (joined to the scenario file's folder) and start time."""
+    """The GRIB2 forecast's files (absolute: joined to the scenario file's folder) and start
+    time."""
     if w.forecast != "grib2":
         _need(not w.grib2, "wind.grib2", 'GRIB2 files need forecast = "grib2"')
         _need(w.start_utc is None, "wind.start_utc", 'a start time needs forecast = "grib2"')
@@ -823,7 +824,7 @@ def _grib2_forecast(w: _WindIn, source: str) -> tuple[tuple[str, ...], datetime.
         '"forecast-only"',
     )
     folder = pathlib.Path(source).parent
-    paths = tuple(os.path.normpath(folder / p) for p in w.grib2)
+    paths = tuple(os.path.abspath(folder / p) for p in w.grib2)
     if w.start_utc is None:
         return paths, None
     try:
