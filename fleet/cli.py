@@ -172,12 +172,11 @@ def wind(
         "z_km": z_km,
         "times": stats,
     }
+    if json_out not in (None, "-"):  # --json OUT.json: the statistics there, the table here
+        _out_file(click.get_current_context(), None, json_out)  # type: ignore[arg-type]
+        Path(json_out).write_text(json.dumps(header, indent=2) + "\n")  # type: ignore[arg-type]
     if json_out == "-":
         click.echo(json.dumps(header, indent=2))
-    elif json_out:
-        Path(_out_file(click.get_current_context(), None, json_out)).write_text(  # type: ignore[arg-type]
-            json.dumps(header, indent=2) + "\n"
-        )
     else:
         gr = header["grid"]
         click.echo(
