@@ -143,7 +143,9 @@ def _select(f: GribFields, grid: WindGrid, origin: tuple[float, float, float]) -
     return np.flatnonzero(near.ravel())
 
 
-def _points_enu(f: GribFields, grid: WindGrid, origin: tuple[float, float, float]) -> Array:
+def _points_enu(
+    f: GribFields, grid: WindGrid, origin: tuple[float, float, float]
+) -> tuple[Array, Array]:
     """Flat indices of the file's points near the grid and their ENU (x, y) (n_sel, 2) [m]."""
     sel = _select(f, grid, origin)
     if len(sel) < 3:
