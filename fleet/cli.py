@@ -1002,5 +1002,9 @@ def scenario_list() -> None:
         click.echo(name)
 
 
+from fleet.cli_aircraft import aircraft as _aircraft  # noqa: E402
+
+main.add_command(_aircraft)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -442,6 +442,17 @@ _OVERRIDES: dict[str, tuple[str, float | str]] = {
 }
 
 
+
+
+def override_values(p: AircraftParams) -> dict[str, float]:
+    """The parameters as the aircraft override keys of a scenario file (in their units)."""
+    out = {}
+    for key, (field, factor) in _OVERRIDES.items():
+        value = float(getattr(p, field))
+        out[key] = math.degrees(value) if factor == "deg" else value / float(factor)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Formatting helpers
 
@@ -588,12 +599,29 @@ def _need(ok: bool, key: str, reason: str) -> None:
         raise _SemanticError(key, reason)
 
 
+def _openap_params(a: _AircraftIn, at: str) -> AircraftParams:
+    """``params = "openap:TYPE"``: the type's parameters (agents.openap_types) for the altitude
+    span of the aircraft's initial state and TWs, at its ``mass_kg`` if given."""
+    from agents.openap_types import AircraftTypeError, type_params
+
+    _altitude(a.initial.z_km, f"{at}.initial.z_km")
+    for j, w in enumerate(a.tws):
+        _altitude(w.z_km, f"{at}.tws[{j}].z_km")
+    z = [a.initial.z_km * 1e3, *(w.z_km * 1e3 for w in a.tws)]
+    try:
+        return type_params(a.params, a.model, min(z), max(z), a.mass_kg)
+    except AircraftTypeError as e:
+        raise _SemanticError(f"{at}.params", str(e)) from None
+
+
 def _params(a: _AircraftIn, at: str) -> AircraftParams:
-    """Preset (Sec. 5.5) with the per-aircraft overrides applied, then limit sanity (2.4)-(2.10)."""
+    """Preset (Sec. 5.5) or OpenAP type with the per-aircraft overrides applied, then limit
+    sanity (2.4)-(2.10)."""
+    openap = a.params.startswith("openap:")
     _need(
-        a.params in PRESETS,
+        openap or a.params in PRESETS,
         f"{at}.params",
-        f"unknown params preset {_show(a.params)} (known: {', '.join(PRESETS)})",
+        f"unknown params preset {_show(a.params)} (known: {', '.join(PRESETS)}, openap:TYPE)",
     )
     changes: dict[str, object] = {"model": a.model}
     for key, (field, factor) in _OVERRIDES.items():
@@ -601,7 +629,7 @@ def _params(a: _AircraftIn, at: str) -> AircraftParams:
         if value is None:
             continue
         changes[field] = math.radians(value) if factor == "deg" else value * float(factor)
-    p = PRESETS[a.params].replace(**changes)
+    p = (_openap_params(a, at) if openap else PRESETS[a.params]).replace(**changes)
 
     def where(*keys: str) -> str:
         given = [k for k in keys if getattr(a, k) is not None]
