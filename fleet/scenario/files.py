@@ -442,8 +442,6 @@ _OVERRIDES: dict[str, tuple[str, float | str]] = {
 }
 
 
-
-
 def override_values(p: AircraftParams) -> dict[str, float]:
     """The parameters as the aircraft override keys of a scenario file (in their units)."""
     out = {}
