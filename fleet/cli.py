@@ -946,6 +946,7 @@ def scenario_check(files: tuple[str, ...]) -> None:
     help="Time between the merging aircraft at the merge point [s].",
 )
 @click.option("--name", default="", help="Scenario name (default: traffic-K-seedS).")
+@click.option("--types", default="", help="OpenAP types to mix: A320,B738,A333 (AC n the n-th).")
 def scenario_new(
     k: int,
     seed: int,
@@ -957,6 +958,7 @@ def scenario_new(
     duration_s: float,
     merge_gap_s: float,
     name: str,
+    types: str,
 ) -> None:
     """Write a traffic scenario: crossing and merging flows in an airspace box, 4-8 feasible
     TWs per aircraft, separated but for the designed crossings (fleet/scenario/traffic.py)."""
@@ -979,6 +981,7 @@ def scenario_new(
         duration_s=duration_s,
         merge_gap_s=merge_gap_s,
         name=name,
+        types=tuple(t.strip() for t in types.split(",") if t.strip()),
     )
     try:
         with _progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:

@@ -16,6 +16,11 @@ Flight levels are LEVEL_M (~1100 ft) apart: aircraft on adjacent levels are vert
 separated. Every aircraft starts at t = 0 on its TW 1, flies the thesis' complex model (preset
 thesis-sim2) at ``speed_kmh`` under the component-wise MPC (Ts = 2 s, M = 20, N = 59).
 
+With ``types`` (OpenAP types, ``--types A320,B738,A333``) aircraft AC n flies ``openap:`` the
+n-th type (cyclically), and the generator's ground speed and jet are chosen so that every type
+flies them over the whole altitude band (:func:`typed_speed`); each plan is made with its own
+type's limits, as always; the track flows of a flight level are per type.
+
 Each draw (a crossing pair, a merging pair, a random flow) is planned with the aircraft's own
 planner, and its planned references are checked against those of the aircraft accepted before
 (and against each other: a merging pair too, a crossing pair at t = 0 only) on a common time
@@ -27,6 +32,8 @@ its only planned losses of separation.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import KW_ONLY, dataclass
 
@@ -63,6 +70,7 @@ class TrafficSpec:
     jet_speed_kmh: float = 90.0
     name: str = ""
     origin: tuple[float, float, float] = (45.46, 9.19, 0.0)
+    types: tuple[str, ...] = ()  # OpenAP types, AC n flies types[(n - 1) % len(types)]
 
 
 SEPARATION_M = 5 * M_PER_NM  # the horizontal separation minimum
@@ -155,8 +163,51 @@ def _inside(wps: list, spec: TrafficSpec) -> bool:
     return all(abs(x) <= half and abs(y) <= half for x, y, _ in wps)
 
 
-def _aircraft(aid: str, wps: list, spec: TrafficSpec) -> dict:
-    """A scenario aircraft flying ``wps`` at constant nominal speed from t = 0."""
+PRESET = "thesis-sim2"
+TYPED_MARGIN_KMH = 10.0  # kept between a typed aircraft's TAS in the jet and its Vmin/Vmax
+
+
+def params_of(aid: str, spec: TrafficSpec) -> str:
+    """The ``params`` of aircraft ``aid`` (AC n): the thesis preset, or its OpenAP type."""
+    if not spec.types:
+        return PRESET
+    return "openap:" + spec.types[(int(aid[2:]) - 1) % len(spec.types)]
+
+
+def typed_speed(spec: TrafficSpec) -> TrafficSpec:
+    """``spec`` with its types checked (upper case), and its ground speed and jet speed such
+    that every type flies them anywhere in the altitude band: the speed is the middle of the
+    intersection of the types' [Vmin, Vmax] over the band (agents.openap_types, at their
+    default mass), the jet the smaller of the spec's and what keeps speed -+ jet within it
+    by TYPED_MARGIN_KMH."""
+    from agents.openap_types import AircraftTypeError, type_code, type_params
+
+    lo_km, hi_km = spec.alt_km
+    try:
+        codes = tuple(type_code(t) for t in spec.types)
+        ps = [type_params(c, "complex", lo_km * 1e3, hi_km * 1e3) for c in codes]
+    except AircraftTypeError as e:
+        raise GeneratorError(f"--types: {e}") from None
+    v_lo = max(p.v_min_ms for p in ps) * 3.6
+    v_hi = min(p.v_max_ms for p in ps) * 3.6
+    jet = min(spec.jet_speed_kmh, (v_hi - v_lo) / 2.0 - TYPED_MARGIN_KMH)
+    if jet < 0:
+        ranges = ", ".join(
+            f"{c} {p.v_min_ms * 3.6:.0f}-{p.v_max_ms * 3.6:.0f}"
+            for c, p in zip(codes, ps, strict=True)
+        )
+        raise GeneratorError(
+            f"--types {','.join(codes)}: no common speed over {lo_km:g}-{hi_km:g} km "
+            f"(TAS km/h: {ranges}); narrow --alt-km or mix other types"
+        )
+    speed = round((v_lo + v_hi) / 2.0, 1)
+    jet = math.floor(jet * 10.0) / 10.0
+    return dataclasses.replace(spec, types=codes, speed_kmh=speed, jet_speed_kmh=jet)
+
+
+def _aircraft(aid: str, wps: list, spec: TrafficSpec, params: str | None = None) -> dict:
+    """A scenario aircraft flying ``wps`` at constant nominal speed from t = 0 (``params``:
+    that of ``aid``, unless given)."""
     v = spec.speed_kmh
     d = [0.0]
     for a, b in zip(wps[:-1], wps[1:], strict=True):
@@ -167,7 +218,7 @@ def _aircraft(aid: str, wps: list, spec: TrafficSpec) -> dict:
     return {
         "id": aid,
         "model": "complex",
-        "params": "thesis-sim2",
+        "params": params_of(aid, spec) if params is None else params,
         "speed_kmh": v,
         "initial": {
             "x_km": round(wps[0][0], 3),
@@ -452,6 +503,8 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
     k = spec.aircraft
     if k < 1:
         raise GeneratorError(f"--aircraft must be >= 1, got {k}")
+    if spec.types:
+        spec = typed_speed(spec)
     if 2 * (spec.crossings + spec.merges) > k:
         raise GeneratorError(
             f"{spec.crossings} crossings and {spec.merges} merges need "
@@ -598,9 +651,9 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
         )
         return _Draw([(f"AC{n + 1}", wps)]) if _inside(wps, spec) else None
 
-    tracks: dict[int, _Track] = {}
+    tracks: dict[tuple[int, str], _Track] = {}
 
-    def new_track(lev: int) -> _Track:
+    def new_track(lev: int, params: str) -> _Track:
         """Level lev's track: of TRACK_CANDIDATES routes drawn from the origin (no level
         steps) that fit in the box, the one with the most room to be moved around in it that
         plans, and the lattice of the offsets that keep it in the box."""
@@ -619,7 +672,7 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
                 if len(found) == TRACK_CANDIDATES:
                     break
         for _, wps, o_lo, o_hi in sorted(found, key=lambda f: -f[0]):
-            ac = _aircraft("track", wps, spec)
+            ac = _aircraft("track", wps, spec, params)
             traj = _plan(doc, ac)
             if traj is not None:
                 return _Track(ac, fleet.sample(traj), _lattice(rng, o_lo, o_hi, spacing_km))
@@ -630,14 +683,19 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
         random level with offsets left), and the offsets tried; None when every level's
         lattice is used up."""
         tried = 0
+        params = params_of(f"AC{n + 1}", spec)
         while True:
-            open_ = [lev for lev in range(n_lev) if lev not in tracks or tracks[lev].sites]
+            open_ = [
+                lev
+                for lev in range(n_lev)
+                if (lev, params) not in tracks or tracks[lev, params].sites
+            ]
             if not open_:
                 return None, tried
             lev = open_[int(rng.integers(len(open_)))]
-            if lev not in tracks:
-                tracks[lev] = new_track(lev)
-            tr = tracks[lev]
+            if (lev, params) not in tracks:
+                tracks[lev, params] = new_track(lev, params)
+            tr = tracks[lev, params]
             if not tr.sites:
                 continue
             ox, oy = tr.sites.pop()
@@ -665,8 +723,9 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
             progress(1)
     doc["aircraft"] = acs
     doc["scenario"]["duration_s"] = float(spec.duration_s)
+    typed = f" --types {','.join(spec.types)}" if spec.types else ""
     header = (
-        f"# {name}: generated by `fleet scenario new --aircraft {k} --seed {spec.seed}` "
+        f"# {name}: generated by `fleet scenario new --aircraft {k} --seed {spec.seed}{typed}` "
         f"(fleet/scenario/traffic.py)\n"
         f"# airspace box {spec.box_km:g} km square, {lo:g}-{hi:g} km, flight levels "
         f"{LEVEL_M:g} m apart; {spec.crossings} designed crossing(s) (AC1..AC"
@@ -674,9 +733,15 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
         f"separation), {spec.merges} merge(s) ({spec.merge_gap_s:g} s in trail), the rest "
         f"random flows\n"
     )
+    if spec.types:
+        header += (
+            f"# OpenAP types {', '.join(spec.types)} (AC n the n-th, cyclically); ground speed "
+            f"{spec.speed_kmh:g} km/h and jet {spec.jet_speed_kmh:g} km/h, within every type's "
+            f"Vmin..Vmax over the band\n"
+        )
     text = header + tomli_w.dumps(doc)
     parse_scenario(text, "<generated>")  # the file it writes loads
     return text
 
 
-__all__ = ["GeneratorError", "TrafficSpec", "generate"]
+__all__ = ["GeneratorError", "TrafficSpec", "generate", "params_of", "typed_speed"]
