@@ -204,6 +204,19 @@ def test_a_sim2_like_flight_of_an_openap_type_keeps_every_limit():
     assert s["median_norm_xi_m"] < 200.0
 
 
+@pytest.mark.slow
+def test_the_whole_sim2_like_flight_of_an_a320():
+    """All 1234 steps (2468 s at 620 km/h): every limit holds, the first-step bound is violated
+    in at most 10 % of the steps. Measured: 6.4 %, median |xi| 0.26 m (Sim 2: 0.26 m), max
+    215 m, no fallback."""
+    sc = parse_scenario(_sim2_like("openap:A320", 620), "sim2-a320.toml")
+    s = summary(sc, run_single(sc))["aircraft"][0]
+    assert s["steps"] == 1234
+    assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9, s["limit_ratio_max"]
+    assert s["bound_violation_rate"] <= 0.10 and s["median_norm_xi_m"] < 100.0
+    assert s["fallbacks"] == 0
+
+
 def test_types_and_models_mix_in_one_world():
     """Two OpenAP types (one on the simple model) and the thesis preset fly together: the
     world stacks them per model kind; every limit holds."""
