@@ -1002,5 +1002,9 @@ def scenario_list() -> None:
         click.echo(name)
 
 
+from fleet.cli_tracks import register as _register_tracks  # noqa: E402
+
+_register_tracks(scenario)  # from-tracks, export-bluesky
+
 if __name__ == "__main__":  # pragma: no cover
     main()

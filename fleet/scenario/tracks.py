@@ -1,0 +1,410 @@
+"""Recorded traffic -> a scenario (`fleet scenario from-tracks`): Target Windows placed along
+each recorded flight, at its recorded positions and times.
+
+Input: the table of fleet.scenario.track_files (one row a point: Unix time, icao24, callsign,
+WGS84 latitude/longitude, altitude [ft], ground speed [kt], track [deg], vertical rate
+[ft/min]). A flight is the points of one (icao24, callsign) pair, in time order; rows with an
+empty numeric cell are no points, and a repeated time keeps its first point.
+
+Positions go to the scenario's flat-earth ENU frame as comms.geodetic maps them (latitude and
+longitude on the origin's tangent plane, z = altitude above the origin's level). Velocities:
+ground speed along the track, the track measured from the local north at the point (its
+direction in the tangent plane, found by pymap3d), and the vertical rate.
+
+TWs (Chapter 4, Sec. 4.2): at the flight's first point and then every ``tw_every_s`` of its
+recorded time, plus its last point (which replaces the grid's last TW if less than half a
+spacing after it). A TW time between two recorded points is placed on the cubic Hermite
+curve through the two points with their recorded velocities (scipy's CubicHermiteSpline, per
+axis); a time on a point takes the point. TW tolerances are the file defaults.
+
+Each flight starts on its first point: its initial position, its initial (ground) velocity,
+at t = 0, its TW times relative to its first point (the lockstep of fleet run starts every
+aircraft at the same time; the recorded start of each flight is written in the file's header).
+Its nominal speed is the mean of its recorded 3-D speeds.
+
+A flight is left out, with a one-line reason, when it cannot be flown:
+
+* fewer than 2 points;
+* altitudes outside the scenario's [ALT_MIN_M, ALT_MAX_M] (0..15 km, 0..49 213 ft);
+* a gap: no point for longer than MAX_GAP_S;
+* an implausible jump: between two consecutive points a horizontal speed above MAX_SPEED_KT
+  or a vertical one above MAX_VERTICAL_FTMIN, far beyond any airliner (Mach 0.92 at the
+  tropopause with a 200 kt jet-stream tailwind is ~730 kt over the ground; an airliner's
+  emergency descent ~6000-8000 ft/min);
+* no type in the ``types_from`` column (with types);
+* no feasible plan: the aircraft's scenario entry does not load, or the Chapter 4 planner
+  raises PlanError for its TWs (agents.trajectory.planner).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import tomli_w
+from numpy.typing import NDArray
+from scipy.interpolate import CubicHermiteSpline
+
+from agents.trajectory import PlanError
+from agents.units import M_PER_FT, MS_PER_FTMIN, MS_PER_KMH, MS_PER_KT
+from comms.geodetic import geodetic_to_enu
+from fleet.scenario.files import ALT_MAX_M, ALT_MIN_M, ScenarioError, parse_scenario
+from fleet.scenario.planning import plan_aircraft
+
+Array = NDArray[np.float64]
+
+MAX_GAP_S = 60.0  # longest time without a point in a flight
+MAX_SPEED_KT = 800.0  # horizontal speed between consecutive points beyond any airliner
+MAX_VERTICAL_FTMIN = 15_000.0  # vertical speed between consecutive points beyond any airliner
+DEFAULT_TW_EVERY_S = 300.0
+DEFAULT_PARAMS = "thesis-sim2"  # the thesis' complex-model aircraft (Sec. 5.5.2)
+NORTH_STEP_DEG = 1e-4  # the latitude step that finds the local north in the tangent plane
+# the generator's settings (fleet.scenario.traffic): the thesis wind with a 90 km/h jet,
+# the component-wise MPC at Ts = 2 s, M = 20, the linearized hold
+WIND = {"preset": "thesis", "jet_speed_kmh": 90.0}
+WORLD = {"hold": "linearized"}
+CONTROLLER = {"Ts_s": 2.0, "horizon": 20, "program": "componentwise"}
+
+
+class TracksError(ValueError):
+    """Tracks that make no scenario (none of the flights can be flown, a bad spacing)."""
+
+
+@dataclass(frozen=True)
+class TracksSpec:
+    """How to turn a track table into a scenario. ``origin``: (lat, lon) [deg] of the ENU
+    origin (None: the centre of the table's latitude/longitude box), at altitude 0 (mean sea
+    level: altitudes are taken as heights above it). ``types_from``: the table holds each
+    flight's ICAO type code (the reader's ``type`` column): params = "openap:<TYPE>"."""
+
+    source: str
+    tw_every_s: float = DEFAULT_TW_EVERY_S
+    origin: tuple[float, float] | None = None
+    types_from: str | None = None
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A flight left out: its label (icao24/callsign) and the reason, one line."""
+
+    flight: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"flight {self.flight}: {self.reason}"
+
+
+@dataclass(frozen=True)
+class Converted:
+    """The scenario file's text, the ids written and the flights left out."""
+
+    text: str
+    written: list[str]
+    rejected: list[Rejected]
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One recorded flight in the ENU frame: times [s, Unix], positions [m] and velocities
+    [m/s] (n, 3)."""
+
+    icao24: str
+    callsign: str
+    t: Array
+    pos: Array
+    vel: Array
+    type_code: str = ""
+
+    @property
+    def label(self) -> str:
+        return f"{self.icao24}/{self.callsign}" if self.callsign else self.icao24
+
+
+def default_origin(table: pd.DataFrame) -> tuple[float, float]:
+    """The centre of the latitude/longitude box of the table's points."""
+    lat = table["latitude"].to_numpy(dtype=float)
+    lon = table["longitude"].to_numpy(dtype=float)
+    ok = ~(np.isnan(lat) | np.isnan(lon))
+    if not ok.any():
+        raise ValueError("no point has a latitude and a longitude")
+    return (
+        float(0.5 * (lat[ok].min() + lat[ok].max())),
+        float(0.5 * (lon[ok].min() + lon[ok].max())),
+    )
+
+
+def enu_velocity(
+    lat: Array, lon: Array, gs_ms: Array, track_rad: Array, vz_ms: Array, origin: tuple
+) -> Array:
+    """(n, 3) ENU velocities [m/s]: ``gs_ms`` along the track from the local north at each
+    point, whose direction in the origin's tangent plane is that of a small step north (and
+    east: the tangent-plane map is not conformal far from the origin)."""
+    alt = np.zeros_like(lat)
+    p = geodetic_to_enu(lat, lon, alt, origin)
+    north = geodetic_to_enu(lat + NORTH_STEP_DEG, lon, alt, origin) - p
+    east = geodetic_to_enu(lat, lon + NORTH_STEP_DEG, alt, origin) - p
+    north /= np.linalg.norm(north, axis=1, keepdims=True)
+    east /= np.linalg.norm(east, axis=1, keepdims=True)
+    h = gs_ms[:, None] * (np.sin(track_rad)[:, None] * east + np.cos(track_rad)[:, None] * north)
+    return np.column_stack([h[:, 0], h[:, 1], vz_ms])
+
+
+def flights(table: pd.DataFrame, origin: tuple[float, float, float]) -> list[Flight]:
+    """The table's flights (one per (icao24, callsign), in order of first appearance), in the
+    ENU frame of ``origin``: rows with an empty numeric cell dropped, in time order, a repeated
+    time keeping its first point."""
+    numeric = ["latitude", "longitude", "altitude", "groundspeed", "track", "vertical_rate"]
+    keys = pd.MultiIndex.from_arrays([table["icao24"], table["callsign"]])
+    all_codes, uniques = pd.factorize(keys, sort=False)  # every flight, even with no point
+    ok = table[numeric].notna().all(axis=1).to_numpy()
+    t = table[ok]
+    codes = all_codes[ok]
+    lat = t["latitude"].to_numpy(dtype=float)
+    lon = t["longitude"].to_numpy(dtype=float)
+    alt = t["altitude"].to_numpy(dtype=float) * M_PER_FT
+    pos = geodetic_to_enu(lat, lon, alt, origin)
+    vel = enu_velocity(
+        lat,
+        lon,
+        t["groundspeed"].to_numpy(dtype=float) * MS_PER_KT,
+        np.radians(t["track"].to_numpy(dtype=float)),
+        t["vertical_rate"].to_numpy(dtype=float) * MS_PER_FTMIN,
+        origin,
+    )
+    times = t["timestamp"].to_numpy(dtype=float)
+    types = t["type"].to_numpy() if "type" in t.columns else None
+    order = np.lexsort((times, codes))  # by flight, then by time (stable)
+    bounds = np.searchsorted(codes[order], np.arange(len(uniques) + 1))
+    out = []
+    for k, (icao, call) in enumerate(uniques):
+        idx = order[bounds[k] : bounds[k + 1]]
+        tk = times[idx]
+        keep = np.diff(tk, prepend=-np.inf) > 0
+        idx = idx[keep]
+        code = ""
+        if types is not None:
+            given = [str(v) for v in types[idx] if str(v)]
+            code = given[0] if given else ""
+        out.append(Flight(str(icao), str(call), times[idx], pos[idx], vel[idx], code))
+    return out
+
+
+def problem(f: Flight) -> str | None:
+    """Why the recorded flight cannot be flown (gaps, jumps, altitudes), or None."""
+    if len(f.t) < 2:
+        return f"{len(f.t)} point(s) with every value (need at least 2)"
+    z = f.pos[:, 2]
+    bad = (z < ALT_MIN_M) | (z > ALT_MAX_M)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        return (
+            f"altitude {z[i] / M_PER_FT:.0f} ft at {utc(f.t[i])} outside the scenario's "
+            f"[{ALT_MIN_M / M_PER_FT:.0f}, {ALT_MAX_M / M_PER_FT:.0f}] ft"
+        )
+    dt_s = np.diff(f.t)
+    i = int(np.argmax(dt_s))
+    if dt_s[i] > MAX_GAP_S:
+        return f"gap: no point for {dt_s[i]:.0f} s after {utc(f.t[i])} (limit {MAX_GAP_S:g} s)"
+    d = np.diff(f.pos, axis=0)
+    h_kt = np.hypot(d[:, 0], d[:, 1]) / dt_s / MS_PER_KT
+    v_fm = np.abs(d[:, 2]) / dt_s / MS_PER_FTMIN
+    i = int(np.argmax(h_kt))
+    if h_kt[i] > MAX_SPEED_KT:
+        return (
+            f"implausible jump: {h_kt[i]:.0f} kt over the ground between {utc(f.t[i])} and "
+            f"{utc(f.t[i + 1])} (limit {MAX_SPEED_KT:g} kt)"
+        )
+    i = int(np.argmax(v_fm))
+    if v_fm[i] > MAX_VERTICAL_FTMIN:
+        return (
+            f"implausible jump: {v_fm[i]:.0f} ft/min vertically between {utc(f.t[i])} and "
+            f"{utc(f.t[i + 1])} (limit {MAX_VERTICAL_FTMIN:g} ft/min)"
+        )
+    return None
+
+
+def utc(t: float) -> str:
+    """Unix seconds as ISO 8601 UTC (to the millisecond where not whole)."""
+    when = dt.datetime.fromtimestamp(t, tz=dt.UTC)
+    spec = "seconds" if float(t).is_integer() else "milliseconds"
+    return when.isoformat(timespec=spec).replace("+00:00", "Z")
+
+
+def tw_times(t0: float, t1: float, every_s: float) -> Array:
+    """TW times: t0, t0 + every_s, ... <= t1, and t1 (replacing the last grid time after t0 if
+    it is less than every_s / 2 before t1)."""
+    n = int(math.floor((t1 - t0) / every_s + 1e-9))
+    grid = t0 + every_s * np.arange(n + 1)
+    if t1 - grid[-1] <= 1e-9 * max(1.0, abs(t1)):
+        grid[-1] = t1
+        return grid
+    if len(grid) > 1 and t1 - grid[-1] < 0.5 * every_s:
+        grid[-1] = t1
+        return grid
+    return np.append(grid, t1)
+
+
+def positions_at(f: Flight, times: Array) -> Array:
+    """Positions (n, 3) [m] at ``times``: the recorded point at a recorded time, else the cubic
+    Hermite curve through the neighbouring points with their velocities."""
+    curve = CubicHermiteSpline(f.t, f.pos, f.vel, axis=0)
+    out = curve(times)
+    k = np.searchsorted(f.t, times)
+    on = (k < len(f.t)) & (f.t[np.minimum(k, len(f.t) - 1)] == times)
+    out[on] = f.pos[k[on]]
+    return out
+
+
+_ID = re.compile(r"[^A-Za-z0-9_.\-]")
+
+
+def _ids(fl: list[Flight]) -> list[str]:
+    """Aircraft ids: the callsign (or the icao24 without one), characters a scenario id cannot
+    hold as '_'; a callsign flown by several icao24 gets '-<icao24>'."""
+    base = [_ID.sub("_", f.callsign or f.icao24) for f in fl]
+    counts: dict[str, int] = {}
+    for b in base:
+        counts[b] = counts.get(b, 0) + 1
+    out = []
+    seen: set[str] = set()
+    for f, b in zip(fl, base, strict=True):
+        aid = b if counts[b] == 1 else f"{b}-{_ID.sub('_', f.icao24)}"
+        n = 2
+        while aid in seen:  # the same callsign and icao24 after sanitizing: numbered
+            aid = f"{b}-{n}"
+            n += 1
+        seen.add(aid)
+        out.append(aid)
+    return out
+
+
+def aircraft_entry(aid: str, f: Flight, every_s: float, params: str = DEFAULT_PARAMS) -> dict:
+    """The scenario's [[aircraft]] table of one flight (units of the file: km, km/h, s)."""
+    times = tw_times(float(f.t[0]), float(f.t[-1]), every_s)
+    pos = positions_at(f, times)
+    v0 = f.vel[0] / MS_PER_KMH
+    speed = float(np.mean(np.linalg.norm(f.vel, axis=1))) / MS_PER_KMH
+    return {
+        "id": aid,
+        "model": "complex",
+        "params": params,
+        "speed_kmh": round(speed, 3),
+        "initial": {
+            "x_km": round(float(f.pos[0, 0]) / 1e3, 6),
+            "y_km": round(float(f.pos[0, 1]) / 1e3, 6),
+            "z_km": round(float(f.pos[0, 2]) / 1e3, 6),
+            "vx_kmh": round(float(v0[0]), 3),
+            "vy_kmh": round(float(v0[1]), 3),
+            "vz_kmh": round(float(v0[2]), 3),
+            "velocity_frame": "ground",  # recorded: established on its reference at the start
+        },
+        "tws": [
+            {
+                "x_km": round(float(p[0]) / 1e3, 6),
+                "y_km": round(float(p[1]) / 1e3, 6),
+                "z_km": round(float(p[2]) / 1e3, 6),
+                "t_s": round(float(ti - times[0]), 3),
+            }
+            for p, ti in zip(pos, times, strict=True)
+        ],
+        "controller": dict(CONTROLLER),
+    }
+
+
+def _header_doc(spec: TracksSpec, origin: tuple[float, float, float]) -> dict:
+    return {
+        "scenario": {
+            "name": spec.name or "tracks",
+            "seed": 0,
+            "duration_s": 0.0,
+            "origin": dict(zip(("lat_deg", "lon_deg", "alt_m"), origin, strict=True)),
+        },
+        "wind": dict(WIND),
+        "world": dict(WORLD),
+        "aircraft": [],
+    }
+
+
+def _flyable(doc: dict, ac: dict) -> str | None:
+    """Why the aircraft's entry cannot be flown (it does not load, or it cannot be planned)."""
+    one = {**doc, "aircraft": [ac]}
+    one["scenario"] = {**doc["scenario"], "duration_s": max(ac["tws"][-1]["t_s"], 1.0)}
+    try:
+        sc = parse_scenario(tomli_w.dumps(one), "<flight>")
+        plan_aircraft(sc.aircraft[0])
+    except ScenarioError as e:
+        return f"no feasible plan: {e.key.removeprefix('aircraft[0].')}: {e.reason}"
+    except PlanError as e:
+        return f"no feasible plan: {e}"
+    return None
+
+
+def scenario_from_tracks(table: pd.DataFrame, spec: TracksSpec) -> Converted:
+    """The scenario of the flights of ``table`` (fleet.scenario.track_files.read_tracks) that
+    can be flown, and the others with their reasons. Raises TracksError when none can."""
+    if not spec.tw_every_s > 0:
+        raise TracksError(f"--tw-every-s must be > 0, got {spec.tw_every_s:g}")
+    lat0, lon0 = spec.origin if spec.origin is not None else default_origin(table)
+    origin = (lat0, lon0, 0.0)
+    doc = _header_doc(spec, origin)
+    fl = flights(table, origin)
+    ids = _ids(fl)
+    rejected: list[Rejected] = []
+    written: list[tuple[str, Flight]] = []
+    acs = []
+    for aid, f in zip(ids, fl, strict=True):
+        why = problem(f)
+        params = DEFAULT_PARAMS
+        if why is None and spec.types_from is not None:
+            if f.type_code:
+                params = f"openap:{f.type_code.upper()}"
+            else:
+                why = f"no type in column {spec.types_from!r}"
+        if why is None:
+            ac = aircraft_entry(aid, f, spec.tw_every_s, params)
+            why = _flyable(doc, ac)
+        if why is not None:
+            rejected.append(Rejected(f.label, why))
+            continue
+        acs.append(ac)
+        written.append((aid, f))
+    if not acs:
+        raise TracksError(f"none of the {len(fl)} flight(s) can be flown")
+    doc["aircraft"] = acs
+    doc["scenario"]["duration_s"] = float(max(a["tws"][-1]["t_s"] for a in acs))
+    lines = [
+        f"# {doc['scenario']['name']}: from `fleet scenario from-tracks {spec.source} "
+        f"--tw-every-s {spec.tw_every_s:g}` (fleet/scenario/tracks.py)",
+        f"# {len(acs)} of {len(fl)} recorded flights; origin {lat0:.6f}, {lon0:.6f} (ENU, "
+        f"altitude above mean sea level); every aircraft starts on its first recorded point at "
+        f"t = 0, its TWs every {spec.tw_every_s:g} s of its recorded time",
+        "# recorded start (UTC) of each aircraft:",
+        *(f"#   {aid}: {f.label} {utc(float(f.t[0]))}" for aid, f in written),
+    ]
+    text = "\n".join(lines) + "\n" + tomli_w.dumps(doc)
+    parse_scenario(text, "<from-tracks>")  # the file it writes loads
+    return Converted(text, [aid for aid, _ in written], rejected)
+
+
+__all__ = [
+    "Converted",
+    "Flight",
+    "MAX_GAP_S",
+    "MAX_SPEED_KT",
+    "MAX_VERTICAL_FTMIN",
+    "Rejected",
+    "TracksError",
+    "TracksSpec",
+    "aircraft_entry",
+    "default_origin",
+    "flights",
+    "positions_at",
+    "problem",
+    "scenario_from_tracks",
+    "tw_times",
+]
