@@ -1,0 +1,169 @@
+"""A scenario as a BlueSky scenario (.scn) (`fleet scenario export-bluesky`): the same traffic,
+to fly in BlueSky and compare.
+
+Each line is ``HH:MM:SS.ss>COMMAND args`` (BlueSky's scenario format; the time is BlueSky's
+simulation time, our scenario time t). Per aircraft, at its first TW time:
+
+* ``CRE acid type lat lon hdg alt spd``: at its initial position, heading (deg from north) of
+  its initial velocity, altitude [ft], the CAS [kt] of its planned speed at TW 1;
+* per TW after the first (and TW 1 too if the aircraft does not start on it):
+  ``DEFWPT name lat lon FIX`` then ``ADDWPT acid name alt spd``: the TW centre, its altitude
+  [ft] and the CAS [kt] of the planned speed there (the Chapter 4 reference, fleet plan's);
+* ``RTA acid name HH:MM:SS.ss``: the TW time as a required time of arrival (BlueSky's RTA
+  takes a waypoint of the aircraft's route by name and a time of its simulation clock);
+* ``LNAV acid ON``, ``VNAV acid ON``.
+
+Latitude/longitude by comms.geodetic (the flat-earth ENU frame of the scenario origin),
+altitudes above mean sea level = origin altitude + z. CAS from TAS by the ISA
+(agents.atmosphere) and the compressible Pitot relations, with the planned (ground) speed taken
+as the TAS (no wind: BlueSky flies its own wind, none unless told). The callsign is the
+aircraft id upper-cased without the characters other than letters and digits (BlueSky
+upper-cases its commands); the type is the ICAO code of the params (thesis presets: A332, the
+aircraft whose drag polar they use; "openap:<TYPE>": TYPE). Fields with no BlueSky equivalent
+are listed in docs/fleet.md ("BlueSky interchange").
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from agents.atmosphere import P0, isa_density, isa_pressure
+from agents.trajectory import PlanError
+from agents.units import M_PER_FT, MS_PER_KT
+from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from fleet.scenario.files import AircraftConfig, Scenario
+from fleet.scenario.planning import plan_aircraft
+
+GAMMA_AIR = 1.4  # ratio of specific heats of air
+RHO0 = float(isa_density(0.0))  # ISA sea-level density [kg/m^3]
+PRESET_TYPES = {"thesis-sim1": "A332", "thesis-sim2": "A332"}  # agents.params: A330-200 polar
+ON_TW_M = 1.0  # an aircraft starting closer than this to TW 1 is created on it
+
+
+def tas_to_cas(tas_ms: float | np.ndarray, z_m: float | np.ndarray) -> np.ndarray:
+    """Calibrated airspeed [m/s] of a true airspeed at altitude z [m] (ISA): the impact
+    pressure qc = p ((1 + (g-1)/2 M^2)^(g/(g-1)) - 1), M = TAS / a, and the sea-level speed that
+    makes it, CAS = sqrt(2g/(g-1) p0/rho0 ((qc/p0 + 1)^((g-1)/g) - 1))."""
+    g = GAMMA_AIR
+    p = isa_pressure(z_m)
+    rho = isa_density(z_m)
+    a2 = g * p / rho
+    qc = p * ((1.0 + 0.5 * (g - 1.0) * np.asarray(tas_ms) ** 2 / a2) ** (g / (g - 1.0)) - 1.0)
+    return np.sqrt(2.0 * g / (g - 1.0) * P0 / RHO0 * ((qc / P0 + 1.0) ** ((g - 1.0) / g) - 1.0))
+
+
+def cas_to_tas(cas_ms: float | np.ndarray, z_m: float | np.ndarray) -> np.ndarray:
+    """The inverse of :func:`tas_to_cas`."""
+    g = GAMMA_AIR
+    p = isa_pressure(z_m)
+    rho = isa_density(z_m)
+    qc = P0 * (
+        (1.0 + 0.5 * (g - 1.0) * RHO0 * np.asarray(cas_ms) ** 2 / (g * P0)) ** (g / (g - 1.0)) - 1.0
+    )
+    return np.sqrt(2.0 * g / (g - 1.0) * p / rho * ((qc / p + 1.0) ** ((g - 1.0) / g) - 1.0))
+
+
+def callsign(aircraft_id: str) -> str:
+    """The BlueSky callsign of an aircraft id: upper case, letters and digits only."""
+    return re.sub(r"[^A-Z0-9]", "", aircraft_id.upper())
+
+
+def type_code(ac: AircraftConfig) -> str:
+    """The ICAO type code BlueSky gets for the aircraft's params."""
+    name = ac.params_preset
+    if name.lower().startswith("openap:"):
+        return name.split(":", 1)[1].upper()
+    return PRESET_TYPES.get(name, "A332")
+
+
+def clock(t_s: float) -> str:
+    """BlueSky's HH:MM:SS.ss of a time [s] >= 0."""
+    cs = int(round(t_s * 100.0))
+    h, rest = divmod(cs, 360_000)
+    m, rest = divmod(rest, 6000)
+    s, c = divmod(rest, 100)
+    return f"{h:02d}:{m:02d}:{s:02d}.{c:02d}"
+
+
+class ExportError(ValueError):
+    """A scenario that cannot be written as BlueSky's: its key and the reason."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        super().__init__(key, reason)
+        self.key, self.reason = key, reason
+
+    def __str__(self) -> str:
+        return f"{self.key}: {self.reason}"
+
+
+def _aircraft_lines(ac: AircraftConfig, acid: str, origin: tuple[float, float, float]) -> list:
+    traj = plan_aircraft(ac)
+    tws = list(ac.tws)
+    times = np.array([w.t_s for w in tws])
+    ref = traj.reference(times)
+    z = np.array([w.z_m for w in tws]) + origin[2]
+    cas_kt = tas_to_cas(ref["speed"], z) / MS_PER_KT
+    lat, lon, _ = enu_to_geodetic(np.array([w.position for w in tws]), origin)
+    start = np.array(ac.initial.position_m)
+    la0, lo0, al0 = enu_to_geodetic(start[None], origin)
+    hdg = float(heading_from_north_deg(ac.initial.heading_rad))
+    at = clock(tws[0].t_s)
+    out = [
+        f"{at}>CRE {acid} {type_code(ac)} {la0[0]:.7f} {lo0[0]:.7f} {hdg:.2f} "
+        f"{al0[0] / M_PER_FT:.1f} {cas_kt[0]:.1f}"
+    ]
+    first = 0 if np.linalg.norm(start - tws[0].position) > ON_TW_M else 1
+    for j in range(first, len(tws)):
+        wp = f"{acid}TW{j + 1}"
+        out += [
+            f"{at}>DEFWPT {wp} {lat[j]:.7f} {lon[j]:.7f} FIX",
+            f"{at}>ADDWPT {acid} {wp} {z[j] / M_PER_FT:.1f} {cas_kt[j]:.1f}",
+        ]
+    for j in range(first, len(tws)):
+        out.append(f"{at}>RTA {acid} {acid}TW{j + 1} {clock(tws[j].t_s)}")
+    out += [f"{at}>LNAV {acid} ON", f"{at}>VNAV {acid} ON"]
+    return out
+
+
+def to_bluesky(sc: Scenario) -> str:
+    """The .scn text of the scenario's traffic. Raises ExportError for two aircraft of the same
+    callsign, or for an aircraft whose TWs cannot be planned (fleet plan's planner)."""
+    origin = (sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.alt_m)
+    seen: dict[str, int] = {}
+    timed: list[tuple[float, str]] = []
+    lines = [
+        f"# {sc.name}: from `fleet scenario export-bluesky {sc.source}`",
+        "# altitudes ft above mean sea level, speeds CAS kt (ISA, no wind), headings deg true;",
+        "# one RTA per TW (its time); TW tolerances, the wind model and the MPC have no BlueSky "
+        "equivalent",
+    ]
+    for k, ac in enumerate(sc.aircraft):
+        acid = callsign(ac.id)
+        if not acid:
+            raise ExportError(f"aircraft[{k}].id", f"{ac.id!r} has no letter or digit")
+        if acid in seen:
+            raise ExportError(
+                f"aircraft[{k}].id",
+                f"{ac.id!r} and aircraft[{seen[acid]}].id have the same BlueSky callsign {acid}",
+            )
+        seen[acid] = k
+        try:
+            made = _aircraft_lines(ac, acid, origin)
+        except PlanError as exc:
+            raise ExportError(f"aircraft[{k}].tws", f"no feasible plan: {exc}") from None
+        timed += [(ac.tws[0].t_s, line) for line in made]
+    timed.sort(key=lambda tl: tl[0])  # stable: each aircraft's lines stay in order
+    return "\n".join(lines + [line for _, line in timed]) + "\n"
+
+
+__all__ = [
+    "ExportError",
+    "callsign",
+    "cas_to_tas",
+    "clock",
+    "tas_to_cas",
+    "to_bluesky",
+    "type_code",
+]
