@@ -112,7 +112,7 @@ def _shown(v: object) -> str:
 def _text(col: pd.Series, name: str, source: str, required: bool) -> np.ndarray:
     """Stripped strings; "" for an empty cell (an error where ``required``)."""
     empty = col.isna().to_numpy()
-    out = np.array([("" if e else str(v).strip()) for v, e in zip(col, empty, strict=True)])
+    out = col.astype("string").str.strip().fillna("").to_numpy(dtype=object)
     if required:
         bad = empty | (out == "")
         if bad.any():
@@ -121,7 +121,7 @@ def _text(col: pd.Series, name: str, source: str, required: bool) -> np.ndarray:
                 name,
                 f"row {_first_bad(bad) + 1}: empty (every row needs its aircraft's {name})",
             )
-    return out.astype(object)
+    return out
 
 
 def read_tracks(path: str | os.PathLike[str], types_from: str | None = None) -> pd.DataFrame:
