@@ -13,6 +13,7 @@ from bench import (  # noqa: E402
     bench_mpc,
     bench_plan,
     bench_telemetry,
+    bench_tracks,
     bench_wind,
     bench_world,
 )
@@ -27,6 +28,7 @@ for mod in (
     bench_analysis,
     bench_logs,
     bench_avoidance,
+    bench_tracks,
 ):
     mod.main()
     print()
