@@ -122,7 +122,9 @@ class Flight:
 
     @property
     def label(self) -> str:
-        return f"{self.icao24}/{self.callsign}" if self.callsign else self.icao24
+        """icao24/callsign, on one line (a report's, a comment's)."""
+        text = f"{self.icao24}/{self.callsign}" if self.callsign else self.icao24
+        return " ".join(text.split())
 
 
 def default_origin(table: pd.DataFrame) -> tuple[float, float]:
