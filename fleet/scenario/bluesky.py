@@ -14,11 +14,11 @@ simulation time, our scenario time t). Per aircraft, at its first TW time:
 * ``LNAV acid ON``, ``VNAV acid ON``.
 
 Latitude/longitude by comms.geodetic (the flat-earth ENU frame of the scenario origin),
-altitudes above mean sea level = origin altitude + z. CAS from TAS by the ISA
-(agents.atmosphere) and the compressible Pitot relations, with the planned (ground) speed taken
-as the TAS (no wind: BlueSky flies its own wind, none unless told). The callsign is the
-aircraft id upper-cased without the characters other than letters and digits (BlueSky
-upper-cases its commands); the type is the ICAO code of the params (thesis presets: A332, the
+altitudes above mean sea level = origin altitude + z. CAS from TAS in the ISA by OpenAP's
+aero module (the compressible Pitot relations), with the planned (ground) speed taken as the
+TAS (no wind: BlueSky flies its own wind, none unless told). The callsign is the aircraft id
+upper-cased without the characters other than letters and digits (BlueSky upper-cases its
+commands); the type is the ICAO code of the params (thesis presets: A332, the
 aircraft whose drag polar they use; "openap:<TYPE>": TYPE). Fields with no BlueSky equivalent
 are listed in docs/fleet.md ("BlueSky interchange").
 """
@@ -29,40 +29,22 @@ import re
 
 import numpy as np
 
-from agents.atmosphere import P0, isa_density, isa_pressure
 from agents.trajectory import PlanError
 from agents.units import M_PER_FT, MS_PER_KT
 from comms.geodetic import enu_to_geodetic, heading_from_north_deg
 from fleet.scenario.files import AircraftConfig, Scenario
 from fleet.scenario.planning import plan_aircraft
 
-GAMMA_AIR = 1.4  # ratio of specific heats of air
-RHO0 = float(isa_density(0.0))  # ISA sea-level density [kg/m^3]
 PRESET_TYPES = {"thesis-sim1": "A332", "thesis-sim2": "A332"}  # agents.params: A330-200 polar
 ON_TW_M = 1.0  # an aircraft starting closer than this to TW 1 is created on it
 
 
-def tas_to_cas(tas_ms: float | np.ndarray, z_m: float | np.ndarray) -> np.ndarray:
-    """Calibrated airspeed [m/s] of a true airspeed at altitude z [m] (ISA): the impact
-    pressure qc = p ((1 + (g-1)/2 M^2)^(g/(g-1)) - 1), M = TAS / a, and the sea-level speed that
-    makes it, CAS = sqrt(2g/(g-1) p0/rho0 ((qc/p0 + 1)^((g-1)/g) - 1))."""
-    g = GAMMA_AIR
-    p = isa_pressure(z_m)
-    rho = isa_density(z_m)
-    a2 = g * p / rho
-    qc = p * ((1.0 + 0.5 * (g - 1.0) * np.asarray(tas_ms) ** 2 / a2) ** (g / (g - 1.0)) - 1.0)
-    return np.sqrt(2.0 * g / (g - 1.0) * P0 / RHO0 * ((qc / P0 + 1.0) ** ((g - 1.0) / g) - 1.0))
+def tas_to_cas(tas_ms: np.ndarray, z_m: np.ndarray) -> np.ndarray:
+    """Calibrated airspeed [m/s] of true airspeeds at altitudes z [m] in the ISA: OpenAP's
+    conversion (openap.aero, the compressible Pitot relations, as BlueSky's aero module)."""
+    from openap import aero  # deferred: openap imports pandas-heavy models (~2 s)
 
-
-def cas_to_tas(cas_ms: float | np.ndarray, z_m: float | np.ndarray) -> np.ndarray:
-    """The inverse of :func:`tas_to_cas`."""
-    g = GAMMA_AIR
-    p = isa_pressure(z_m)
-    rho = isa_density(z_m)
-    qc = P0 * (
-        (1.0 + 0.5 * (g - 1.0) * RHO0 * np.asarray(cas_ms) ** 2 / (g * P0)) ** (g / (g - 1.0)) - 1.0
-    )
-    return np.sqrt(2.0 * g / (g - 1.0) * p / rho * ((qc / p + 1.0) ** ((g - 1.0) / g) - 1.0))
+    return np.asarray(aero.tas2cas(np.asarray(tas_ms, float), np.asarray(z_m, float)), float)
 
 
 def callsign(aircraft_id: str) -> str:
@@ -161,7 +143,6 @@ def to_bluesky(sc: Scenario) -> str:
 __all__ = [
     "ExportError",
     "callsign",
-    "cas_to_tas",
     "clock",
     "tas_to_cas",
     "to_bluesky",
