@@ -362,3 +362,45 @@ def test_bad_track_files_get_one_line_and_exit_status_2(known: Scenario, tmp_pat
     missing = tmp_path / "nope.csv"
     r = from_tracks(str(missing), "--out", str(tmp_path / "x.toml"))
     assert r.exit_code == 2 and r.stderr == f"error: {missing}: (file): no such file\n"
+
+
+def test_types_from_writes_openap_params_and_the_typed_scenario_flies(
+    known: Scenario, tmp_path: Path
+) -> None:
+    """--types-from COLUMN: params = "openap:<TYPE>" (upper case) of the flight's first
+    non-empty cell, planned with that type's limits; a flight with no type, or a type OpenAP
+    does not know, is left out. The typed scenario flies."""
+    from fleet.run.session import run
+
+    table = tracks_of(known, sample_times(2.0)).rename(columns={"typecode": "ac_type"})
+    table["ac_type"] = table["ac_type"].str.lower()  # a320, b738
+    a = table[table.callsign == "DLH4AB"]
+    untyped = a.assign(callsign="NOTYPE1", icao24="aa0010", ac_type=None)
+    unknown = a.assign(callsign="ZZZ1", icao24="aa0011", ac_type="ZZZZ")
+    path = tmp_path / "typed.csv"
+    pd.concat([table, untyped, unknown]).to_csv(path, index=False)
+    out = tmp_path / "typed.toml"
+    r = from_tracks(str(path), "--out", str(out), "--origin", "47,8", "--types-from", "ac_type")
+    assert r.exit_code == 0, r.output
+    lines = r.stderr.splitlines()
+    assert lines[0] == f"{path}: left out: flight aa0010/NOTYPE1: no type in column 'ac_type'"
+    assert lines[1].startswith(
+        f"{path}: left out: flight aa0011/ZZZ1: not a valid scenario aircraft: params: unknown "
+        "OpenAP aircraft type 'ZZZZ' (known: "
+    )
+    assert "ZZZZ" in lines[1] and len(lines) == 2
+    text = out.read_text()
+    assert text.count('params = "openap:A320"') == 1 and text.count('params = "openap:B738"') == 1
+    sc = load_scenario(out)
+    assert [(ac.id, ac.params_preset) for ac in sc.aircraft] == [
+        ("DLH4AB", "openap:A320"),
+        ("SWR12", "openap:B738"),
+    ]
+    assert_same_tws(known, sc, pos_m=1.0, t_s=0.5)
+    for ac in sc.aircraft:  # the type's own limits, not the thesis preset's
+        assert ac.params.v_min_ms < ac.speed_ms < ac.params.v_max_ms
+        assert ac.params.wing_area_m2 < 200.0  # narrow-bodies (the A330 preset: 280 m^2)
+        plan_aircraft(ac)
+    recs = run(sc, steps=10)
+    for rec in recs:
+        assert rec.fallbacks == [] and np.abs(rec.xi).max() < 50.0, rec.aircraft_id

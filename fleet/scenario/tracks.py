@@ -32,8 +32,10 @@ A flight is left out, with a one-line reason, when it cannot be flown:
   tropopause with a 200 kt jet-stream tailwind is ~730 kt over the ground; an airliner's
   emergency descent ~6000-8000 ft/min);
 * no type in the ``types_from`` column (with types);
-* no feasible plan: the aircraft's scenario entry does not load, or the Chapter 4 planner
-  raises PlanError for its TWs (agents.trajectory.planner).
+* not a valid scenario aircraft: its scenario entry does not load (e.g. a type OpenAP does
+  not know), the loader's key and reason;
+* no feasible plan: the Chapter 4 planner raises PlanError for its TWs
+  (agents.trajectory.planner), with the type's limits.
 """
 
 from __future__ import annotations
@@ -340,7 +342,7 @@ def _flyable(doc: dict, ac: dict) -> str | None:
         sc = parse_scenario(tomli_w.dumps(one), "<flight>")
         plan_aircraft(sc.aircraft[0])
     except ScenarioError as e:
-        return f"no feasible plan: {e.key.removeprefix('aircraft[0].')}: {e.reason}"
+        return f"not a valid scenario aircraft: {e.key.removeprefix('aircraft[0].')}: {e.reason}"
     except PlanError as e:
         return f"no feasible plan: {e}"
     return None
