@@ -58,7 +58,8 @@ def check_export(sc: Scenario, text: str) -> None:
         mine = [(t, c, a) for t, c, a in cmds if (a[0] if c != "DEFWPT" else "") == acid]
         assert {t for t, _, _ in mine} == {ac.tws[0].t_s}
         (cre,) = [a for _, c, a in mine if c == "CRE"]
-        assert cre[1] == "A332"
+        typed = ac.params_preset.startswith("openap:")
+        assert cre[1] == (ac.params_preset.removeprefix("openap:") if typed else "A332")
         p0 = geodetic_to_enu(float(cre[2]), float(cre[3]), float(cre[5]) * M_PER_FT, origin)[0]
         assert np.linalg.norm(p0 - ac.initial.position_m) < 1.0
         assert float(cre[4]) == pytest.approx(heading_from_north_deg(ac.initial.heading_rad), 0.01)
@@ -89,6 +90,19 @@ def test_the_export_parses_back_to_the_scenario(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert r.stdout == f"wrote {out}: 2 aircraft, 8 TWs\n"
     check_export(load_scenario(path), out.read_text())
+
+
+def test_openap_types_export_as_their_type_codes(tmp_path: Path) -> None:
+    doc = {**KNOWN_DOC, "aircraft": [dict(a) for a in KNOWN_DOC["aircraft"]]}
+    doc["aircraft"][0]["params"] = "openap:A320"
+    doc["aircraft"][1]["params"] = "openap:B738"
+    path = tmp_path / "typed.toml"
+    path.write_text(tomli_w.dumps(doc))
+    r = export(path, tmp_path / "typed.scn")
+    assert r.exit_code == 0, r.output
+    text = (tmp_path / "typed.scn").read_text()
+    assert "CRE DLH4AB A320 " in text and "CRE SWR12 B738 " in text
+    check_export(load_scenario(path), text)
 
 
 def test_a_generated_scenario_exports(tmp_path: Path) -> None:

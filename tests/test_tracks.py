@@ -359,6 +359,8 @@ def test_bad_track_files_get_one_line_and_exit_status_2(known: Scenario, tmp_pat
     )
     slow = good.assign(timestamp=EPOCH + 3 * (good.timestamp - EPOCH))
     assert _bad(tmp_path, "n.csv", slow) == "none of the 2 flight(s) can be flown"
+    nowhere = good.assign(latitude=np.nan)
+    assert _bad(tmp_path, "w.csv", nowhere) == "no row has a latitude and a longitude"
     missing = tmp_path / "nope.csv"
     r = from_tracks(str(missing), "--out", str(tmp_path / "x.toml"))
     assert r.exit_code == 2 and r.stderr == f"error: {missing}: (file): no such file\n"

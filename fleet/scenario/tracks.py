@@ -43,6 +43,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,7 +136,7 @@ def default_origin(table: pd.DataFrame) -> tuple[float, float]:
     lon = table["longitude"].to_numpy(dtype=float)
     ok = ~(np.isnan(lat) | np.isnan(lon))
     if not ok.any():
-        raise ValueError("no point has a latitude and a longitude")
+        raise TracksError("no row has a latitude and a longitude")
     return (
         float(0.5 * (lat[ok].min() + lat[ok].max())),
         float(0.5 * (lon[ok].min() + lon[ok].max())),
@@ -348,9 +349,12 @@ def _flyable(doc: dict, ac: dict) -> str | None:
     return None
 
 
-def scenario_from_tracks(table: pd.DataFrame, spec: TracksSpec) -> Converted:
+def scenario_from_tracks(
+    table: pd.DataFrame, spec: TracksSpec, progress: Callable[[int], None] | None = None
+) -> Converted:
     """The scenario of the flights of ``table`` (fleet.scenario.track_files.read_tracks) that
-    can be flown, and the others with their reasons. Raises TracksError when none can."""
+    can be flown, and the others with their reasons. Raises TracksError when none can.
+    ``progress(1)`` is called as each flight is done."""
     if not spec.tw_every_s > 0:
         raise TracksError(f"--tw-every-s must be > 0, got {spec.tw_every_s:g}")
     lat0, lon0 = spec.origin if spec.origin is not None else default_origin(table)
@@ -372,6 +376,8 @@ def scenario_from_tracks(table: pd.DataFrame, spec: TracksSpec) -> Converted:
         if why is None:
             ac = aircraft_entry(aid, f, spec.tw_every_s, params)
             why = _flyable(doc, ac)
+        if progress is not None:
+            progress(1)
         if why is not None:
             rejected.append(Rejected(f.label, why))
             continue
