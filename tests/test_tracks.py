@@ -223,6 +223,10 @@ def test_tw_times_every_spacing_and_the_last_point() -> None:
     assert tw_times(0.0, 1000.0, 300.0).tolist() == [0.0, 300.0, 600.0, 1000.0]  # replaces 900
     assert tw_times(0.0, 1100.0, 300.0).tolist() == [0.0, 300.0, 600.0, 900.0, 1100.0]
     assert tw_times(10.0, 110.0, 300.0).tolist() == [10.0, 110.0]  # the first is kept
+    assert tw_times(0.0, 1.0, 300.0).tolist() == [0.0, 1.0]
+    t0 = 1_700_000_000.25  # Unix times: the spacing measured from the first point
+    assert (tw_times(t0, t0 + 601.0, 300.0) - t0).tolist() == [0.0, 300.0, 601.0]
+    assert (tw_times(t0, t0 + 0.5, 300.0) - t0).tolist() == [0.0, 0.5]
 
 
 def test_between_samples_the_hermite_curve_is_exact_for_cubic_motion() -> None:

@@ -242,16 +242,15 @@ def utc(t: float) -> str:
 
 def tw_times(t0: float, t1: float, every_s: float) -> Array:
     """TW times: t0, t0 + every_s, ... <= t1, and t1 (replacing the last grid time after t0 if
-    it is less than every_s / 2 before t1)."""
-    n = int(math.floor((t1 - t0) / every_s + 1e-9))
-    grid = t0 + every_s * np.arange(n + 1)
-    if t1 - grid[-1] <= 1e-9 * max(1.0, abs(t1)):
-        grid[-1] = t1
-        return grid
-    if len(grid) > 1 and t1 - grid[-1] < 0.5 * every_s:
-        grid[-1] = t1
-        return grid
-    return np.append(grid, t1)
+    it is less than every_s / 2 before t1; a grid time within 1 microsecond of t1 is t1)."""
+    span = t1 - t0
+    n = int(math.floor(span / every_s + 1e-9))
+    rel = every_s * np.arange(n + 1)
+    if n >= 1 and span - rel[-1] < 0.5 * every_s:
+        rel[-1] = span
+    elif span - rel[-1] > 1e-6:
+        rel = np.append(rel, span)
+    return t0 + rel
 
 
 def positions_at(f: Flight, times: Array) -> Array:
