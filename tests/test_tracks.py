@@ -410,3 +410,25 @@ def test_types_from_writes_openap_params_and_the_typed_scenario_flies(
     recs = run(sc, steps=10)
     for rec in recs:
         assert rec.fallbacks == [] and np.abs(rec.xi).max() < 50.0, rec.aircraft_id
+
+
+def test_the_fleet_command_exits_2_with_one_line(tmp_path: Path) -> None:
+    """The installed entry point (not only click's runner): a bad track file, exit status 2."""
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("timestamp,icao24\n1,abc\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "fleet", "scenario", "from-tracks", str(bad), "--out", "x.toml"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2, r.stderr
+    assert r.stderr == (
+        f"error: {bad}: callsign: missing column (the table has timestamp, icao24; needs "
+        "timestamp, icao24, callsign, latitude, longitude, altitude, groundspeed, track, "
+        "vertical_rate)\n"
+    )
