@@ -166,3 +166,17 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path: Path) -> None:
         "callsign DLH4AB\n"
     )
     assert not (tmp_path / "x.scn").exists()
+
+
+def test_recorded_traffic_exports(tmp_path: Path) -> None:
+    """from-tracks then export-bluesky: the recorded flights as BlueSky traffic."""
+    from fleet.scenario.tracks import TracksSpec, scenario_from_tracks
+    from tests.test_tracks import sample_times, tracks_of
+
+    known = parse_scenario(tomli_w.dumps(KNOWN_DOC), "known.toml")
+    text = scenario_from_tracks(tracks_of(known, sample_times(2.0)), TracksSpec(source="t")).text
+    path = tmp_path / "rec.toml"
+    path.write_text(text)
+    r = export(path, tmp_path / "rec.scn")
+    assert r.exit_code == 0, r.output
+    check_export(load_scenario(path), (tmp_path / "rec.scn").read_text())
