@@ -305,6 +305,19 @@ def test_flights_that_cannot_be_flown_are_reported_one_line_each(
     assert_same_tws(known, got, pos_m=1.0, t_s=0.5)  # the rest are written
 
 
+def test_a_row_without_callsign_belongs_to_its_aircraft_if_it_has_one_callsign() -> None:
+    from fleet.scenario.tracks import filled_callsigns
+
+    table = pd.DataFrame(
+        {
+            "icao24": ["a1", "a1", "a1", "b2", "b2", "b2", "c3"],
+            "callsign": ["EZY1", "", "EZY1", "SWR1", "", "SWR2", ""],
+        }
+    )
+    got = filled_callsigns(table).tolist()
+    assert got == ["EZY1", "EZY1", "EZY1", "SWR1", "", "SWR2", ""]  # b2: two, c3: none
+
+
 def test_a_callsign_flown_by_two_aircraft_gets_their_icao24(known: Scenario) -> None:
     table = tracks_of(known, sample_times(2.0)).assign(callsign="EZY 12")
     sc = parse_scenario(scenario_from_tracks(table, TracksSpec(source="t")).text, "x")

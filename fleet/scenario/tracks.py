@@ -3,8 +3,9 @@ each recorded flight, at its recorded positions and times.
 
 Input: the table of fleet.scenario.track_files (one row a point: Unix time, icao24, callsign,
 WGS84 latitude/longitude, altitude [ft], ground speed [kt], track [deg], vertical rate
-[ft/min]). A flight is the points of one (icao24, callsign) pair, in time order; rows with an
-empty numeric cell are no points, and a repeated time keeps its first point.
+[ft/min]). A flight is the points of one (icao24, callsign) pair, in time order (a row with no
+callsign takes its icao24's, if it has one only); rows with an empty numeric cell are no
+points, and a repeated time keeps its first point.
 
 Positions go to the scenario's flat-earth ENU frame as comms.geodetic maps them (latitude and
 longitude on the origin's tangent plane, z = altitude above the origin's level). Velocities:
@@ -159,12 +160,27 @@ def enu_velocity(
     return np.column_stack([h[:, 0], h[:, 1], vz_ms])
 
 
+def filled_callsigns(table: pd.DataFrame) -> pd.Series:
+    """The callsign column, an empty cell taking the callsign of its icao24 when that aircraft
+    has exactly one (receivers miss the identification message now and then)."""
+    call = table["callsign"].astype(object)
+    named = call != ""
+    ones = (
+        pd.DataFrame({"icao24": table["icao24"][named], "callsign": call[named]})
+        .drop_duplicates()
+        .groupby("icao24")["callsign"]
+    )
+    only = ones.first()[ones.size() == 1]
+    fill = table["icao24"].map(only)
+    return call.where(named | fill.isna(), fill)
+
+
 def flights(table: pd.DataFrame, origin: tuple[float, float, float]) -> list[Flight]:
-    """The table's flights (one per (icao24, callsign), in order of first appearance), in the
-    ENU frame of ``origin``: rows with an empty numeric cell dropped, in time order, a repeated
-    time keeping its first point."""
+    """The table's flights (one per (icao24, callsign), in order of first appearance; an empty
+    callsign filled by :func:`filled_callsigns`), in the ENU frame of ``origin``: rows with an
+    empty numeric cell dropped, in time order, a repeated time keeping its first point."""
     numeric = ["latitude", "longitude", "altitude", "groundspeed", "track", "vertical_rate"]
-    keys = pd.MultiIndex.from_arrays([table["icao24"], table["callsign"]])
+    keys = pd.MultiIndex.from_arrays([table["icao24"], filled_callsigns(table)])
     all_codes, uniques = pd.factorize(keys, sort=False)  # every flight, even with no point
     ok = table[numeric].notna().all(axis=1).to_numpy()
     t = table[ok]
@@ -411,6 +427,7 @@ __all__ = [
     "TracksSpec",
     "aircraft_entry",
     "default_origin",
+    "filled_callsigns",
     "flights",
     "positions_at",
     "problem",
