@@ -14,6 +14,7 @@ from bench import (  # noqa: E402
     bench_mpc,
     bench_plan,
     bench_telemetry,
+    bench_tracks,
     bench_wind,
     bench_world,
 )
@@ -29,6 +30,7 @@ for mod in (
     bench_analysis,
     bench_logs,
     bench_avoidance,
+    bench_tracks,
 ):
     mod.main()
     print()

@@ -1043,5 +1043,9 @@ from fleet.cli_aircraft import aircraft as _aircraft  # noqa: E402
 
 main.add_command(_aircraft)
 
+from fleet.cli_tracks import register as _register_tracks  # noqa: E402
+
+_register_tracks(scenario)  # from-tracks, export-bluesky
+
 if __name__ == "__main__":  # pragma: no cover
     main()
