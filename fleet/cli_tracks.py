@@ -58,6 +58,24 @@ def _origin(text: str | None) -> tuple[float, float] | None:
     return lat, lon
 
 
+def _start_utc(text: str | None) -> float | None:
+    """ISO 8601 (no zone: UTC) -> Unix seconds."""
+    if text is None:
+        return None
+    import datetime as dt
+
+    try:
+        when = dt.datetime.fromisoformat(text.strip())
+    except ValueError:
+        raise click.BadParameter(
+            f"expected an ISO 8601 time such as 2026-03-01T12:00:00Z, got {text!r}",
+            param_hint="--start-utc",
+        ) from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.UTC)
+    return when.timestamp()
+
+
 @click.command("from-tracks")
 @click.argument("tracks")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="FILE.toml")
@@ -79,12 +97,25 @@ def _origin(text: str | None) -> tuple[float, float] | None:
     "types_from",
     help='Column holding each flight\'s ICAO type code: params = "openap:<TYPE>".',
 )
+@click.option(
+    "--start-utc",
+    "start_utc",
+    metavar="ISO8601",
+    help="The recorded time that is t = 0 for every flight (no zone: UTC; default: the time "
+    "with the most flights airborne over its first --tw-every-s).",
+)
 def from_tracks(
-    tracks: str, out: str, tw_every_s: float, origin: str | None, types_from: str | None
+    tracks: str,
+    out: str,
+    tw_every_s: float,
+    origin: str | None,
+    types_from: str | None,
+    start_utc: str | None,
 ) -> None:
     """Write a scenario of recorded ADS-B traffic (CSV or Parquet, traffic/OpenSky columns):
-    TWs along each flight at its recorded positions and times; the flights that cannot be
-    flown are reported one line each and left out (fleet/scenario/tracks.py)."""
+    TWs along each flight at its recorded positions and times, t = 0 one common recorded
+    start; the flights that cannot be flown are reported one line each and left out
+    (fleet/scenario/tracks.py)."""
     from fleet.scenario.track_files import read_tracks
     from fleet.scenario.tracks import TracksError, TracksSpec, scenario_from_tracks
 
@@ -95,6 +126,8 @@ def from_tracks(
         origin=_origin(origin),
         types_from=types_from,
         name=Path(out).stem,
+        start_utc=_start_utc(start_utc),
+        out=out,
     )
     try:
         table = read_tracks(tracks, types_from)
@@ -103,6 +136,8 @@ def from_tracks(
     except ScenarioError as exc:
         _fail(str(exc))
     except TracksError as exc:
+        for r in exc.rejected:
+            click.echo(f"{tracks}: left out: {r}", err=True)
         _fail(f"{tracks}: {exc}")
     for r in result.rejected:
         click.echo(f"{tracks}: left out: {r}", err=True)

@@ -160,7 +160,14 @@ def test_tracks_of_a_known_plan_give_back_its_tws(known: Scenario, tmp_path: Pat
     got = load_scenario(out)
     assert (got.origin.lat_deg, got.origin.lon_deg, got.origin.alt_m) == ORIGIN
     assert_same_tws(known, got, pos_m=1.0, t_s=0.5)
-    assert "2023-11-14T22:13:20Z" in out.read_text()  # the recorded start, in the header
+    text = out.read_text()
+    assert "2023-11-14T22:13:20Z" in text  # the recorded start, in the header
+    assert "# t = 0 is the common start 2023-11-14T22:13:20Z (UTC; " in text
+    # every option used, in the header's command line
+    assert (
+        f"from `fleet scenario from-tracks {path} --out {out} --tw-every-s 300 --origin 47.0,8.0`"
+        in text
+    )
 
 
 def test_the_interpolation_error_grows_with_the_sampling_period(known: Scenario) -> None:
@@ -374,8 +381,6 @@ def test_bad_track_files_get_one_line_and_exit_status_2(known: Scenario, tmp_pat
     assert _bad(tmp_path, "y.csv", good, "--types-from", "aircraft_type").startswith(
         "aircraft_type: missing column"
     )
-    slow = good.assign(timestamp=EPOCH + 3 * (good.timestamp - EPOCH))
-    assert _bad(tmp_path, "n.csv", slow) == "none of the 2 flight(s) can be flown"
     nowhere = good.assign(latitude=np.nan)
     assert _bad(tmp_path, "w.csv", nowhere) == "no row has a latitude and a longitude"
     missing = tmp_path / "nope.csv"
@@ -445,3 +450,158 @@ def test_the_fleet_command_exits_2_with_one_line(tmp_path: Path) -> None:
         "timestamp, icao24, callsign, latitude, longitude, altitude, groundspeed, track, "
         "vertical_rate)\n"
     )
+
+
+# --------------------------------------------------------------------------------------------
+# one time base: t = 0 is one recorded time for every flight
+
+
+def _reference(sc: Scenario, aid: str, times: np.ndarray) -> np.ndarray:
+    ac = next(a for a in sc.aircraft if a.id == aid)
+    return plan_aircraft(ac).reference(times)["position"]
+
+
+def _offset(known: Scenario, offset_s: float) -> pd.DataFrame:
+    """The known tracks with SWR12 recorded ``offset_s`` later."""
+    table = tracks_of(known, sample_times(2.0))
+    later = table.callsign == "SWR12"
+    table.loc[later, "timestamp"] += offset_s
+    return table
+
+
+def test_the_recorded_timing_between_flights_is_kept(known: Scenario) -> None:
+    """SWR12 recorded 60 s after DLH4AB: by default t = 0 is SWR12's start (both airborne
+    over the first 300 s), DLH4AB starts at its recorded state 60 s into its flight, and each
+    TW is at its recorded time minus that start: the two flights keep their 60 s offset."""
+    r = scenario_from_tracks(_offset(known, 60.0), TracksSpec(source="t", origin=ORIGIN[:2]))
+    assert r.rejected == []
+    sc = parse_scenario(r.text, "x")
+    dlh, swr = sc.aircraft
+    assert [w.t_s for w in swr.tws] == [0.0, 300.0, 600.0, 900.0]  # recorded EPOCH + 60 + t
+    assert [w.t_s for w in dlh.tws] == [0.0, 300.0, 600.0, 840.0]  # recorded EPOCH + 60 + t
+    assert swr.tws[-1].t_s - dlh.tws[-1].t_s == 60.0  # both end 900 s after their own start
+    want = _reference(known, "DLH4AB", np.array([60.0, 360.0, 660.0, 900.0]))
+    got = np.array([w.position for w in dlh.tws])
+    assert np.abs(got - want).max() < 1.0
+    assert np.linalg.norm(np.subtract(dlh.initial.position_m, want[0])) < 1.0
+    ref = plan_aircraft(known.aircraft[0]).reference(np.array([60.0]))["velocity"][0]
+    assert np.linalg.norm(np.subtract(dlh.initial.velocity_ms, ref)) < 0.05
+    want = _reference(known, "SWR12", np.array([0.0, 300.0, 600.0, 900.0]))
+    assert np.abs(np.array([w.position for w in swr.tws]) - want).max() < 1.0
+    assert "# t = 0 is the common start 2023-11-14T22:14:20Z (UTC; the most flights" in r.text
+
+
+def test_start_utc_sets_the_common_start(known: Scenario, tmp_path: Path) -> None:
+    """--start-utc T: t = 0 is T for every flight; a flight not airborne over [T, T + the TW
+    spacing] is left out naming the start."""
+    path = tmp_path / "offset.csv"
+    _offset(known, 60.0).to_csv(path, index=False)
+    out = tmp_path / "s.toml"
+    args = ("--out", str(out), "--origin", "47,8")
+    r = from_tracks(str(path), *args, "--start-utc", "2023-11-14T22:15:00Z")  # EPOCH + 100
+    assert r.exit_code == 0, r.output
+    assert r.stderr == ""
+    sc = load_scenario(out)
+    dlh, swr = sc.aircraft
+    assert [w.t_s for w in dlh.tws] == [0.0, 300.0, 600.0, 800.0]
+    assert [w.t_s for w in swr.tws] == [0.0, 300.0, 600.0, 860.0]
+    got = np.array([w.position for w in dlh.tws])
+    assert np.abs(got - _reference(known, "DLH4AB", np.array([100, 400, 700, 900.0]))).max() < 1
+    got = np.array([w.position for w in swr.tws])
+    assert np.abs(got - _reference(known, "SWR12", np.array([40, 340, 640, 900.0]))).max() < 1
+    text = out.read_text()
+    assert "--start-utc 2023-11-14T22:15:00Z` " in text
+    assert "# t = 0 is the common start 2023-11-14T22:15:00Z (UTC; --start-utc)" in text
+    # no zone: UTC; SWR12 starts 60 s later
+    r = from_tracks(str(path), *args, "--start-utc", "2023-11-14T22:13:20")
+    assert r.exit_code == 0, r.output
+    assert r.stderr == (
+        f"{path}: left out: flight 4b0001/SWR12: not airborne at the common start "
+        "2023-11-14T22:13:20Z (recorded 2023-11-14T22:14:20Z to 2023-11-14T22:29:20Z; needs "
+        "300 s from the start)\n"
+    )
+    assert [a.id for a in load_scenario(out).aircraft] == ["DLH4AB"]
+    r = from_tracks(str(path), *args, "--start-utc", "yesterday")
+    assert r.exit_code == 2 and "--start-utc" in r.stderr and "'yesterday'" in r.stderr
+
+
+def test_when_no_flight_can_be_flown_each_reason_comes_before_the_error(
+    known: Scenario, tmp_path: Path
+) -> None:
+    good = tracks_of(known, sample_times(2.0))
+    slow = good.assign(
+        timestamp=EPOCH + 3 * (good.timestamp - EPOCH),
+        groundspeed=good.groundspeed / 3,
+        vertical_rate=good.vertical_rate / 3,
+    )  # 262 km/h: below Vmin (650 km/h)
+    path = tmp_path / "n.csv"
+    slow.to_csv(path, index=False)
+    out = tmp_path / "n.toml"
+    r = from_tracks(str(path), "--out", str(out), "--origin", "47,8")
+    assert r.exit_code == 2 and r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 3, lines
+    assert lines[0].startswith(
+        f"{path}: left out: flight 4b0000/DLH4AB: no feasible plan: TW 1 -> "
+    )
+    assert "nominal speed 262 km/h outside [650, 910]" in lines[0]
+    assert lines[1].startswith(f"{path}: left out: flight 4b0001/SWR12: no feasible plan: ")
+    assert lines[2] == f"error: {path}: none of the 2 flight(s) can be flown"
+    assert not out.exists()
+    # none airborne at the start given: each named, then the error
+    path = tmp_path / "late.csv"
+    good.to_csv(path, index=False)
+    r = from_tracks(str(path), "--out", str(out), "--start-utc", "2023-11-14T22:25:00Z")
+    assert r.exit_code == 2
+    lines = r.stderr.splitlines()
+    assert len(lines) == 3 and lines[2].endswith("none of the 2 flight(s) can be flown")
+    assert all("not airborne at the common start 2023-11-14T22:25:00Z" in ln for ln in lines[:2])
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# the written file's wind
+
+
+def _fast(known: Scenario, speed_kmh: float) -> Scenario:
+    """The known scenario flown at ``speed_kmh`` (the same TWs, earlier)."""
+    import copy
+
+    doc = copy.deepcopy(KNOWN_DOC)
+    for ac in doc["aircraft"]:
+        ac["speed_kmh"] = speed_kmh
+        ac["initial"]["vx_kmh"] *= speed_kmh / 780.0
+        ac["initial"]["vy_kmh"] *= speed_kmh / 780.0
+        for tw in ac["tws"]:
+            tw["t_s"] *= 780.0 / speed_kmh
+    doc["scenario"]["duration_s"] = 900.0 * 780.0 / speed_kmh
+    return parse_scenario(tomli_w.dumps(doc), "fast.toml")
+
+
+def test_a_flight_the_written_wind_makes_too_fast_is_left_out(
+    known: Scenario, tmp_path: Path
+) -> None:
+    """At 880 km/h over the ground (Vmax 910 km/h), SWR12 flies west into the thesis jet: its
+    ground velocity minus the written scenario's truth wind is a TAS above Vmax, which
+    `fleet run` refuses. It is left out with that reason; the file written starts in its
+    wind (the world `fleet run` builds from it)."""
+    from fleet.world.plant import world_from_scenario
+
+    fast = _fast(known, 880.0)
+    path = tmp_path / "fast.csv"
+    tracks_of(fast, sample_times(2.0, fast.duration_s)).to_csv(path, index=False)
+    out = tmp_path / "fast.toml"
+    r = from_tracks(str(path), "--out", str(out), "--origin", "47,8")
+    assert r.exit_code == 0, r.output
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(
+        f"{path}: left out: flight 4b0001/SWR12: not valid in the written scenario's wind: "
+        "initial.velocity_frame: the ground velocity minus the truth wind gives TAS "
+    )
+    assert lines[0].endswith("km/h, outside [Vmin, Vmax] = [650, 910] km/h (2.4)")
+    assert float(lines[0].split("gives TAS ")[1].split(" ")[0]) > 910.0
+    assert "1 aircraft, 1 flight(s) left out" in r.stdout
+    sc = load_scenario(out)
+    assert [a.id for a in sc.aircraft] == ["DLH4AB"]
+    world_from_scenario(sc)  # fleet run's initial-state check passes

@@ -18,10 +18,15 @@ spacing after it). A TW time between two recorded points is placed on the cubic 
 curve through the two points with their recorded velocities (scipy's CubicHermiteSpline, per
 axis); a time on a point takes the point. TW tolerances are the file defaults.
 
-Each flight starts on its first point: its initial position, its initial (ground) velocity,
-at t = 0, its TW times relative to its first point (the lockstep of fleet run starts every
-aircraft at the same time; the recorded start of each flight is written in the file's header).
-Its nominal speed is the mean of its recorded 3-D speeds.
+One common time base: the lockstep of fleet run flies every aircraft from one start time, so
+t = 0 is one recorded time T0 for all flights (written, in UTC, in the file's header). Each
+flight starts at its recorded position and velocity at T0 (on the Hermite curve between two
+points, its derivative the velocity) and its TWs are at its recorded times minus T0, from T0 on:
+the relative timing between flights is the recorded one. T0 is ``start_utc`` if given, else the
+time that puts the most flights in the air over [T0, T0 + tw_every_s]: a sweep over the first
+times of the flights that pass the recorded checks below, ties to the earliest. A flight not
+airborne at T0 (it starts after T0, or ends before T0 + tw_every_s) is left out. Its nominal
+speed is the mean of its 3-D speeds from T0 on.
 
 A flight is left out, with a one-line reason, when it cannot be flown:
 
@@ -35,8 +40,14 @@ A flight is left out, with a one-line reason, when it cannot be flown:
 * no type in the ``types_from`` column (with types);
 * not a valid scenario aircraft: its scenario entry does not load (e.g. a type OpenAP does
   not know), the loader's key and reason;
+* not airborne at the common start T0 (above);
 * no feasible plan: the Chapter 4 planner raises PlanError for its TWs
-  (agents.trajectory.planner), with the type's limits.
+  (agents.trajectory.planner), with the type's limits;
+* not valid in the written scenario: its recorded ground velocity minus the truth wind of the
+  scenario as written (fleet.world.plant.initial_states, the check of ``fleet run``) is not a
+  TAS or path angle the type can fly. The wind depends on every written aircraft (its grid
+  covers them), so the check is repeated on the remaining aircraft until all pass: the written
+  file is the one checked.
 """
 
 from __future__ import annotations
@@ -75,7 +86,12 @@ CONTROLLER = {"Ts_s": 2.0, "horizon": 20, "program": "componentwise"}
 
 
 class TracksError(ValueError):
-    """Tracks that make no scenario (none of the flights can be flown, a bad spacing)."""
+    """Tracks that make no scenario (none of the flights can be flown, a bad spacing);
+    ``rejected``: the flights left out, with their reasons."""
+
+    def __init__(self, message: str, rejected: list[Rejected] | None = None) -> None:
+        super().__init__(message)
+        self.rejected: list[Rejected] = list(rejected or [])
 
 
 @dataclass(frozen=True)
@@ -90,6 +106,8 @@ class TracksSpec:
     origin: tuple[float, float] | None = None
     types_from: str | None = None
     name: str = ""
+    start_utc: float | None = None  # the common start T0 [Unix s] (None: the sweep's)
+    out: str = ""  # the --out file (the header's command line)
 
 
 @dataclass(frozen=True)
@@ -269,6 +287,32 @@ def tw_times(t0: float, t1: float, every_s: float) -> Array:
     return t0 + rel
 
 
+def common_start(fl: list[Flight], every_s: float) -> float:
+    """T0 [Unix s]: of the flights' first times, the one with the most flights airborne over
+    [T0, T0 + every_s] (first time <= T0, last time >= T0 + every_s); ties: the earliest."""
+    first = np.array([f.t[0] for f in fl], dtype=float)
+    last = np.array([f.t[-1] for f in fl], dtype=float)
+    cands = np.unique(first)  # sorted: argmax takes the earliest of a tie
+    n = [int(np.count_nonzero((first <= c) & (last >= c + every_s))) for c in cands]
+    return float(cands[int(np.argmax(n))])
+
+
+def airborne(f: Flight, t0: float, every_s: float) -> bool:
+    """The flight is in the air over [t0, t0 + every_s] (to a microsecond)."""
+    return bool(f.t[0] <= t0 + 1e-6 and f.t[-1] >= t0 + every_s - 1e-6)
+
+
+def velocities_at(f: Flight, times: Array) -> Array:
+    """Velocities (n, 3) [m/s] at ``times``: the recorded velocity at a recorded time, else the
+    derivative of the cubic Hermite curve of :func:`positions_at`."""
+    curve = CubicHermiteSpline(f.t, f.pos, f.vel, axis=0)
+    out = curve.derivative()(times)
+    k = np.searchsorted(f.t, times)
+    on = (k < len(f.t)) & (f.t[np.minimum(k, len(f.t) - 1)] == times)
+    out[on] = f.vel[k[on]]
+    return out
+
+
 def positions_at(f: Flight, times: Array) -> Array:
     """Positions (n, 3) [m] at ``times``: the recorded point at a recorded time, else the cubic
     Hermite curve through the neighbouring points with their velocities."""
@@ -303,21 +347,29 @@ def _ids(fl: list[Flight]) -> list[str]:
     return out
 
 
-def aircraft_entry(aid: str, f: Flight, every_s: float, params: str = DEFAULT_PARAMS) -> dict:
-    """The scenario's [[aircraft]] table of one flight (units of the file: km, km/h, s)."""
-    times = tw_times(float(f.t[0]), float(f.t[-1]), every_s)
+def aircraft_entry(
+    aid: str, f: Flight, every_s: float, params: str = DEFAULT_PARAMS, t0: float | None = None
+) -> dict:
+    """The scenario's [[aircraft]] table of one flight (units of the file: km, km/h, s), t = 0
+    at the recorded time ``t0`` (None: its first point; t0 within the flight): its initial
+    state at t0, its TWs from t0 on at their recorded times minus t0."""
+    t0 = float(f.t[0]) if t0 is None else float(t0)
+    times = tw_times(t0, float(f.t[-1]), every_s)
     pos = positions_at(f, times)
-    v0 = f.vel[0] / MS_PER_KMH
-    speed = float(np.mean(np.linalg.norm(f.vel, axis=1))) / MS_PER_KMH
+    vel0 = velocities_at(f, np.array([t0]))[0]
+    v0 = vel0 / MS_PER_KMH
+    later = f.vel[f.t > t0]
+    speeds = np.linalg.norm(np.vstack([vel0[None], later]), axis=1)
+    speed = float(np.mean(speeds)) / MS_PER_KMH
     return {
         "id": aid,
         "model": "complex",
         "params": params,
         "speed_kmh": round(speed, 3),
         "initial": {
-            "x_km": round(float(f.pos[0, 0]) / 1e3, 6),
-            "y_km": round(float(f.pos[0, 1]) / 1e3, 6),
-            "z_km": round(float(f.pos[0, 2]) / 1e3, 6),
+            "x_km": round(float(pos[0, 0]) / 1e3, 6),
+            "y_km": round(float(pos[0, 1]) / 1e3, 6),
+            "z_km": round(float(pos[0, 2]) / 1e3, 6),
             "vx_kmh": round(float(v0[0]), 3),
             "vy_kmh": round(float(v0[1]), 3),
             "vz_kmh": round(float(v0[2]), 3),
@@ -328,7 +380,7 @@ def aircraft_entry(aid: str, f: Flight, every_s: float, params: str = DEFAULT_PA
                 "x_km": round(float(p[0]) / 1e3, 6),
                 "y_km": round(float(p[1]) / 1e3, 6),
                 "z_km": round(float(p[2]) / 1e3, 6),
-                "t_s": round(float(ti - times[0]), 3),
+                "t_s": round(float(ti - t0), 3),
             }
             for p, ti in zip(pos, times, strict=True)
         ],
@@ -364,23 +416,80 @@ def _flyable(doc: dict, ac: dict) -> str | None:
     return None
 
 
+def _wind_problems(text: str) -> dict[int, str]:
+    """Why aircraft of the scenario ``text`` cannot start in its truth wind (by index): the
+    initial-state check of ``fleet run`` (fleet.world.plant.initial_states) on each."""
+    from fleet.world.plant import InitialStateError, initial_states
+    from fleet.world.wind.build import build_truth_wind
+
+    sc = parse_scenario(text, "<from-tracks>")
+    wind = build_truth_wind(sc)
+    t0 = sc.aircraft[0].tws[0].t_s  # the lockstep's start (fleet.world.plant)
+    out = {}
+    for i, ac in enumerate(sc.aircraft):
+        try:
+            initial_states([ac], wind, t0)
+        except InitialStateError as e:
+            out[i] = (
+                f"not valid in the written scenario's wind: {str(e).removeprefix('aircraft[0].')}"
+            )
+    return out
+
+
+def _command(spec: TracksSpec) -> str:
+    """The from-tracks command line of ``spec``, every option used."""
+    parts = ["fleet scenario from-tracks", spec.source]
+    if spec.out:
+        parts += ["--out", spec.out]
+    parts += ["--tw-every-s", f"{spec.tw_every_s:g}"]
+    if spec.origin is not None:
+        parts += ["--origin", f"{spec.origin[0]!r},{spec.origin[1]!r}"]
+    if spec.types_from is not None:
+        parts += ["--types-from", spec.types_from]
+    if spec.start_utc is not None:
+        parts += ["--start-utc", utc(spec.start_utc)]
+    return " ".join(parts)
+
+
+def _text(
+    spec: TracksSpec, doc: dict, t0: float, n_flights: int, written: list[tuple[str, Flight]]
+) -> str:
+    lat0, lon0 = doc["scenario"]["origin"]["lat_deg"], doc["scenario"]["origin"]["lon_deg"]
+    how = (
+        "--start-utc"
+        if spec.start_utc is not None
+        else f"the most flights airborne over its first {spec.tw_every_s:g} s"
+    )
+    lines = [
+        f"# {doc['scenario']['name']}: from `{_command(spec)}` (fleet/scenario/tracks.py)",
+        f"# {len(written)} of {n_flights} recorded flights; origin {lat0:.6f}, {lon0:.6f} (ENU, "
+        f"altitude above mean sea level); TWs every {spec.tw_every_s:g} s of recorded time",
+        f"# t = 0 is the common start {utc(t0)} (UTC; {how}): every aircraft starts at its "
+        "recorded state then, its TWs at their recorded times minus it",
+        "# recorded start (UTC) of each aircraft:",
+        *(f"#   {aid}: {f.label} {utc(float(f.t[0]))}" for aid, f in written),
+    ]
+    return "\n".join(lines) + "\n" + tomli_w.dumps(doc)
+
+
 def scenario_from_tracks(
     table: pd.DataFrame, spec: TracksSpec, progress: Callable[[int], None] | None = None
 ) -> Converted:
     """The scenario of the flights of ``table`` (fleet.scenario.track_files.read_tracks) that
-    can be flown, and the others with their reasons. Raises TracksError when none can.
-    ``progress(1)`` is called as each flight is done."""
+    can be flown, on one time base (t = 0 the common start T0), and the others with their
+    reasons. Raises TracksError (with the flights left out) when none can. ``progress(1)`` is
+    called as each flight is done."""
     if not spec.tw_every_s > 0:
         raise TracksError(f"--tw-every-s must be > 0, got {spec.tw_every_s:g}")
+    every = spec.tw_every_s
     lat0, lon0 = spec.origin if spec.origin is not None else default_origin(table)
     origin = (lat0, lon0, 0.0)
     doc = _header_doc(spec, origin)
     fl = flights(table, origin)
     ids = _ids(fl)
-    rejected: list[Rejected] = []
-    written: list[tuple[str, Flight]] = []
-    acs = []
-    for aid, f in zip(ids, fl, strict=True):
+    rejected: dict[int, Rejected] = {}
+    cands: list[tuple[int, str, Flight, str]] = []
+    for k, (aid, f) in enumerate(zip(ids, fl, strict=True)):
         why = problem(f)
         params = DEFAULT_PARAMS
         if why is None and spec.types_from is not None:
@@ -389,31 +498,49 @@ def scenario_from_tracks(
             else:
                 why = f"no type in column {spec.types_from!r}"
         if why is None:
-            ac = aircraft_entry(aid, f, spec.tw_every_s, params)
+            cands.append((k, aid, f, params))
+        else:
+            rejected[k] = Rejected(f.label, why)
+            if progress is not None:
+                progress(1)
+    if spec.start_utc is not None:
+        t0 = float(spec.start_utc)
+    elif cands:
+        t0 = common_start([f for _, _, f, _ in cands], every)
+    else:
+        t0 = float("nan")
+    kept: list[tuple[int, str, Flight, dict]] = []
+    for k, aid, f, params in cands:
+        if not airborne(f, t0, every):
+            why = (
+                f"not airborne at the common start {utc(t0)} (recorded {utc(float(f.t[0]))} to "
+                f"{utc(float(f.t[-1]))}; needs {every:g} s from the start)"
+            )
+        else:
+            ac = aircraft_entry(aid, f, every, params, t0)
             why = _flyable(doc, ac)
         if progress is not None:
             progress(1)
         if why is not None:
-            rejected.append(Rejected(f.label, why))
-            continue
-        acs.append(ac)
-        written.append((aid, f))
-    if not acs:
-        raise TracksError(f"none of the {len(fl)} flight(s) can be flown")
-    doc["aircraft"] = acs
-    doc["scenario"]["duration_s"] = float(max(a["tws"][-1]["t_s"] for a in acs))
-    lines = [
-        f"# {doc['scenario']['name']}: from `fleet scenario from-tracks {spec.source} "
-        f"--tw-every-s {spec.tw_every_s:g}` (fleet/scenario/tracks.py)",
-        f"# {len(acs)} of {len(fl)} recorded flights; origin {lat0:.6f}, {lon0:.6f} (ENU, "
-        f"altitude above mean sea level); every aircraft starts on its first recorded point at "
-        f"t = 0, its TWs every {spec.tw_every_s:g} s of its recorded time",
-        "# recorded start (UTC) of each aircraft:",
-        *(f"#   {aid}: {f.label} {utc(float(f.t[0]))}" for aid, f in written),
-    ]
-    text = "\n".join(lines) + "\n" + tomli_w.dumps(doc)
+            rejected[k] = Rejected(f.label, why)
+        else:
+            kept.append((k, aid, f, ac))
+    text = ""
+    while kept:  # the written file's wind: each kept aircraft starts in it
+        doc["aircraft"] = [ac for _, _, _, ac in kept]
+        doc["scenario"]["duration_s"] = float(max(a["tws"][-1]["t_s"] for a in doc["aircraft"]))
+        text = _text(spec, doc, t0, len(fl), [(aid, f) for _, aid, f, _ in kept])
+        bad = _wind_problems(text)
+        if not bad:
+            break
+        for i, why in bad.items():
+            rejected[kept[i][0]] = Rejected(kept[i][2].label, why)
+        kept = [c for i, c in enumerate(kept) if i not in bad]
+    out_of = [rejected[k] for k in sorted(rejected)]  # in the flights' order
+    if not kept:
+        raise TracksError(f"none of the {len(fl)} flight(s) can be flown", out_of)
     parse_scenario(text, "<from-tracks>")  # the file it writes loads
-    return Converted(text, [aid for aid, _ in written], rejected)
+    return Converted(text, [aid for _, aid, _, _ in kept], out_of)
 
 
 __all__ = [
@@ -426,6 +553,8 @@ __all__ = [
     "TracksError",
     "TracksSpec",
     "aircraft_entry",
+    "airborne",
+    "common_start",
     "default_origin",
     "filled_callsigns",
     "flights",
@@ -433,4 +562,5 @@ __all__ = [
     "problem",
     "scenario_from_tracks",
     "tw_times",
+    "velocities_at",
 ]
