@@ -414,6 +414,7 @@ def test_types_from_writes_openap_params_and_the_typed_scenario_flies(
     )
     assert "ZZZZ" in lines[1] and len(lines) == 2
     text = out.read_text()
+    assert "--tw-every-s 300 --origin 47.0,8.0 --types-from ac_type` " in text  # the header
     assert text.count('params = "openap:A320"') == 1 and text.count('params = "openap:B738"') == 1
     sc = load_scenario(out)
     assert [(ac.id, ac.params_preset) for ac in sc.aircraft] == [
