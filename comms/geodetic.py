@@ -49,4 +49,22 @@ def heading_from_north_deg(psi: Array) -> Array:
     return np.degrees((np.pi / 2 - np.asarray(psi)) % (2 * np.pi))
 
 
-__all__ = ["enu_to_geodetic", "geodetic_to_enu", "heading_from_north_deg"]
+def true_azimuth_deg(pos: Array, direction: Array, origin: tuple[float, float, float]) -> Array:
+    """The true azimuth [deg from the local north, clockwise, in [0, 360)] at each ENU position
+    (n, 3) [m] of a horizontal ENU direction (n, >= 2) (e.g. a velocity; its z is ignored).
+
+    ``heading_from_north_deg`` measures from the origin's north; the local north at the
+    position's latitude/longitude (``enu_to_geodetic``) is turned from it by the meridian
+    convergence (about dlon sin lat: 1.34 deg at 150 km east of 45 deg N). The direction, a
+    vector of the origin's tangent plane, is expressed in the local east/north/up frame at the
+    position (pymap3d, WGS84): its horizontal part is the direction in which the position's
+    latitude/longitude move along it (the azimuth of a short step along it)."""
+    lat0, lon0, _ = origin
+    d = np.atleast_2d(np.asarray(direction, dtype=float))
+    lat, lon, _ = enu_to_geodetic(np.atleast_2d(pos), origin)
+    u, v, w = pymap3d.enu2uvw(d[:, 0], d[:, 1], np.zeros(len(d)), lat0, lon0, deg=True)
+    e, n, _ = pymap3d.uvw2enu(u, v, w, lat, lon, deg=True)
+    return np.degrees(np.arctan2(e, n)) % 360.0
+
+
+__all__ = ["enu_to_geodetic", "geodetic_to_enu", "heading_from_north_deg", "true_azimuth_deg"]

@@ -4,23 +4,31 @@ to fly in BlueSky and compare.
 Each line is ``HH:MM:SS.ss>COMMAND args`` (BlueSky's scenario format; the time is BlueSky's
 simulation time, our scenario time t). Per aircraft, at its first TW time:
 
-* ``CRE acid type lat lon hdg alt spd``: at its initial position, heading (deg from north) of
-  its initial velocity, altitude [ft], the CAS [kt] of its planned speed at TW 1;
+* ``CRE acid type lat lon hdg alt spd``: at its initial position; the heading is the true
+  heading (deg from the local north at that latitude/longitude, comms.geodetic's
+  ``true_azimuth_deg``) of its initial air velocity; the altitude [ft]; the CAS [kt] of its
+  planned airspeed at TW 1;
 * per TW after the first (and TW 1 too if the aircraft does not start on it):
   ``DEFWPT name lat lon FIX`` then ``ADDWPT acid name alt spd``: the TW centre, its altitude
-  [ft] and the CAS [kt] of the planned speed there (the Chapter 4 reference, fleet plan's);
+  [ft] and the CAS [kt] of the planned airspeed there;
 * ``RTA acid name HH:MM:SS.ss``: the TW time as a required time of arrival (BlueSky's RTA
   takes a waypoint of the aircraft's route by name and a time of its simulation clock);
 * ``LNAV acid ON``, ``VNAV acid ON``.
 
-Latitude/longitude by comms.geodetic (the flat-earth ENU frame of the scenario origin),
-altitudes above mean sea level = origin altitude + z. CAS from TAS in the ISA by OpenAP's
-aero module (the compressible Pitot relations), with the planned (ground) speed taken as the
-TAS (no wind: BlueSky flies its own wind, none unless told). The callsign is the aircraft id
-upper-cased without the characters other than letters and digits (BlueSky upper-cases its
-commands); the type is the ICAO code of the params (thesis presets: A332, the
-aircraft whose drag polar they use; "openap:<TYPE>": TYPE). Fields with no BlueSky equivalent
-are listed in docs/fleet.md ("BlueSky interchange").
+The planned airspeed at a TW is the TAS |v - w|: v the Chapter 4 reference's (ground)
+velocity there (fleet plan's), w the scenario's forecast wind at its position and time (the
+agents' forecast, fleet.world.wind.build.agent_forecast: the synthetic jet or the GRIB2
+files, without the stochastic part; none for the "calm" preset). The initial air velocity is
+the initial velocity as given (``velocity_frame = "air"``) or, for ``"ground"``, minus the
+forecast wind at the initial position at the first TW time. Latitude/longitude by
+comms.geodetic (the flat-earth ENU frame of the scenario origin), altitudes above mean sea
+level = origin altitude + z. CAS from TAS in the ISA by OpenAP's aero module (the
+compressible Pitot relations). No WIND commands are written: BlueSky flies in calm air unless
+told, where these airspeeds give other ground speeds than planned (its RTAs make up the
+time). The callsign is the aircraft id upper-cased without the characters other than letters
+and digits (BlueSky upper-cases its commands); the type is the ICAO code of the params (thesis
+presets: A332, the aircraft whose drag polar they use; "openap:<TYPE>": TYPE). Fields with no
+BlueSky equivalent are listed in docs/fleet.md ("BlueSky interchange").
 """
 
 from __future__ import annotations
@@ -31,9 +39,11 @@ import numpy as np
 
 from agents.trajectory import PlanError
 from agents.units import M_PER_FT, MS_PER_KT
-from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from comms.geodetic import enu_to_geodetic, true_azimuth_deg
 from fleet.scenario.files import AircraftConfig, Scenario
 from fleet.scenario.planning import plan_aircraft
+from fleet.world.wind.build import agent_forecast
+from fleet.world.wind.forecast import Forecast
 
 PRESET_TYPES = {"thesis-sim1": "A332", "thesis-sim2": "A332"}  # agents.params: A330-200 polar
 ON_TW_M = 1.0  # an aircraft starting closer than this to TW 1 is created on it
@@ -80,17 +90,40 @@ class ExportError(ValueError):
         return f"{self.key}: {self.reason}"
 
 
-def _aircraft_lines(ac: AircraftConfig, acid: str, origin: tuple[float, float, float]) -> list:
-    traj = plan_aircraft(ac)
+def air_velocity(ac: AircraftConfig, forecast: Forecast | None, times: np.ndarray) -> np.ndarray:
+    """The planned air velocity (n, 3) [m/s] at the TW times ``times``: the Chapter 4
+    reference's (ground) velocity minus the forecast wind at its position and time (the wind
+    the plan is flown in as far as an agent knows; None: calm)."""
+    ref = plan_aircraft(ac).reference(times)
+    vel = ref["velocity"]
+    if forecast is None:
+        return vel
+    return vel - forecast.sample_along(ref["position"], times)
+
+
+def initial_air_velocity(ac: AircraftConfig, forecast: Forecast | None) -> np.ndarray:
+    """The aircraft's initial air velocity (3,) [m/s]: as given (``velocity_frame = "air"``),
+    or the given ground velocity minus the forecast wind at the initial position at the first
+    TW time (``"ground"``; the world subtracts the truth wind, which adds the stochastic part)."""
+    v = np.array(ac.initial.velocity_ms, dtype=float)
+    if ac.initial.frame == "air" or forecast is None:
+        return v
+    pos = np.array([ac.initial.position_m], dtype=float)
+    return v - forecast.sample_along(pos, np.array([ac.tws[0].t_s]))[0]
+
+
+def _aircraft_lines(
+    ac: AircraftConfig, acid: str, origin: tuple[float, float, float], fc: Forecast | None
+) -> list:
     tws = list(ac.tws)
     times = np.array([w.t_s for w in tws])
-    ref = traj.reference(times)
+    tas = np.linalg.norm(air_velocity(ac, fc, times), axis=1)
     z = np.array([w.z_m for w in tws]) + origin[2]
-    cas_kt = tas_to_cas(ref["speed"], z) / MS_PER_KT
+    cas_kt = tas_to_cas(tas, z) / MS_PER_KT
     lat, lon, _ = enu_to_geodetic(np.array([w.position for w in tws]), origin)
     start = np.array(ac.initial.position_m)
     la0, lo0, al0 = enu_to_geodetic(start[None], origin)
-    hdg = float(heading_from_north_deg(ac.initial.heading_rad))
+    hdg = float(true_azimuth_deg(start, initial_air_velocity(ac, fc), origin)[0])
     at = clock(tws[0].t_s)
     out = [
         f"{at}>CRE {acid} {type_code(ac)} {la0[0]:.7f} {lo0[0]:.7f} {hdg:.2f} "
@@ -113,13 +146,15 @@ def to_bluesky(sc: Scenario) -> str:
     """The .scn text of the scenario's traffic. Raises ExportError for two aircraft of the same
     callsign, or for an aircraft whose TWs cannot be planned (fleet plan's planner)."""
     origin = (sc.origin.lat_deg, sc.origin.lon_deg, sc.origin.alt_m)
+    fc = agent_forecast(sc)
     seen: dict[str, int] = {}
     timed: list[tuple[float, str]] = []
     lines = [
         f"# {sc.name}: from `fleet scenario export-bluesky {sc.source}`",
-        "# altitudes ft above mean sea level, speeds CAS kt (ISA, no wind), headings deg true;",
-        "# one RTA per TW (its time); TW tolerances, the wind model and the MPC have no BlueSky "
-        "equivalent",
+        "# altitudes ft above mean sea level; speeds CAS kt (ISA) of the planned airspeed (the",
+        "# planned ground velocity minus the scenario's forecast wind); CRE heading deg true at",
+        "# the aircraft's position, of its initial air velocity; one RTA per TW (its time); no",
+        "# WIND commands: TW tolerances, the wind and the MPC have no BlueSky equivalent",
     ]
     for k, ac in enumerate(sc.aircraft):
         acid = callsign(ac.id)
@@ -132,7 +167,7 @@ def to_bluesky(sc: Scenario) -> str:
             )
         seen[acid] = k
         try:
-            made = _aircraft_lines(ac, acid, origin)
+            made = _aircraft_lines(ac, acid, origin, fc)
         except PlanError as exc:
             raise ExportError(f"aircraft[{k}].tws", f"no feasible plan: {exc}") from None
         timed += [(ac.tws[0].t_s, line) for line in made]
@@ -142,8 +177,10 @@ def to_bluesky(sc: Scenario) -> str:
 
 __all__ = [
     "ExportError",
+    "air_velocity",
     "callsign",
     "clock",
+    "initial_air_velocity",
     "tas_to_cas",
     "to_bluesky",
     "type_code",
