@@ -975,9 +975,9 @@ def scenario_check(files: tuple[str, ...]) -> None:
 @click.option(
     "--merge-gap-s",
     type=float,
-    default=60.0,
-    show_default=True,
-    help="Time between the merging aircraft at the merge point [s].",
+    default=None,
+    help="Time between the merging aircraft at the merge point [s]; default: that of 13 km in "
+    "trail at the ground speed (60 s at 780 km/h; --types: the types' common speed).",
 )
 @click.option("--name", default="", help="Scenario name (default: traffic-K-seedS).")
 @click.option("--types", default="", help="OpenAP types to mix: A320,B738,A333 (AC n the n-th).")
@@ -990,7 +990,7 @@ def scenario_new(
     box_km: float,
     alt_km: str,
     duration_s: float,
-    merge_gap_s: float,
+    merge_gap_s: float | None,
     name: str,
     types: str,
 ) -> None:
@@ -1015,7 +1015,7 @@ def scenario_new(
         duration_s=duration_s,
         merge_gap_s=merge_gap_s,
         name=name,
-        types=tuple(t.strip() for t in types.split(",") if t.strip()),
+        types=tuple(t.strip() for t in types.split(",")) if types.strip() else (),
     )
     try:
         with _progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:

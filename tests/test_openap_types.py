@@ -259,6 +259,63 @@ def test_generator_without_types_keeps_the_thesis_preset():
     assert {a.params_preset for a in sc.aircraft} == {"thesis-sim2"}
     assert [a.speed_ms * 3.6 for a in sc.aircraft] == pytest.approx([780.0] * 4)
     assert "OpenAP" not in text
+    assert "1 merge(s) (60 s in trail)" in text  # the default merge gap at 780 km/h
+
+
+def _new(tmp_path, *args):  # noqa: ANN001, ANN202
+    out = tmp_path / "n.toml"
+    r = CliRunner().invoke(main, ["scenario", "new", "--seed", "1", "--out", str(out), *args])
+    return r, out
+
+
+@pytest.mark.parametrize(
+    ("types", "alt_km", "speed_kmh", "gap_s"),
+    [("A320,B738", "3,11", 700.1, 66.9), ("B738,A333", "2,5", 573.2, 81.7),
+     ("E75L", "3,11", 655.5, 71.4)],
+)  # fmt: skip
+def test_cli_scenario_new_types_default_merge_gap_scales_with_the_speed(
+    tmp_path, types, alt_km, speed_kmh, gap_s
+):
+    """Without --merge-gap-s the merging pair is 13 km in trail at the types' common speed
+    (60 s at 780 km/h would be 11.7 km or less here: refused); the trailing aircraft reaches
+    the common route's TWs gap_s after the leader."""
+    r, out = _new(tmp_path, "--aircraft", "4", "--types", types, "--alt-km", alt_km)
+    assert r.exit_code == 0, r.output
+    text = out.read_text(encoding="utf-8")
+    assert f"1 merge(s) ({gap_s:g} s in trail)" in text
+    sc = parse_scenario(text, str(out))
+    assert sc.aircraft[2].speed_ms * 3.6 == pytest.approx(speed_kmh)
+    assert gap_s * speed_kmh / 3.6 == pytest.approx(13000.0, abs=speed_kmh / 3.6 * 0.1)
+    lead = {tuple(np.round(w.position[:2])): w.t_s for w in sc.aircraft[2].tws}
+    common = [
+        (w.t_s, lead[k])
+        for w in sc.aircraft[3].tws
+        if (k := tuple(np.round(w.position[:2]))) in lead
+    ]
+    assert common
+    assert all(abs(t_trail - t_lead - gap_s) <= 0.11 for t_trail, t_lead in common)
+
+
+def test_cli_scenario_new_keeps_an_explicit_merge_gap_and_its_error(tmp_path):
+    r, out = _new(tmp_path, "--aircraft", "4", "--types", "A320,B738", "--alt-km", "3,11",
+                  "--merge-gap-s", "60")  # fmt: skip
+    assert r.exit_code == 2 and not out.exists()
+    assert r.stderr == (
+        "error: --merge-gap-s 60: a merging pair 11.7 km in trail comes within 5.5 NM (5 NM and "
+        "the generator's margin) as it converges; use >= 61 s\n"
+    )
+
+
+@pytest.mark.parametrize(("types", "entry"), [("A320,,B738", "2 of 3"), ("A320,", "2 of 2"),
+                                              (",A320", "1 of 2")])  # fmt: skip
+def test_cli_scenario_new_refuses_an_empty_type_entry(tmp_path, types, entry):
+    r, out = _new(tmp_path, "--aircraft", "3", "--types", types)
+    assert r.exit_code == 2 and not out.exists() and r.stdout == ""
+    shown = ",".join(t.strip() for t in types.split(","))
+    assert r.stderr == (
+        f"error: --types '{shown}': entry {entry} is empty (a comma-separated list of OpenAP "
+        "types, e.g. A320,B738)\n"
+    )
 
 
 def test_cli_scenario_new_types(tmp_path):

@@ -66,7 +66,7 @@ class TrafficSpec:
     merges: int = 1
     duration_s: float = 900.0  # every aircraft's last TW time (they all start at t = 0)
     speed_kmh: float = 780.0  # the plan's ground speed: Vmin 650 < 780 -+ 90 km/h of jet < Vmax 910
-    merge_gap_s: float = 60.0
+    merge_gap_s: float | None = None  # None: DEFAULT_TRAIL_M in trail at speed_kmh (60 s at 780)
     jet_speed_kmh: float = 90.0
     name: str = ""
     origin: tuple[float, float, float] = (45.46, 9.19, 0.0)
@@ -164,6 +164,9 @@ def _inside(wps: list, spec: TrafficSpec) -> bool:
 
 
 PRESET = "thesis-sim2"
+# The default merge gap keeps the merging pairs this far in trail whatever the speed: what
+# 60 s is at the untyped 780 km/h (13 km; a pair converging from 60 deg needs 11.76 km).
+DEFAULT_TRAIL_M = 60.0 * 780.0 / 3.6
 TYPED_MARGIN_KMH = 10.0  # kept between a typed aircraft's TAS in the jet and its Vmin/Vmax
 
 
@@ -183,6 +186,12 @@ def typed_speed(spec: TrafficSpec) -> TrafficSpec:
     from agents.openap_types import AircraftTypeError, type_code, type_params
 
     lo_km, hi_km = spec.alt_km
+    empty = [i + 1 for i, t in enumerate(spec.types) if not t.strip()]
+    if empty:
+        raise GeneratorError(
+            f"--types {','.join(spec.types)!r}: entry {empty[0]} of {len(spec.types)} is empty "
+            "(a comma-separated list of OpenAP types, e.g. A320,B738)"
+        )
     try:
         codes = tuple(type_code(t) for t in spec.types)
         ps = [type_params(c, "complex", lo_km * 1e3, hi_km * 1e3) for c in codes]
@@ -203,6 +212,12 @@ def typed_speed(spec: TrafficSpec) -> TrafficSpec:
     speed = round((v_lo + v_hi) / 2.0, 1)
     jet = math.floor(jet * 10.0) / 10.0
     return dataclasses.replace(spec, types=codes, speed_kmh=speed, jet_speed_kmh=jet)
+
+
+def default_merge_gap_s(speed_kmh: float) -> float:
+    """The merge gap [s] when none is given: DEFAULT_TRAIL_M at the ground speed, rounded up to
+    0.1 s (60 s at 780 km/h; 80.3 s at the 583.2 km/h of A320,B738 over 2-5 km)."""
+    return math.ceil(round(DEFAULT_TRAIL_M / (speed_kmh / 3.6) * 10.0, 6)) / 10.0
 
 
 def _aircraft(aid: str, wps: list, spec: TrafficSpec, params: str | None = None) -> dict:
@@ -505,6 +520,8 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
         raise GeneratorError(f"--aircraft must be >= 1, got {k}")
     if spec.types:
         spec = typed_speed(spec)
+    if spec.merge_gap_s is None:
+        spec = dataclasses.replace(spec, merge_gap_s=default_merge_gap_s(spec.speed_kmh))
     if 2 * (spec.crossings + spec.merges) > k:
         raise GeneratorError(
             f"{spec.crossings} crossings and {spec.merges} merges need "
@@ -744,4 +761,11 @@ def generate(spec: TrafficSpec, progress: Callable[[int], None] | None = None) -
     return text
 
 
-__all__ = ["GeneratorError", "TrafficSpec", "generate", "params_of", "typed_speed"]
+__all__ = [
+    "GeneratorError",
+    "TrafficSpec",
+    "default_merge_gap_s",
+    "generate",
+    "params_of",
+    "typed_speed",
+]
