@@ -3,7 +3,8 @@
 PROBES.csv has a header with the columns ``lat_deg,lon_deg,alt_m,t_s`` (others are ignored);
 OUT.json is ``{"probes": [{"lat_deg", "lon_deg", "alt_m", "t_s", "forecast_ms": [e, n, u],
 "truth_ms": [e, n, u]}]}``, the wind toward local east, north and up [m/s]: the forecast alone,
-and the forecast plus the stochastic part for the scenario's seed.
+and the forecast plus the stochastic part for the scenario's seed. A probe outside the wind
+grid, its altitudes or the forecast's times (fleet.world.wind.build.probe_bounds) is refused.
 """
 
 from __future__ import annotations
@@ -62,14 +63,25 @@ def read_probes(path: str) -> dict[str, np.ndarray]:
     return out
 
 
-def probe_document(sc: Scenario, probes: dict[str, np.ndarray]) -> dict[str, object]:
-    """The probes' JSON document for scenario ``sc``."""
-    from fleet.world.wind.build import build_truth_wind
-    from fleet.world.wind.probe import probe_wind
+def probe_document(
+    sc: Scenario, probes: dict[str, np.ndarray], source: str = "PROBES.csv"
+) -> dict[str, object]:
+    """The probes' JSON document for scenario ``sc``; a probe outside the wind grid, its
+    altitudes or the forecast's times is a ScenarioError naming ``source`` and its row."""
+    from comms.geodetic import geodetic_to_enu
+    from fleet.world.wind.build import build_truth_wind, probe_bounds
+    from fleet.world.wind.probe import first_outside, probe_wind
 
     o = sc.origin
     truth = build_truth_wind(sc)
-    fc, tot = probe_wind(truth, (o.lat_deg, o.lon_deg, o.alt_m), *(probes[c] for c in COLUMNS))
+    origin = (o.lat_deg, o.lon_deg, o.alt_m)
+    pos = geodetic_to_enu(probes["lat_deg"], probes["lon_deg"], probes["alt_m"], origin)
+    bad = first_outside(probe_bounds(sc, truth), pos, probes["t_s"], o.alt_m)
+    if bad is not None:
+        i, reason = bad
+        where = f"lat {probes['lat_deg'][i]:g}, lon {probes['lon_deg'][i]:g}"
+        raise ScenarioError(source, f"row {i + 2}", f"{where}: {reason}")
+    fc, tot = probe_wind(truth, origin, *(probes[c] for c in COLUMNS))
     return {
         "probes": [
             {
@@ -84,6 +96,6 @@ def probe_document(sc: Scenario, probes: dict[str, np.ndarray]) -> dict[str, obj
 
 def write_probes(sc: Scenario, probes_csv: str, out_json: str) -> int:
     """Read the probes, sample the scenario's wind there, write OUT.json; the probe count."""
-    doc = probe_document(sc, read_probes(probes_csv))
+    doc = probe_document(sc, read_probes(probes_csv), probes_csv)
     Path(out_json).write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     return len(doc["probes"])  # type: ignore[arg-type]

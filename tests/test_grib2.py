@@ -437,6 +437,81 @@ def test_probe_csv_errors(tmp_path):
     assert r.exit_code == 2 and "--probe needs --json OUT.json" in r.output
 
 
+def _probe_refused(tmp_path, scenario: str, rows: list[str]) -> list[str]:
+    """``fleet wind SCENARIO --probe`` on a CSV of a good probe then ``rows``: exit status 2,
+    no OUT.json; the error's one line."""
+    path = tmp_path / "probes.csv"
+    path.write_text("\n".join(["lat_deg,lon_deg,alt_m,t_s", *rows]) + "\n")
+    out = tmp_path / "out.json"
+    r = CliRunner().invoke(main, ["wind", scenario, "--probe", str(path), "--json", str(out)])
+    assert r.exit_code == 2, r.output
+    assert not out.exists()
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1, r.output
+    assert lines[0].startswith(f"error: {path}: row {len(rows) + 1}: "), lines[0]
+    return lines
+
+
+def test_probes_outside_the_grib2_grid_levels_or_valid_times_are_refused(tmp_path):
+    """The wind grid spans x -65..65 km (the TWs +- 35.8 km plus 20 km margin, to 13 km
+    cells), the files' levels 850..250 hPa (~1.5..10.4 km over the grid), their valid times
+    0..3600 s: a probe beyond any of them is refused (it would read the edge value)."""
+    scenario = _grib_scenario(tmp_path, RAP_F00_F01)
+    truth = build_truth_wind(load_scenario(scenario))
+    g, fc = truth.grid, truth.forecast
+    assert (g.x_m[0], g.x_m[-1]) == (-65e3, 65e3)
+    bottom, top = fc.z_span_m
+    assert 1300.0 < bottom < 1600.0 and 10200.0 < top < 10500.0  # 850 and 250 hPa by (2.11)
+    good = "40.0,-100.0,6000.0,3600.0"  # the last valid time is inside
+    (far_lat, far_lon, _) = enu_to_geodetic(np.array([[80e3, 0.0, 0.0]]), ORIGIN)
+    far = f"{float(far_lat[0])!r},{float(far_lon[0])!r},6000.0,0.0"
+    cases = [
+        ([far], "outside the wind grid's horizontal extent: the probe is at x 80.0 km"),
+        (["39.0,-100.0,6000,0"], "y -111.0 km"),  # a degree south
+        (["40.0,-100.0,12000,0"], "alt_m 12000.0 m is outside the altitudes the GRIB2 levels "
+                                  f"cover over the wind grid: {bottom:.1f}..{top:.1f} m"),
+        (["40.0,-100.0,1000,0"], "alt_m 1000.0 m is outside"),
+        (["40.0,-100.0,6000,3600.5"], "t_s 3600.5 s is outside the GRIB2 files' valid times: "
+                                      "0..3600 s"),
+    ]  # fmt: skip
+    for rows, message in cases:
+        (line,) = _probe_refused(tmp_path, scenario, [good, *rows])
+        assert message in line, line
+    # start_utc half an hour in: the valid times are -1800..1800 s from t = 0
+    late = _grib_scenario(tmp_path, RAP_F00_F01, 'start_utc = "2026-12-15T00:30:00Z"')
+    (line,) = _probe_refused(tmp_path, late, ["40.0,-100.0,6000,0", "40.0,-100.0,6000,1801"])
+    assert "t_s 1801 s is outside the GRIB2 files' valid times: -1800..1800 s" in line
+
+
+def test_probes_outside_the_synthetic_grid_or_forecast_times_are_refused(tmp_path):
+    """Synthetic forecast: the wind grid's box and levels (2.11), and its forecast times (the
+    run's 1800 s to a whole forecast interval: 0..3600 s)."""
+    from fleet.scenario import resolve_scenario_path
+
+    scenario = str(resolve_scenario_path("thesis-sim2"))
+    truth = build_truth_wind(load_scenario(scenario))
+    g = truth.grid
+    np.testing.assert_array_equal(truth.forecast.times_s, [0.0, 3600.0])
+    good = "45.46,9.19,6000,3600"
+    cases = [
+        (["45.46,12.0,6000,0"], "outside the wind grid's horizontal extent"),
+        (["45.46,9.19,20000,0"], "alt_m 20000.0 m is outside the wind grid's levels: "
+                                 f"{g.z_m[0]:.1f}..{g.z_m[-1]:.1f} m"),
+        (["45.46,9.19,0,0"], "alt_m 0.0 m is outside the wind grid's levels"),
+        (["45.46,9.19,6000,3601"], "t_s 3601 s is outside the synthetic forecast's times: "
+                                   "0..3600 s"),
+    ]  # fmt: skip
+    for rows, message in cases:
+        (line,) = _probe_refused(tmp_path, scenario, [good, *rows])
+        assert message in line, line
+    # without a forecast in time (stochastic-only): the run's times, 0..1800 s
+    text = open(scenario).read().replace('preset = "thesis"', 'preset = "stochastic-only"')
+    (tmp_path / "st.toml").write_text(text)
+    (line,) = _probe_refused(tmp_path, str(tmp_path / "st.toml"),
+                             ["45.46,9.19,6000,1800", "45.46,9.19,6000,1900"])  # fmt: skip
+    assert "t_s 1900 s is outside the run's times: 0..1800 s" in line
+
+
 def _fleet_wind(path: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "fleet", "wind", path, "--json"],

@@ -10,6 +10,7 @@ from fleet.scenario import Scenario, ScenarioError
 from fleet.scenario.seeding import stream
 from fleet.world.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
 from fleet.world.wind.grid import Array, WindGrid
+from fleet.world.wind.probe import ProbeBounds
 from fleet.world.wind.regrid import CoverageError, Needs, regrid
 from fleet.world.wind.stochastic import THESIS, StochasticField
 from fleet.world.wind.truth import TruthWind
@@ -87,6 +88,40 @@ def build_truth_wind(scenario: Scenario, grid: WindGrid | None = None) -> TruthW
         params = dataclasses.replace(THESIS, scale=cfg.stochastic_scale)
         field = StochasticField(grid, params, cfg.step_s, stream(scenario.seed, "wind", "field"))
     return TruthWind(grid, forecast, field)
+
+
+def run_times(scenario: Scenario) -> tuple[float, float]:
+    """The run's times [s]: its first TW time (the lockstep's start) and ``duration_s`` on."""
+    t0 = min(ac.tws[0].t_s for ac in scenario.aircraft)
+    return t0, t0 + scenario.duration_s
+
+
+def probe_bounds(scenario: Scenario, truth: TruthWind) -> ProbeBounds:
+    """Where and when ``truth`` (the scenario's wind) answers probes: the wind grid's box; its
+    levels' altitudes (narrowed, for a GRIB2 forecast, to what the files' levels cover over the
+    whole grid); and the forecast's times (a GRIB2 forecast's: the files' valid times; the
+    synthetic one's: its forecast times, the run's times to whole forecast intervals). Without
+    a forecast in time (presets "calm", "stochastic-only") the run's times."""
+    g, fc = truth.grid, truth.forecast
+    z = (float(g.z_m[0]), float(g.z_m[-1]))
+    z_what = "the wind grid's levels"
+    if fc is not None and fc.z_span_m is not None:
+        z = (max(z[0], fc.z_span_m[0]), min(z[1], fc.z_span_m[1]))
+        z_what = "the altitudes the GRIB2 levels cover over the wind grid"
+    grib2 = scenario.wind.forecast == "grib2"
+    if fc is not None and len(fc.times_s) > 1:
+        t = (float(fc.times_s[0]), float(fc.times_s[-1]))
+        t_what = "the GRIB2 files' valid times" if grib2 else "the synthetic forecast's times"
+    else:
+        t, t_what = run_times(scenario), "the run's times"
+    return ProbeBounds(
+        (float(g.x_m[0]), float(g.x_m[-1])),
+        (float(g.y_m[0]), float(g.y_m[-1])),
+        z,
+        t,
+        z_what,
+        t_what,
+    )
 
 
 def agent_forecast(scenario: Scenario) -> Forecast | None:

@@ -27,6 +27,9 @@ class Forecast:
     _: KW_ONLY
     temperature_k: Array  # (nt, n_points)
     members: Array | None = None  # ensemble members' deviations from ``wind`` (nm, nt, n_points, 3)
+    # the altitudes [m above the origin] its source's levels cover over the whole grid (a GRIB2
+    # file's, beyond which the values are held constant); None: the grid's levels
+    z_span_m: tuple[float, float] | None = None
 
     @classmethod
     def from_fields(

@@ -314,7 +314,7 @@ def regrid(files: list[GribFields], grid: WindGrid, needs: Needs) -> tuple[Forec
         raise CoverageError(
             first.path, first.key, "level heights (gh) do not increase as pressure decreases"
         )
-    _check_altitudes(first, z_src, needs)
+    z_span = _check_altitudes(first, z_src, needs)
     nm, nt = out.shape[:2]
     wind = np.stack([_columns(z_src, out[..., k], grid.z_m) for k in range(3)], axis=-1)
     members = wind.reshape(nm, nt, grid.n_points, 3)  # the grid's flat order: level inner
@@ -326,11 +326,13 @@ def regrid(files: list[GribFields], grid: WindGrid, needs: Needs) -> tuple[Forec
         temp = np.broadcast_to(temperature_at_pressure(p), (nt, grid.n_points)).copy()
     omega = -mean[..., 2] * density_from_pressure_temperature(p, temp) * G0  # w = -Omega/(rho g)
     deviations = members - mean[None] if nm > 1 else None
-    fc = Forecast(grid, times, mean, omega, temperature_k=temp, members=deviations)
+    fc = Forecast(grid, times, mean, omega, temperature_k=temp, members=deviations, z_span_m=z_span)
     return fc, members
 
 
-def _check_altitudes(f: GribFields, z_src: Array, needs: Needs) -> None:
+def _check_altitudes(f: GribFields, z_src: Array, needs: Needs) -> tuple[float, float]:
+    """The altitudes (bottom, top) [m above the origin] the file's levels cover in every
+    column, after the check that they hold the altitudes flown."""
     lo, hi = needs.altitudes_m
     bottom, top = float(z_src[..., 0].max()), float(z_src[..., -1].min())
     if bottom > lo + 1e-6 or top < hi - 1e-6:
@@ -340,3 +342,4 @@ def _check_altitudes(f: GribFields, z_src: Array, needs: Needs) -> None:
             f"does not cover the altitudes: its levels span {bottom:.0f}..{top:.0f} m over the "
             f"airspace, the aircraft fly {lo:.0f}..{hi:.0f} m",
         )
+    return bottom, top
