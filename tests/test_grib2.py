@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -665,6 +666,39 @@ def test_ensemble_wind_model_uses_the_members_as_scenarios(tmp_path):
         agent._future_positions(state), agent.ts * np.arange(agent.m)), atol=1e-12)  # fmt: skip
     s = summary(sc, run_single(sc, steps=30))["aircraft"][0]
     assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9 and s["fallbacks"] == 0
+
+
+def test_an_ensemble_run_records_the_members_as_its_scenario_count(tmp_path):
+    """`fleet run` of an ensemble scenario: the MPC solves with one scenario per member (4),
+    and that is what the log's Plan and each step's control message, summary.json and the
+    printed table say (not the 59 of (5.21) for epsilon = 0.1)."""
+    from fleet.run.agents import scenario_count, scenarios_used
+    from logs.reader import read_run
+
+    sc = load_scenario(_ensemble_scenario(tmp_path))
+    assert scenario_count(sc.aircraft[0]) == 59  # what the Plan used to record
+    fc = build_truth_wind(sc).forecast
+    assert scenarios_used(sc.aircraft[0], fc) == 4
+    out = tmp_path / "out"
+    r = CliRunner().invoke(
+        main, ["run", _ensemble_scenario(tmp_path), "--out", str(out), "--steps", "4", "--quiet"]
+    )
+    assert r.exit_code == 0, r.output
+    assert re.search(r"scenarios N +4$", r.output, re.M), r.output
+    s = json.loads((out / "summary.json").read_text())["aircraft"][0]
+    assert s["n_scenarios"] == 4
+    log = read_run(str(next(out.glob("*.mcap"))))
+    a = log.aircraft["A"]
+    assert a.plan.n_scenarios == 4
+    np.testing.assert_array_equal(a.n_scenarios, [4, 4, 4, 4])  # what each step solved with
+    # the synthetic scenario keeps its N
+    synthetic = parse_scenario(_scenario_text(""))
+    assert scenarios_used(synthetic.aircraft[0], build_truth_wind(synthetic).forecast) == 59
+    # and a controller that ignores the wind (Sim 3) solves with the forecast alone
+    from fleet.scenario import resolve_scenario_path
+
+    sim3 = load_scenario(resolve_scenario_path("thesis-sim3")).aircraft[0]
+    assert (sim3.controller.program, scenarios_used(sim3, None)) == ("no-wind", 1)
 
 
 def test_ensemble_wind_model_needs_members(tmp_path):

@@ -37,6 +37,20 @@ def scenario_count(ac: AircraftConfig) -> int:
     return n_receding(c.epsilon, program(c.program).zeta)
 
 
+def scenarios_used(ac: AircraftConfig, forecast: Forecast | None) -> int:
+    """The wind scenarios the aircraft's MPC solves with at each step (once its wind model has
+    the data), the count its Plan message and summary.json record: one per ensemble member
+    with wind_model "ensemble" (the members serve every step, also the multi-chance ones), one
+    (the forecast) with wind_model "none" or a program that ignores the wind, else N (+ N' for
+    the multi-chance programs)."""
+    c = ac.controller
+    if not program(c.program).uses_wind or c.wind_model == "none":
+        return 1
+    if c.wind_model == "ensemble" and forecast is not None and forecast.members is not None:
+        return len(forecast.members)
+    return scenario_count(ac) + scenario_count_rest(ac)
+
+
 def plan_message(ac: AircraftConfig, plan: Trajectory, n: int, delta_m: float) -> object:
     """The Plan message of one aircraft (logs/proto/twfleet/plan.proto)."""
     from agents.trajectory.export import sample_times
@@ -125,4 +139,5 @@ __all__ = [
     "plan_message",
     "scenario_count",
     "scenario_count_rest",
+    "scenarios_used",
 ]

@@ -12,7 +12,7 @@ from dataclasses import KW_ONLY, dataclass
 from typing import Protocol
 
 from agents.trajectory import Trajectory
-from fleet.run.agents import mass_error, plan_message, scenario_count, scenario_count_rest
+from fleet.run.agents import mass_error, plan_message, scenarios_used
 from fleet.run.lockstep import WorldRecord
 from fleet.run.threads import single_blas_thread
 from fleet.scenario import AircraftConfig, Scenario
@@ -132,9 +132,7 @@ def prepare(
     messages = [
         (
             ac.id,
-            plan_message(
-                ac, pl, scenario_count(ac) + scenario_count_rest(ac), mass_error(scenario, ac)
-            ),
+            plan_message(ac, pl, scenarios_used(ac, wind.forecast), mass_error(scenario, ac)),
         )
         for ac, pl in zip(acs, plans, strict=True)
     ]
