@@ -184,6 +184,24 @@ def write_grib2(path: str, spec: GribSpec, origin: tuple[float, float, float]) -
                         _message(f, spec, name, lev, step, member, values)
 
 
+def write_constant(
+    path: str,
+    grid: LatLonGrid | LambertGrid,
+    values: dict[str, float],
+    levels_hpa: tuple[int, ...] = LEVELS_HPA,
+    steps_h: tuple[int, ...] = (0, 1),
+) -> None:
+    """A file of fields constant in space, levels and time: shortName -> value, written as is
+    (e.g. ``{"u": 0, "v": 0, "w": -1.0, "t": 253.0}``: Omega -1 Pa/s, 253 K)."""
+    spec = GribSpec(grid, lambda *a: (0.0, 0.0, 0.0), steps_h=steps_h, levels_hpa=levels_hpa)
+    n = grid.shape[0] * grid.shape[1]
+    with open(path, "wb") as f:
+        for step in steps_h:
+            for lev in levels_hpa:
+                for name, value in values.items():
+                    _message(f, spec, name, lev, step, None, np.full(n, float(value)))
+
+
 def _lapse_t(p: float) -> float:
     from agents.atmosphere import temperature_at_pressure
 

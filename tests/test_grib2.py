@@ -40,6 +40,7 @@ from tests.grib_files import (
     grid_x_axis_angle,
     lambert_around,
     temperature_k,
+    write_constant,
     write_grib2,
 )
 
@@ -213,6 +214,37 @@ def test_omega_conversion_with_and_without_the_file_temperature(tmp_path):
         p = np.tile(GRID.p_pa, GRID.nx * GRID.ny)
         rho = p / (287.05 * fc.temperature_k[0])
         np.testing.assert_allclose(fc.wind[0, :, 2], -fc.omega_pa_s[0] / (rho * 9.80665))
+
+
+def test_omega_conversion_against_a_hand_computed_value(tmp_path):
+    """Omega = -1 Pa/s at 500 hPa and 253 K (the file's t): rho = p / (R_dry T) =
+    50000 / (287.05 * 253) = 0.688480 kg/m^3, w = -Omega / (rho g) = 1 / (0.688480 *
+    9.80665) = +0.14811 m/s (rising air), computed here by hand, not by the project's
+    functions; the project samples it at the 500 hPa level's altitude."""
+    r_dry, g, p, temp, omega = 287.05, 9.80665, 50000.0, 253.0, -1.0
+    rho = p / (r_dry * temp)
+    w = -omega / (rho * g)
+    assert rho == pytest.approx(0.688480, abs=1e-6) and w == pytest.approx(0.14811, abs=1e-5)
+    path = str(tmp_path / "omega.grib2")
+    write_constant(path, LATLON, {"u": 0.0, "v": 0.0, "w": omega, "t": temp})
+    f = read_grib2(path, "wind.grib2[0]")
+    assert f.vertical_is_omega and f.gh_m is None  # levels at (2.11) of their pressure
+    fc, _ = regrid([f], GRID, NEEDS)
+    iz = int(np.flatnonzero(GRID.p_pa == p)[0])  # 500 hPa is one of the project's levels
+    z = GRID.z_m[iz]
+    pts = np.array([[0.0, 0.0, z], [-60e3, 50e3, z], [70e3, -40e3, z]])
+    for t in (0.0, 1800.0):
+        np.testing.assert_allclose(fc.sample(pts, t), [[0.0, 0.0, w]] * 3, rtol=1e-9, atol=1e-12)
+    # and by the probe command, through a scenario on that file
+    path_sc = tmp_path / "s.toml"
+    path_sc.write_text(_scenario_text('forecast = "grib2"\ngrib2 = ["omega.grib2"]')
+                       .replace('preset = "thesis"', 'preset = "forecast-only"'))  # fmt: skip
+    csv_path = _probes_csv(tmp_path, [40.0], [-100.0], [z], [100.0])
+    out = tmp_path / "o.json"
+    r = CliRunner().invoke(main, ["wind", str(path_sc), "--probe", csv_path, "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    (probe,) = json.loads(out.read_text())["probes"]
+    np.testing.assert_allclose(probe["forecast_ms"], [0.0, 0.0, w], rtol=1e-9, atol=1e-12)
 
 
 def test_forecast_times_from_several_files_and_start_time(tmp_path):
