@@ -375,6 +375,26 @@ def test_scenario_keys_paths_relative_to_the_file_and_start_utc(tmp_path):
         parse_scenario(calm)
 
 
+def test_synthetic_only_wind_keys_are_refused_with_a_grib2_forecast(tmp_path):
+    """jet_speed_kmh, jet_direction_deg and forecast_interval_s set the synthetic forecast:
+    with forecast = "grib2" they would be silently ignored, so each is refused by name (even
+    at its default value); the synthetic forecast keeps them."""
+    grib = 'forecast = "grib2"\ngrib2 = ["a.grib2"]'
+    for line in ("jet_speed_kmh = 80", "jet_direction_deg = 10", "forecast_interval_s = 3600"):
+        with pytest.raises(ScenarioError, match="applies to the synthetic forecast only") as e:
+            parse_scenario(_scenario_text(grib, line), source=str(tmp_path / "g.toml"))
+        assert e.value.key == f"wind.{line.split()[0]}" and e.value.file == str(tmp_path / "g.toml")
+        assert parse_scenario(_scenario_text("", line)).wind.forecast == "synthetic"
+    path = _grib_scenario(tmp_path, RAP_F00_F01, "jet_speed_kmh = 80")
+    out = tmp_path / "o.json"
+    r = CliRunner().invoke(main, ["wind", path, "--json", str(out)])
+    assert r.exit_code == 2 and not out.exists(), r.output
+    (line,) = r.output.strip().splitlines()
+    assert line.startswith(f"error: {path}: wind.jet_speed_kmh: applies to the synthetic "
+                           'forecast only: with forecast = "grib2" the GRIB2 files are the '
+                           "forecast"), line  # fmt: skip
+
+
 def test_the_stochastic_part_goes_on_top_as_with_the_synthetic_forecast(tmp_path):
     """The truth wind of a GRIB2 scenario: its forecast is the file's, its stochastic field is
     the synthetic scenario's of the same seed, bit for bit (same grid, same stream)."""

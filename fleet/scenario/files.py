@@ -835,6 +835,9 @@ def _aircraft(a: _AircraftIn, at: str) -> AircraftConfig:
     )
 
 
+SYNTHETIC_ONLY = ("jet_speed_kmh", "jet_direction_deg", "forecast_interval_s")  # [wind] keys
+
+
 def _grib2_forecast(w: _WindIn, source: str) -> tuple[tuple[str, ...], datetime.datetime | None]:
     """The GRIB2 forecast's files (absolute: joined to the scenario file's folder) and start
     time."""
@@ -843,6 +846,13 @@ def _grib2_forecast(w: _WindIn, source: str) -> tuple[tuple[str, ...], datetime.
         _need(w.start_utc is None, "wind.start_utc", 'a start time needs forecast = "grib2"')
         return (), None
     _need(bool(w.grib2), "wind.grib2", 'forecast = "grib2" needs at least one GRIB2 file')
+    for key in SYNTHETIC_ONLY:
+        _need(
+            key not in w.model_fields_set,
+            f"wind.{key}",
+            'applies to the synthetic forecast only: with forecast = "grib2" the GRIB2 files '
+            "are the forecast (their winds, their valid times); remove it",
+        )
     _need(
         w.preset in ("thesis", "forecast-only"),
         "wind.preset",
