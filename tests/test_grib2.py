@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -39,6 +40,7 @@ from tests.grib_files import (
     grid_x_axis_angle,
     lambert_around,
     temperature_k,
+    write_constant,
     write_grib2,
 )
 
@@ -214,6 +216,37 @@ def test_omega_conversion_with_and_without_the_file_temperature(tmp_path):
         np.testing.assert_allclose(fc.wind[0, :, 2], -fc.omega_pa_s[0] / (rho * 9.80665))
 
 
+def test_omega_conversion_against_a_hand_computed_value(tmp_path):
+    """Omega = -1 Pa/s at 500 hPa and 253 K (the file's t): rho = p / (R_dry T) =
+    50000 / (287.05 * 253) = 0.688480 kg/m^3, w = -Omega / (rho g) = 1 / (0.688480 *
+    9.80665) = +0.14811 m/s (rising air), computed here by hand, not by the project's
+    functions; the project samples it at the 500 hPa level's altitude."""
+    r_dry, g, p, temp, omega = 287.05, 9.80665, 50000.0, 253.0, -1.0
+    rho = p / (r_dry * temp)
+    w = -omega / (rho * g)
+    assert rho == pytest.approx(0.688480, abs=1e-6) and w == pytest.approx(0.14811, abs=1e-5)
+    path = str(tmp_path / "omega.grib2")
+    write_constant(path, LATLON, {"u": 0.0, "v": 0.0, "w": omega, "t": temp})
+    f = read_grib2(path, "wind.grib2[0]")
+    assert f.vertical_is_omega and f.gh_m is None  # levels at (2.11) of their pressure
+    fc, _ = regrid([f], GRID, NEEDS)
+    iz = int(np.flatnonzero(GRID.p_pa == p)[0])  # 500 hPa is one of the project's levels
+    z = GRID.z_m[iz]
+    pts = np.array([[0.0, 0.0, z], [-60e3, 50e3, z], [70e3, -40e3, z]])
+    for t in (0.0, 1800.0):
+        np.testing.assert_allclose(fc.sample(pts, t), [[0.0, 0.0, w]] * 3, rtol=1e-9, atol=1e-12)
+    # and by the probe command, through a scenario on that file
+    path_sc = tmp_path / "s.toml"
+    path_sc.write_text(_scenario_text('forecast = "grib2"\ngrib2 = ["omega.grib2"]')
+                       .replace('preset = "thesis"', 'preset = "forecast-only"'))  # fmt: skip
+    csv_path = _probes_csv(tmp_path, [40.0], [-100.0], [z], [100.0])
+    out = tmp_path / "o.json"
+    r = CliRunner().invoke(main, ["wind", str(path_sc), "--probe", csv_path, "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    (probe,) = json.loads(out.read_text())["probes"]
+    np.testing.assert_allclose(probe["forecast_ms"], [0.0, 0.0, w], rtol=1e-9, atol=1e-12)
+
+
 def test_forecast_times_from_several_files_and_start_time(tmp_path):
     """One file per forecast hour (rap_f00, rap_f01, rap_f02), given out of order; t = 0 at
     the first valid time or at start_utc."""
@@ -342,6 +375,26 @@ def test_scenario_keys_paths_relative_to_the_file_and_start_utc(tmp_path):
         parse_scenario(calm)
 
 
+def test_synthetic_only_wind_keys_are_refused_with_a_grib2_forecast(tmp_path):
+    """jet_speed_kmh, jet_direction_deg and forecast_interval_s set the synthetic forecast:
+    with forecast = "grib2" they would be silently ignored, so each is refused by name (even
+    at its default value); the synthetic forecast keeps them."""
+    grib = 'forecast = "grib2"\ngrib2 = ["a.grib2"]'
+    for line in ("jet_speed_kmh = 80", "jet_direction_deg = 10", "forecast_interval_s = 3600"):
+        with pytest.raises(ScenarioError, match="applies to the synthetic forecast only") as e:
+            parse_scenario(_scenario_text(grib, line), source=str(tmp_path / "g.toml"))
+        assert e.value.key == f"wind.{line.split()[0]}" and e.value.file == str(tmp_path / "g.toml")
+        assert parse_scenario(_scenario_text("", line)).wind.forecast == "synthetic"
+    path = _grib_scenario(tmp_path, RAP_F00_F01, "jet_speed_kmh = 80")
+    out = tmp_path / "o.json"
+    r = CliRunner().invoke(main, ["wind", path, "--json", str(out)])
+    assert r.exit_code == 2 and not out.exists(), r.output
+    (line,) = r.output.strip().splitlines()
+    assert line.startswith(f"error: {path}: wind.jet_speed_kmh: applies to the synthetic "
+                           'forecast only: with forecast = "grib2" the GRIB2 files are the '
+                           "forecast"), line  # fmt: skip
+
+
 def test_the_stochastic_part_goes_on_top_as_with_the_synthetic_forecast(tmp_path):
     """The truth wind of a GRIB2 scenario: its forecast is the file's, its stochastic field is
     the synthetic scenario's of the same seed, bit for bit (same grid, same stream)."""
@@ -435,6 +488,81 @@ def test_probe_csv_errors(tmp_path):
         assert r.exit_code == 2 and message in r.output, r.output
     r = CliRunner().invoke(main, ["wind", scenario, "--probe", str(path)])
     assert r.exit_code == 2 and "--probe needs --json OUT.json" in r.output
+
+
+def _probe_refused(tmp_path, scenario: str, rows: list[str]) -> list[str]:
+    """``fleet wind SCENARIO --probe`` on a CSV of a good probe then ``rows``: exit status 2,
+    no OUT.json; the error's one line."""
+    path = tmp_path / "probes.csv"
+    path.write_text("\n".join(["lat_deg,lon_deg,alt_m,t_s", *rows]) + "\n")
+    out = tmp_path / "out.json"
+    r = CliRunner().invoke(main, ["wind", scenario, "--probe", str(path), "--json", str(out)])
+    assert r.exit_code == 2, r.output
+    assert not out.exists()
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1, r.output
+    assert lines[0].startswith(f"error: {path}: row {len(rows) + 1}: "), lines[0]
+    return lines
+
+
+def test_probes_outside_the_grib2_grid_levels_or_valid_times_are_refused(tmp_path):
+    """The wind grid spans x -65..65 km (the TWs +- 35.8 km plus 20 km margin, to 13 km
+    cells), the files' levels 850..250 hPa (~1.5..10.4 km over the grid), their valid times
+    0..3600 s: a probe beyond any of them is refused (it would read the edge value)."""
+    scenario = _grib_scenario(tmp_path, RAP_F00_F01)
+    truth = build_truth_wind(load_scenario(scenario))
+    g, fc = truth.grid, truth.forecast
+    assert (g.x_m[0], g.x_m[-1]) == (-65e3, 65e3)
+    bottom, top = fc.z_span_m
+    assert 1300.0 < bottom < 1600.0 and 10200.0 < top < 10500.0  # 850 and 250 hPa by (2.11)
+    good = "40.0,-100.0,6000.0,3600.0"  # the last valid time is inside
+    (far_lat, far_lon, _) = enu_to_geodetic(np.array([[80e3, 0.0, 0.0]]), ORIGIN)
+    far = f"{float(far_lat[0])!r},{float(far_lon[0])!r},6000.0,0.0"
+    cases = [
+        ([far], "outside the wind grid's horizontal extent: the probe is at x 80.0 km"),
+        (["39.0,-100.0,6000,0"], "y -111.0 km"),  # a degree south
+        (["40.0,-100.0,12000,0"], "alt_m 12000.0 m is outside the altitudes the GRIB2 levels "
+                                  f"cover over the wind grid: {bottom:.1f}..{top:.1f} m"),
+        (["40.0,-100.0,1000,0"], "alt_m 1000.0 m is outside"),
+        (["40.0,-100.0,6000,3600.5"], "t_s 3600.5 s is outside the GRIB2 files' valid times: "
+                                      "0..3600 s"),
+    ]  # fmt: skip
+    for rows, message in cases:
+        (line,) = _probe_refused(tmp_path, scenario, [good, *rows])
+        assert message in line, line
+    # start_utc half an hour in: the valid times are -1800..1800 s from t = 0
+    late = _grib_scenario(tmp_path, RAP_F00_F01, 'start_utc = "2026-12-15T00:30:00Z"')
+    (line,) = _probe_refused(tmp_path, late, ["40.0,-100.0,6000,0", "40.0,-100.0,6000,1801"])
+    assert "t_s 1801 s is outside the GRIB2 files' valid times: -1800..1800 s" in line
+
+
+def test_probes_outside_the_synthetic_grid_or_forecast_times_are_refused(tmp_path):
+    """Synthetic forecast: the wind grid's box and levels (2.11), and its forecast times (the
+    run's 1800 s to a whole forecast interval: 0..3600 s)."""
+    from fleet.scenario import resolve_scenario_path
+
+    scenario = str(resolve_scenario_path("thesis-sim2"))
+    truth = build_truth_wind(load_scenario(scenario))
+    g = truth.grid
+    np.testing.assert_array_equal(truth.forecast.times_s, [0.0, 3600.0])
+    good = "45.46,9.19,6000,3600"
+    cases = [
+        (["45.46,12.0,6000,0"], "outside the wind grid's horizontal extent"),
+        (["45.46,9.19,20000,0"], "alt_m 20000.0 m is outside the wind grid's levels: "
+                                 f"{g.z_m[0]:.1f}..{g.z_m[-1]:.1f} m"),
+        (["45.46,9.19,0,0"], "alt_m 0.0 m is outside the wind grid's levels"),
+        (["45.46,9.19,6000,3601"], "t_s 3601 s is outside the synthetic forecast's times: "
+                                   "0..3600 s"),
+    ]  # fmt: skip
+    for rows, message in cases:
+        (line,) = _probe_refused(tmp_path, scenario, [good, *rows])
+        assert message in line, line
+    # without a forecast in time (stochastic-only): the run's times, 0..1800 s
+    text = open(scenario).read().replace('preset = "thesis"', 'preset = "stochastic-only"')
+    (tmp_path / "st.toml").write_text(text)
+    (line,) = _probe_refused(tmp_path, str(tmp_path / "st.toml"),
+                             ["45.46,9.19,6000,1800", "45.46,9.19,6000,1900"])  # fmt: skip
+    assert "t_s 1900 s is outside the run's times: 0..1800 s" in line
 
 
 def _fleet_wind(path: str) -> subprocess.CompletedProcess[str]:
@@ -590,6 +718,39 @@ def test_ensemble_wind_model_uses_the_members_as_scenarios(tmp_path):
         agent._future_positions(state), agent.ts * np.arange(agent.m)), atol=1e-12)  # fmt: skip
     s = summary(sc, run_single(sc, steps=30))["aircraft"][0]
     assert max(s["limit_ratio_max"].values()) <= 1 + 1e-9 and s["fallbacks"] == 0
+
+
+def test_an_ensemble_run_records_the_members_as_its_scenario_count(tmp_path):
+    """`fleet run` of an ensemble scenario: the MPC solves with one scenario per member (4),
+    and that is what the log's Plan and each step's control message, summary.json and the
+    printed table say (not the 59 of (5.21) for epsilon = 0.1)."""
+    from fleet.run.agents import scenario_count, scenarios_used
+    from logs.reader import read_run
+
+    sc = load_scenario(_ensemble_scenario(tmp_path))
+    assert scenario_count(sc.aircraft[0]) == 59  # what the Plan used to record
+    fc = build_truth_wind(sc).forecast
+    assert scenarios_used(sc.aircraft[0], fc) == 4
+    out = tmp_path / "out"
+    r = CliRunner().invoke(
+        main, ["run", _ensemble_scenario(tmp_path), "--out", str(out), "--steps", "4", "--quiet"]
+    )
+    assert r.exit_code == 0, r.output
+    assert re.search(r"scenarios N +4$", r.output, re.M), r.output
+    s = json.loads((out / "summary.json").read_text())["aircraft"][0]
+    assert s["n_scenarios"] == 4
+    log = read_run(str(next(out.glob("*.mcap"))))
+    a = log.aircraft["A"]
+    assert a.plan.n_scenarios == 4
+    np.testing.assert_array_equal(a.n_scenarios, [4, 4, 4, 4])  # what each step solved with
+    # the synthetic scenario keeps its N
+    synthetic = parse_scenario(_scenario_text(""))
+    assert scenarios_used(synthetic.aircraft[0], build_truth_wind(synthetic).forecast) == 59
+    # and a controller that ignores the wind (Sim 3) solves with the forecast alone
+    from fleet.scenario import resolve_scenario_path
+
+    sim3 = load_scenario(resolve_scenario_path("thesis-sim3")).aircraft[0]
+    assert (sim3.controller.program, scenarios_used(sim3, None)) == ("no-wind", 1)
 
 
 def test_ensemble_wind_model_needs_members(tmp_path):
