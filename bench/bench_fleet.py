@@ -143,8 +143,9 @@ def _thousand() -> None:
         f"  {per:.2f} s per step = {2.0 / per:.2f} x real time "
         f"({'ok' if per <= 2.0 else 'MISSED'}); generation {t_gen:.0f} s, planning "
         f"{prep.timing['planning_s']:.1f} s, recording {rec_s / max(1, STEPS_1000):.2f} s per "
-        f"step; limits: the agents (MPC ~2 ms each, and each agent's traffic picture of the "
-        f"~K aircraft in range) and the world's K payloads of in-range ADSB_VEHICLEs"
+        f"step; limits: the agent steps (MPC ~2 ms each, the separation assurance over the ~K "
+        f"aircraft in range), their telemetry, and the world's step (each worker gets the "
+        f"frames of its agents' ranges once, decoded once there)"
     )
 
 
