@@ -537,20 +537,21 @@ def test_a_step_decoded_once_per_process_gives_each_agent_its_payloads_picture(e
     """shared_traffic + AgentNode.take_step (the workers' path) leave each receiver with the
     traffic, intents and decoder counts that parsing its whole payload gives (_on_state),
     forged and broken intents included: per receiver the aircraft in its range."""
+    from fleet.run.lockstep import StepTraffic
     from fleet.run.node import END, shared_traffic
-    from fleet.run.workers import _payload
 
     adsb, intents = _step_frames(5, edit)
-    frames = {j: (adsb[j], intents.get(j, b"")) for j in adsb}
-    table = shared_traffic(frames, MavDecoder(KEY), ORIGIN)
+    step = StepTraffic(adsb, intents, [])
+    table = shared_traffic(step, MavDecoder(KEY), ORIGIN)
     if edit is None:
         assert all(e is not None and e.intent is not None for e in table.entries)
     drops = 0
     for own, others in [(6, [1, 2, 3, 4, 5]), (7, [2, 4]), (8, [1, 3, 5]), (9, [])]:
         state = MavEncoder(*system_ids(own), KEY, link_id=0).state(END, 0.0, np.zeros(7))
         whole, shared = _intake_node(own), _intake_node(own)
-        whole._on_state(whole._state_key, _payload(frames, others, state))
-        shared.take_step(table, others, state, lambda o=others, s=state: _payload(frames, o, s))
+        row = (f"AC{own}", others, state)
+        whole._on_state(whole._state_key, step.payload(row))
+        shared.take_step(table, others, state, lambda r=row: step.payload(r))
         assert whole.ended.is_set() and shared.ended.is_set()
         assert list(shared.traffic) == list(whole.traffic) == [icao_address(f"AC{j}")
                                                                for j in others]  # fmt: skip

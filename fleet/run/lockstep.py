@@ -73,9 +73,10 @@ class StepTraffic:
     """One step's traffic for a host that delivers it whole: each aircraft's ADSB_VEHICLE
     frame (by index), its intent frames of step k-1 (by index, those that came), and per live
     agent (its id, the indices of the aircraft in its range, its TWFLEET_STATE frame). Agent i's
-    payload on the bus would be the frames of its range, their intents, then its state."""
+    payload on the bus would be the frames of its range, their intents, then its state. A
+    host may pass on the part of it some agents need (``part``)."""
 
-    adsb: list[bytes]
+    adsb: dict[int, bytes]
     intents: dict[int, bytes]
     agents: list[tuple[str, list[int], bytes]]
 
@@ -86,6 +87,15 @@ class StepTraffic:
         frames += [self.intents[j] for j in others if j in self.intents]
         frames.append(state)
         return b"".join(frames)
+
+    def part(self, agents: list[tuple[str, list[int], bytes]]) -> StepTraffic:
+        """The traffic of these agents' rows only: the frames of the aircraft in their ranges."""
+        need = np.unique(np.concatenate([np.asarray(r[1], dtype=np.intp) for r in agents]))
+        return StepTraffic(
+            {j: self.adsb[j] for j in need.tolist()},
+            {j: self.intents[j] for j in need.tolist() if j in self.intents},
+            agents,
+        )
 
 
 TrafficSink = Callable[[StepTraffic], None]
@@ -246,7 +256,7 @@ class LockstepWorld:
         near = in_range(st[:, 0:3], live, self.sc.traffic.range_m)
         # one payload per agent: the traffic in ADS-B range, their intents, then its state
         traffic = StepTraffic(
-            adsb, intents or {},
+            dict(enumerate(adsb)), intents or {},
             [(self.ids[i], others, self.enc[i].state(k, t, meas[i]))
              for i, others in zip(live, near, strict=True)],
         )  # fmt: skip

@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,6 +49,9 @@ from comms.mavlink.codec import (
 )
 from comms.mavlink.dialect import mavlink as M
 from logs.publisher import Publisher
+
+if TYPE_CHECKING:  # fleet.run.lockstep imports this module
+    from fleet.run.lockstep import StepTraffic
 
 STATUS_SOLVED = M.TWFLEET_STATUS_SOLVED
 STATUS_TAIL = M.TWFLEET_STATUS_FALLBACK_TAIL
@@ -137,19 +141,19 @@ def ground_velocity(reports: list[TrafficReport]) -> np.ndarray:
 
 
 def shared_traffic(
-    frames: dict[int, tuple[bytes, bytes]], dec: MavDecoder, origin: tuple[float, float, float]
+    step: StepTraffic, dec: MavDecoder, origin: tuple[float, float, float]
 ) -> SharedTable:
-    """Each aircraft's (ADSB_VEHICLE, intent frames) of a step decoded once, by ``dec`` (the
+    """Each aircraft's ADSB_VEHICLE and intent frames of a step decoded once, by ``dec`` (the
     process's decoder), with the ENU positions in one call. An aircraft whose frames are not
     one clean ADSB_VEHICLE and intent frames of its own source claiming it gets None: its
     receivers parse their payload whole, so that every drop is counted by every receiver as
     without sharing (judge_intent is what they would make of the rest)."""
-    index = np.array(sorted(frames), dtype=np.intp)
+    index = np.array(sorted(step.adsb), dtype=np.intp)
     entries: list[SharedTraffic | None] = [None] * len(index)
     ok: list = []
     for row, j in enumerate(index.tolist()):
-        adsb, intent = frames[j]
-        msgs = dec.decode(adsb)
+        intent = step.intents.get(j, b"")
+        msgs = dec.decode(step.adsb[j])
         if len(msgs) != 1 or msgs[0].get_msgId() != M.MAVLINK_MSG_ID_ADSB_VEHICLE:
             continue
         m = msgs[0]
@@ -558,5 +562,6 @@ class AgentNode:
 
 
 __all__ = [
-    "AGENT_LINK", "AgentNode", "SharedTraffic", "event_kind", "judge_intent", "shared_traffic",
+    "AGENT_LINK", "AgentNode", "SharedTable", "SharedTraffic", "event_kind", "ground_velocity",
+    "judge_intent", "shared_traffic",
 ]  # fmt: skip

@@ -75,11 +75,6 @@ class _WorkerSetup:
 STEP = "\x00step"  # the key of a step's traffic sent whole (no bus key starts with NUL)
 
 
-def _payload(traffic: dict[int, tuple[bytes, bytes]], others: list[int], state: bytes) -> bytes:
-    """The bus payload an agent's row of a step makes (fleet.run.lockstep.StepTraffic)."""
-    return b"".join([traffic[j][0] for j in others] + [traffic[j][1] for j in others] + [state])
-
-
 def _serve(conn: Connection, w: _WorkerSetup) -> None:
     """A worker: its agents' nodes on a local bus; each payload in, what they published out."""
     from fleet.run.threads import single_blas_thread
@@ -117,14 +112,12 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
     by_id = {nd.id: nd for nd in nodes}
     shared = MavDecoder(w.key, frames)  # this process's decoding of each step's traffic
 
-    def take_step(step: tuple[dict[int, tuple[bytes, bytes]], list]) -> None:
+    def take_step(step: StepTraffic) -> None:
         # each aircraft's frames decoded once, every agent given its rows of them
-        traffic, rows = step
-        table = shared_traffic(traffic, shared, w.origin)
-        for aid, others, state in rows:
-            by_id[aid].take_step(
-                table, others, state, lambda o=others, s=state: _payload(traffic, o, s)
-            )
+        table = shared_traffic(step, shared, w.origin)
+        for row in step.agents:
+            aid, others, state = row
+            by_id[aid].take_step(table, others, state, lambda r=row: step.payload(r))
 
     for nd in nodes:
         nd.announce()
@@ -252,10 +245,7 @@ class WorkersHost:
                     rows[w].append(row)
             for w, mine in enumerate(rows):
                 if mine:
-                    need = np.unique(np.concatenate([np.asarray(r[1], dtype=np.intp)
-                                                     for r in mine])).tolist()  # fmt: skip
-                    frames = {j: (step.adsb[j], step.intents.get(j, b"")) for j in need}
-                    outbox[w].put((STEP, (frames, mine)))
+                    outbox[w].put((STEP, step.part(mine)))
 
         sub = bus.subscribe(mav_key(run_id, "*", "state"), to_worker)
         pumps = [  # per worker: its messages out, its payloads in
