@@ -43,6 +43,7 @@ import numpy as np
 
 from agents.atmosphere import G0, isa_density
 from agents.params import PRESETS, AircraftParams, ModelKind
+from agents.units import M_PER_FT
 
 PREFIX = "openap:"
 MTOW_SHARE = 0.7  # mass / MTOW; the thesis' A330-200 flies at 150 t of OpenAP's 230 t (0.65)
@@ -62,7 +63,7 @@ FALLBACK_FIELDS = (
 THRUST_GRID_STEP_M = 25.0  # altitude step of the Tmax search
 THRUST_GRID_SPEEDS = 41  # speeds of the Tmax search over [Vmin, Vmax]
 KT = 0.514444  # m/s per knot (OpenAP's openap.aero.kts)
-FT = 0.3048  # m per foot
+FT = M_PER_FT  # m per foot
 # OpenAP's thrust model switches segments above 10000 ft and above 30000 ft
 _THRUST_SEGMENTS_FT = (10000.0, 30000.0)
 

@@ -69,6 +69,7 @@ from agents.units import M_PER_FT, MS_PER_FTMIN, MS_PER_KMH, MS_PER_KT
 from comms.geodetic import geodetic_to_enu
 from fleet.scenario.files import ALT_MAX_M, ALT_MIN_M, ScenarioError, parse_scenario
 from fleet.scenario.planning import plan_aircraft
+from fleet.scenario.track_files import NUMERIC
 
 Array = NDArray[np.float64]
 
@@ -197,7 +198,7 @@ def flights(table: pd.DataFrame, origin: tuple[float, float, float]) -> list[Fli
     """The table's flights (one per (icao24, callsign), in order of first appearance; an empty
     callsign filled by :func:`filled_callsigns`), in the ENU frame of ``origin``: rows with an
     empty numeric cell dropped, in time order, a repeated time keeping its first point."""
-    numeric = ["latitude", "longitude", "altitude", "groundspeed", "track", "vertical_rate"]
+    numeric = list(NUMERIC)
     keys = pd.MultiIndex.from_arrays([table["icao24"], filled_callsigns(table)])
     all_codes, uniques = pd.factorize(keys, sort=False)  # every flight, even with no point
     ok = table[numeric].notna().all(axis=1).to_numpy()

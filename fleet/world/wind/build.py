@@ -9,7 +9,7 @@ import numpy as np
 from fleet.scenario import Scenario, ScenarioError
 from fleet.scenario.seeding import stream
 from fleet.world.wind.forecast import Forecast, JetParams, calm_forecast, synthetic_forecast
-from fleet.world.wind.grid import Array, WindGrid
+from fleet.world.wind.grid import WindGrid
 from fleet.world.wind.probe import ProbeBounds
 from fleet.world.wind.regrid import CoverageError, Needs, regrid
 from fleet.world.wind.stochastic import THESIS, StochasticField
@@ -31,23 +31,22 @@ def grib2_needs(scenario: Scenario) -> Needs:
     """What the run asks of a GRIB2 forecast: the origin, the altitudes flown and the times."""
     zs = [ac.initial.position_m[2] for ac in scenario.aircraft]
     zs += [tw.z_m for ac in scenario.aircraft for tw in ac.tws]
-    t0 = min(ac.tws[0].t_s for ac in scenario.aircraft)  # the run starts there (the lockstep)
     o, start = scenario.origin, scenario.wind.start_utc
     return Needs(
         (o.lat_deg, o.lon_deg, o.alt_m),
         (min(zs), max(zs)),
-        (t0, t0 + scenario.duration_s),
+        run_times(scenario),
         None if start is None else start.timestamp(),
     )
 
 
-def grib2_forecast(scenario: Scenario, grid: WindGrid) -> tuple[Forecast, Array]:
-    """The scenario's GRIB2 forecast on ``grid`` (the members' mean) and its members' winds
-    (n_members, nt, n_points, 3); a file that cannot serve the run is a ScenarioError."""
+def grib2_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
+    """The scenario's GRIB2 forecast on ``grid`` (the members' mean, their deviations in
+    ``members``); a file that cannot serve the run is a ScenarioError."""
     from fleet.world.wind.grib2 import read_files
 
     try:
-        fc, members = regrid(read_files(scenario.wind.grib2), grid, grib2_needs(scenario))
+        fc, _ = regrid(read_files(scenario.wind.grib2), grid, grib2_needs(scenario))
     except CoverageError as e:
         raise ScenarioError(e.file, e.key, e.reason) from None
     users = [ac.id for ac in scenario.aircraft if ac.controller.wind_model == "ensemble"]
@@ -58,7 +57,7 @@ def grib2_forecast(scenario: Scenario, grid: WindGrid) -> tuple[Forecast, Array]
             f"holds one forecast, no ensemble members (perturbationNumber): aircraft "
             f'{", ".join(users)} use wind_model = "ensemble"',
         )
-    return fc, members
+    return fc
 
 
 def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
@@ -66,12 +65,12 @@ def build_forecast(scenario: Scenario, grid: WindGrid) -> Forecast:
     if cfg.preset in ("calm", "stochastic-only"):
         return calm_forecast(grid)
     if cfg.forecast == "grib2":
-        return grib2_forecast(scenario, grid)[0]
+        return grib2_forecast(scenario, grid)
     jet = JetParams.random(
         stream(scenario.seed, "wind", "forecast"), cfg.jet_speed_ms, cfg.jet_direction_rad
     )
     n = int(np.ceil(scenario.duration_s / cfg.forecast_interval_s)) + 1
-    t0 = min(ac.tws[0].t_s for ac in scenario.aircraft)  # the run starts there (the lockstep)
+    t0 = run_times(scenario)[0]  # the run starts there (the lockstep)
     times = t0 + cfg.forecast_interval_s * np.arange(n)
     return synthetic_forecast(grid, times, jet)
 

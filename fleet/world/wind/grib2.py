@@ -53,7 +53,7 @@ class GribFields:
     members: tuple[int, ...]  # perturbation numbers (one 0 for a deterministic file)
 
 
-def _open(path: str, key: str, short_names: list[str]) -> Any:
+def _open(path: str, short_names: list[str]) -> Any:
     """The file's isobaric messages of these shortNames as one xarray Dataset."""
     import xarray as xr
 
@@ -73,10 +73,10 @@ def _open_variables(path: str, key: str, names: list[str]) -> dict[str, Any]:
 
     try:
         try:
-            ds = _open(path, key, names)
+            ds = _open(path, names)
             return {n: ds if n in ds.data_vars else None for n in names}
         except DatasetBuildError:
-            found = {n: _open(path, key, [n]) for n in names}
+            found = {n: _open(path, [n]) for n in names}
             return {n: ds if n in ds.data_vars else None for n, ds in found.items()}
     except Exception as e:  # cfgrib raises EOFError, ValueError, its own errors, ...
         raise ScenarioError(path, key, f"not a readable GRIB file ({e})") from None
