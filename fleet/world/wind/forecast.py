@@ -7,6 +7,7 @@ rho = p / (R_dry T). Values are interpolated tri-linearly in space and linearly 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import KW_ONLY, dataclass
 
 import numpy as np
@@ -72,29 +73,33 @@ class Forecast:
     def sample_along(self, pos: Array, times: Array) -> Array:
         """Forecast wind (K, 3) [m/s] at each position (K, 3) [m] at its own time (K,) [s], as
         ``sample`` per point: a path's points at their times, one interpolation per field."""
-        return self._along(self.wind, pos, times)
+        return self._along([self.wind], pos, times)[0]
 
     def member_deviations(self, pos: Array, times: Array) -> Array:
         """The ensemble members' deviations from the forecast (their mean), (n_members, K, 3)
         [m/s], at each position (K, 3) at its own time (K,), as ``sample_along``."""
         if self.members is None:
             raise ValueError("this forecast has no ensemble members")
-        return np.stack([self._along(m, pos, times) for m in self.members])
+        return self._along(self.members, pos, times)
 
-    def _along(self, wind: Array, pos: Array, times: Array) -> Array:
+    def _along(self, winds: Sequence[Array] | Array, pos: Array, times: Array) -> Array:
+        """Each of ``winds`` (fields like ``wind``) at the positions at their own times,
+        (len(winds), K, 3): the interpolation weights and time brackets found once for all."""
         idx, w = self.grid.weights(pos)
         ts = self.times_s
         t = np.clip(np.asarray(times, dtype=float), ts[0], ts[-1])
         if len(ts) == 1:
-            return interpolate(wind[0], idx, w)
+            return np.stack([interpolate(wind[0], idx, w) for wind in winds])
         i0 = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
         f = ((t - ts[i0]) / (ts[i0 + 1] - ts[i0]))[:, None]
-        out = np.empty((len(t), 3))
+        out = np.empty((len(winds), len(t), 3))
         for i in np.unique(i0):
             m = i0 == i
-            a = interpolate(wind[i], idx[m], w[m])
-            b = interpolate(wind[i + 1], idx[m], w[m])
-            out[m] = (1.0 - f[m]) * a + f[m] * b
+            im, wm, fm = idx[m], w[m], f[m]
+            for n, wind in enumerate(winds):
+                a = interpolate(wind[i], im, wm)
+                b = interpolate(wind[i + 1], im, wm)
+                out[n, m] = (1.0 - fm) * a + fm * b
         return out
 
     def sample_times(self, pos: Array, times: Array) -> Array:
