@@ -27,6 +27,20 @@ def _writable(path: str, option: str) -> None:
         raise click.BadParameter(f"directory {str(parent)!r} does not exist", param_hint=option)
 
 
+def _progress(total: int):  # noqa: ANN202
+    """A progress bar of the flights on stderr: after 2 s, only when stderr is a terminal."""
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        desc="planning flights",
+        unit="flight",
+        file=sys.stderr,
+        disable=not sys.stderr.isatty(),
+        delay=2.0,
+    )
+
+
 def _origin(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
@@ -117,14 +131,7 @@ def from_tracks(
     )
     try:
         table = read_tracks(tracks, types_from)
-        from fleet.cli import _progress  # fleet.cli registers these commands at its end
-
-        with _progress(
-            table[["icao24", "callsign"]].drop_duplicates().shape[0],
-            False,
-            "planning flights",
-            "flight",
-        ) as bar:
+        with _progress(table[["icao24", "callsign"]].drop_duplicates().shape[0]) as bar:
             result = scenario_from_tracks(table, spec, progress=bar.update)
     except ScenarioError as exc:
         _fail(str(exc))
