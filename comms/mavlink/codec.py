@@ -24,6 +24,7 @@ import numpy as np
 from comms.geodetic import enu_to_geodetic, heading_from_north_deg
 from comms.mavlink.dialect import mavlink as M
 from comms.mavlink.drops import DROP_REASONS
+from comms.mavlink.frame_decode import decode_frame
 
 # MAVLink 2 signing timestamps: units of 10 us since 2015-01-01 00:00:00 UTC
 _EPOCH_2015 = 1420070400.0
@@ -412,25 +413,32 @@ class MavDecoder:
         self.cache = cache
 
     def decode(self, payload: bytes) -> list:
-        frames = split_frames(payload) if self.cache is not None else None
+        frames = split_frames(payload)
         if frames is None:
             return self._parse(payload)
         cache, out = self.cache, []
-        known, signed = cache._msgs, self.signed
+        known = cache._msgs if cache is not None else {}
+        signed = self.signed
         sig = self.mav.signing
-        streams, top = sig.stream_timestamps, sig.timestamp
+        streams = sig.stream_timestamps
         hits = accepted = replays = 0
         for f in frames:  # the hot loop of a fleet: every agent, every aircraft in range
             msg = known.get(f)
             if msg is None or (signed and not f[2] & SIGNED):
                 if msg is None:
-                    cache.misses += 1
+                    if cache is not None:
+                        cache.misses += 1
+                    msg = decode_frame(f, sig)  # a clean frame; None: pymavlink judges it
+                    if msg is not None:
+                        if cache is not None:
+                            cache.put(f, msg)
+                        accepted += 1
+                        out.append(msg)
+                        continue
                 else:
                     hits += 1
-                sig.timestamp = top  # pymavlink's own check runs on the same streams
                 got = self._parse(f)
-                top = sig.timestamp
-                if len(got) == 1:
+                if len(got) == 1 and cache is not None:
                     cache.put(f, got[0])
                 out += got
                 continue
@@ -444,16 +452,18 @@ class MavDecoder:
                 ts = int.from_bytes(f[-12:-6], "little")
                 stream = (f[-13], f[5], f[6])
                 last = streams.get(stream)
-                if (last is not None and ts <= last) or (last is None and ts + 6_000_000 < top):
+                if (last is not None and ts <= last) or (
+                    last is None and ts + 6_000_000 < sig.timestamp
+                ):
                     replays += 1  # a replay: what pymavlink's check says of it
                     continue
                 streams[stream] = ts
-                if ts > top:
-                    top = ts
+                if ts > sig.timestamp:
+                    sig.timestamp = ts
             accepted += 1
             out.append(msg)
-        sig.timestamp = top
-        cache.hits += hits
+        if cache is not None:
+            cache.hits += hits
         self.counts.frames += accepted
         if replays:
             self.counts.dropped["bad_signature"] += replays
