@@ -269,7 +269,7 @@ class Picture:
     position and ground velocity (n, 3), and ``make(j)`` its OtherAircraft with its intent,
     asked only of the candidates (building one is what costs, at a hundred neighbours)."""
 
-    keys: list[str]
+    keys: list[str] | NDArray[np.object_]  # (n,) the callsigns
     positions: Array
     velocities: Array
     make: Callable[[int], OtherAircraft]

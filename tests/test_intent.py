@@ -560,7 +560,7 @@ def test_a_step_decoded_once_per_process_gives_each_agent_its_payloads_picture(e
         assert shared.intents == whole.intents
         assert shared.dec.counts.as_dict() == whole.dec.counts.as_dict()
         pw, ps = whole._picture(), shared._picture()
-        assert ps.keys == pw.keys and np.array_equal(ps.positions, pw.positions)
+        assert list(ps.keys) == list(pw.keys) and np.array_equal(ps.positions, pw.positions)
         assert np.array_equal(ps.velocities, pw.velocities)
         if edit is None and others:
             assert len(shared.intents) == len(others)  # every intent whole

@@ -120,15 +120,33 @@ class SharedTable:
     index: np.ndarray
     entries: list[SharedTraffic | None]
     icao: np.ndarray
-    keys: list[str]
+    keys: np.ndarray  # (n,) object: the callsigns
     pos: np.ndarray
     vel: np.ndarray
     span: np.ndarray
     resolves: np.ndarray  # the row's intent resolves conflicts (against someone)
+    # per row: an entry was made (False: its receivers parse their payload whole), the
+    # frames it accepted and, of them, those refused (bad_intent), an intent came
+    shared: np.ndarray
+    frames: np.ndarray
+    bad: np.ndarray
+    has_intent: np.ndarray
 
     def rows(self, others: list[int]) -> np.ndarray:
         """The rows of the aircraft ``others`` (ascending indices, all in the table)."""
         return np.searchsorted(self.index, np.asarray(others, dtype=np.intp))
+
+
+@dataclass(frozen=True)
+class _RowIntents:
+    """The intents of an agent's rows of a SharedTable, by position in the rows: read only
+    for the candidates the detection asks (a list of all would cost a hundred neighbours)."""
+
+    entries: list[SharedTraffic | None]
+    rows: np.ndarray
+
+    def __getitem__(self, j: int) -> Intent | None:
+        return self.entries[int(self.rows[j])].intent  # type: ignore[union-attr]
 
 
 def ground_velocity(reports: list[TrafficReport]) -> np.ndarray:
@@ -171,7 +189,8 @@ def shared_traffic(
         ok.append((row, traffic_report(m), it, 1 + len(parts), bad))
     n = len(index)
     pos, vel, span = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 2), np.nan)
-    icao, keys, resolves = np.full(n, -1, dtype=np.int64), [""] * n, np.zeros(n, dtype=bool)
+    icao, resolves = np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool)
+    keys = np.full(n, "", dtype=object)
     if ok:
         at = [row for row, *_ in ok]
         reps = [r for _, r, *_ in ok]
@@ -189,7 +208,12 @@ def shared_traffic(
             if it is not None:
                 span[row] = it.z_span
                 resolves[row] = bool(it.resolutions)
-    return SharedTable(index, entries, icao, keys, pos, vel, span, resolves)
+    made = np.array([e is not None for e in entries], dtype=bool)
+    frames = np.array([0 if e is None else e.frames for e in entries], dtype=np.int64)
+    bad = np.array([0 if e is None else e.bad for e in entries], dtype=np.int64)
+    has_intent = np.array([e is not None and e.intent is not None for e in entries], bool)
+    return SharedTable(index, entries, icao, keys, pos, vel, span, resolves, made, frames,
+                       bad, has_intent)  # fmt: skip
 
 
 class AgentNode:
@@ -220,10 +244,11 @@ class AgentNode:
         self.frame_cache = frame_cache
         # this step's traffic picture: ICAO address -> (TrafficReport, ENU position [m]) of the
         # other aircraft the world sent (those within ADS-B range)
-        self.traffic: dict[int, tuple[TrafficReport, np.ndarray]] = {}
+        # (``traffic``; made from the SharedTable when one was handed over, when asked)
+        self._traffic: dict[int, tuple[TrafficReport, np.ndarray]] | None = {}
         # this step's intents: ICAO address -> Intent (of step k-1) of the aircraft in the
-        # traffic picture whose whole intent came with this step's state
-        self.intents: dict[int, Intent] = {}
+        # traffic picture whose whole intent came with this step's state (``intents``)
+        self._intents_in: dict[int, Intent] | None = {}
         self.intent: Intent | None = None  # the one this agent broadcast last
         # the step's traffic as a SharedTable and this agent's rows of it (take_step), else None
         self._shared: tuple[SharedTable, np.ndarray] | None = None
@@ -236,6 +261,24 @@ class AgentNode:
         self.ended = threading.Event()
         self.started = threading.Event()  # the first state arrived: the world heard the plan
         self._subs = [bus.subscribe(self._state_key, self._on_state)]
+
+    @property
+    def traffic(self) -> dict[int, tuple[TrafficReport, np.ndarray]]:
+        """This step's traffic picture: ICAO address -> (TrafficReport, ENU position [m])."""
+        if self._traffic is None:
+            table, rows = self._shared  # type: ignore[misc]
+            es = [table.entries[r] for r in rows.tolist()]
+            self._traffic = {e.icao: (e.report, e.enu) for e in es}
+        return self._traffic
+
+    @property
+    def intents(self) -> dict[int, Intent]:
+        """This step's intents: ICAO address -> Intent."""
+        if self._intents_in is None:
+            table, rows = self._shared  # type: ignore[misc]
+            es = [table.entries[r] for r in rows[table.has_intent[rows]].tolist()]
+            self._intents_in = {e.icao: e.intent for e in es}
+        return self._intents_in
 
     # -- MAVLink in --------------------------------------------------------------------------
 
@@ -277,9 +320,9 @@ class AgentNode:
                     made = self._reports([m for _, m in new])
                     for (j, _), r in zip(new, made, strict=True):
                         entries[j] = r
-                self.traffic = {r.icao: (r, p) for r, p in entries}
+                self._traffic = {r.icao: (r, p) for r, p in entries}
                 self._shared = None
-                self.intents = self._intents(parts, adsb) if parts else {}
+                self._intents_in = self._intents(parts, adsb) if parts else {}
         self._run(todo)
 
     def take_step(
@@ -291,8 +334,7 @@ class AgentNode:
         included; with a row that could not be shared (or this aircraft's own), that payload
         is taken whole."""
         rows = table.rows(others)
-        entries = [table.entries[r] for r in rows.tolist()]
-        if any(e is None for e in entries) or np.any(table.icao[rows] == self._own_icao):
+        if not table.shared[rows].all() or np.any(table.icao[rows] == self._own_icao):
             self._on_state(self._state_key, payload())
             return
         todo = []
@@ -305,11 +347,10 @@ class AgentNode:
                 else:
                     todo.append(m)
             if todo:
-                self.traffic = {e.icao: (e.report, e.enu) for e in entries}
-                self.intents = {e.icao: e.intent for e in entries if e.intent is not None}
+                self._traffic = self._intents_in = None  # made from the table when asked
                 self._shared = (table, rows)
-                self.dec.counts.frames += sum(e.frames for e in entries)
-                bad = sum(e.bad for e in entries)
+                self.dec.counts.frames += int(table.frames[rows].sum())
+                bad = int(table.bad[rows].sum())
                 if bad:
                     self.dec.reject("bad_intent", bad)
         self._run(todo)
@@ -357,9 +398,9 @@ class AgentNode:
         own = self._own_icao
         if self._shared is not None:  # the process's table: this agent's rows of it
             table, rows = self._shared
-            keys = [table.keys[r] for r in rows.tolist()]
+            keys = table.keys[rows]
             pos, vel, span = table.pos[rows], table.vel[rows], table.span[rows]
-            its = [table.entries[r].intent for r in rows.tolist()]
+            its = _RowIntents(table.entries, rows)
             resolves = table.resolves[rows]
         else:
             items = list(self.traffic.items())
@@ -370,7 +411,7 @@ class AgentNode:
             its = [self.intents.get(a) for a, _ in items]
             span = np.array([(np.nan, np.nan) if it is None else it.z_span for it in its])
             resolves = np.array([it is not None and bool(it.resolutions) for it in its], bool)
-        if not keys:
+        if not len(keys):
             return Picture([], np.zeros((0, 3)), np.zeros((0, 3)), lambda j: None)
 
         def make(j: int) -> OtherAircraft:
@@ -432,22 +473,25 @@ class AgentNode:
             return
         from logs import schema as S
 
-        if self._shared is not None:
+        if self._shared is not None:  # the table's rows: only the nearest reports are read
             table, rows = self._shared
-            at = rows.tolist()
-            reps = [table.entries[r].report for r in at]
             pos = table.pos[rows]
+            known, with_intent = len(rows), int(table.has_intent[rows].sum())
+            entries = table.entries
+
+            def report(j: int) -> TrafficReport:
+                return entries[int(rows[j])].report
         else:
             reps = [r for r, _ in self.traffic.values()]
             pos = np.array([p for _, p in self.traffic.values()]).reshape(-1, 3)
-        msg = S.Traffic(
-            t_s=t, step=k, aircraft_id=self.id, known=len(reps), intents_known=len(self.intents)
-        )
-        if reps and self.traffic_log > 0:
+            known, with_intent, report = len(reps), len(self.intents), reps.__getitem__
+        msg = S.Traffic(t_s=t, step=k, aircraft_id=self.id, known=known,
+                        intents_known=with_intent)  # fmt: skip
+        if known and self.traffic_log > 0:
             rel = pos - state[None, 0:3]
             order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.traffic_log]
-            for j in order:
-                r = reps[j]
+            for j in order.tolist():
+                r = report(j)
                 msg.nearest.add(
                     aircraft_id=r.callsign,
                     icao_address=r.icao,
