@@ -61,6 +61,9 @@ class InProcessBus:
 
     def __init__(self) -> None:
         self._subs: list[_LocalSubscription] = []
+        # the subscriptions by pattern where it is a plain key (an agent's own state key:
+        # thousands in a worker), so that a new key's route tests only the wildcard ones
+        self._exact: dict[str, list[_LocalSubscription]] = {}
         self._route: dict[str, tuple[_LocalSubscription, ...]] = {}
         self._lock = threading.Lock()
         self._closed = False
@@ -75,8 +78,7 @@ class InProcessBus:
             route = self._route.get(key)
             if route is None:
                 validate_key(key)
-                route = tuple(s for s in self._subs if matches(s.pattern, key))
-                self._route[key] = route
+                route = self._route[key] = self._route_of(key)
             self.published += 1
         data = bytes(payload)
         for sub in route:
@@ -89,11 +91,24 @@ class InProcessBus:
                 self.errors += 1
                 self.last_error = exc
 
+    def _route_of(self, key: str) -> tuple[_LocalSubscription, ...]:
+        """The subscriptions matching ``key``, in subscription order."""
+        exact = self._exact.get(key, ())
+        wild = [s for s in self._subs if "*" in s.pattern and matches(s.pattern, key)]
+        if not exact:
+            return tuple(wild)
+        if not wild:
+            return tuple(exact)
+        ours = {id(s) for s in exact} | {id(s) for s in wild}
+        return tuple(s for s in self._subs if id(s) in ours)
+
     def subscribe(self, pattern: str, callback: Callback) -> Subscription:
         _chunks(pattern)  # validate now, not at the first publish
         sub = _LocalSubscription(self, pattern, callback)
         with self._lock:
             self._subs.append(sub)
+            if "*" not in pattern:
+                self._exact.setdefault(pattern, []).append(sub)
             self._route.clear()
         return sub
 
@@ -108,6 +123,11 @@ class InProcessBus:
             sub.active = False
             if sub in self._subs:
                 self._subs.remove(sub)
+                same = self._exact.get(sub.pattern)
+                if same is not None and sub in same:
+                    same.remove(sub)
+                    if not same:
+                        del self._exact[sub.pattern]
             self._route.clear()
 
     def close(self) -> None:
@@ -115,6 +135,7 @@ class InProcessBus:
             for s in self._subs:
                 s.active = False
             self._subs.clear()
+            self._exact.clear()
             self._route.clear()
             self._closed = True
 

@@ -73,6 +73,25 @@ def test_undeclare_and_late_subscribe_update_routes():
     assert a == [b"1", b"2"] and b == [b"2", b"3"]
 
 
+def test_plain_and_wildcard_subscriptions_keep_their_order():
+    """Plain keys are indexed apart from the wildcard patterns; a route still runs in
+    subscription order, and undeclaring one plain subscription leaves the others of its key."""
+    bus = InProcessBus()
+    got: list[str] = []
+    first = bus.subscribe("k/1", lambda k, p: got.append("first"))
+    bus.subscribe("k/*", lambda k, p: got.append("wild"))
+    bus.subscribe("k/1", lambda k, p: got.append("second"))
+    bus.subscribe("k/2", lambda k, p: got.append("other"))
+    bus.publish("k/1", b"")
+    assert got == ["first", "wild", "second"]
+    first.undeclare()
+    got.clear()
+    bus.publish("k/1", b"")
+    bus.publish("k/2", b"")
+    assert got == ["wild", "second", "wild", "other"]
+    assert bus.wait_subscribed("k/2", 0.0) and not bus.wait_subscribed("j/1", 0.0)
+
+
 def test_a_failing_subscriber_is_counted_and_does_not_stop_others():
     bus = InProcessBus()
     seen = []
