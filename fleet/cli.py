@@ -9,32 +9,16 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Callable
-from functools import wraps
 from pathlib import Path
-from typing import Any
 
 import click
 
-from fleet.scenario import Scenario, ScenarioError, load_scenario, resolve_scenario_path
+from fleet.scenario import Scenario, load_scenario, resolve_scenario_path
+from fleet.terminal import bad_input, progress
 
 
 def _load(name: str) -> Scenario:
     return load_scenario(resolve_scenario_path(name))
-
-
-def _bad_input(func: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn ScenarioError into one stderr line and exit status 2."""
-
-    @wraps(func)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return func(*args, **kwargs)
-        except ScenarioError as exc:
-            click.echo(f"error: {exc}", err=True)
-            sys.exit(2)
-
-    return wrapper
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -119,7 +103,7 @@ def main() -> None:
     type=click.Path(dir_okay=False),
     help="CSV of probes (lat_deg,lon_deg,alt_m,t_s): their forecast and truth wind (--json).",
 )
-@_bad_input
+@bad_input
 def wind(
     scenario: str,
     plot: str | None,
@@ -213,7 +197,7 @@ def wind(
 @click.option(
     "--plot", "plot", type=click.Path(dir_okay=False), callback=_out_file, help="Write a PNG here."
 )
-@_bad_input
+@bad_input
 def plan_cmd(
     scenario: str, aircraft_id: str | None, json_out: str | None, plot: str | None
 ) -> None:
@@ -263,15 +247,6 @@ def plan_cmd(
         from logs.plan_plot import plot_plans
 
         click.echo(f"wrote {plot_plans(plans, plot)}")
-
-
-def _progress(total: int, quiet: bool, what: str, unit: str = "step"):  # noqa: ANN202
-    """A progress bar on stderr: shown after 2 s, never when stderr is not a terminal or with
-    --quiet."""
-    from tqdm import tqdm
-
-    disable = quiet or not sys.stderr.isatty()
-    return tqdm(total=total, desc=what, unit=unit, file=sys.stderr, disable=disable, delay=2.0)
 
 
 def _print_table(doc: dict, wall_s: float) -> None:
@@ -435,7 +410,7 @@ def _print_summary(doc: dict, wall_s: float) -> None:
     help="Close an MCAP chunk at least every this many seconds of sim time.",
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-@_bad_input
+@bad_input
 def run_cmd(
     scenario: str,
     out: str,
@@ -490,7 +465,7 @@ def run_cmd(
 
     total = steps if steps is not None else round(sc.duration_s / sc.aircraft[0].controller.ts_s)
     try:
-        with _progress(int(total), quiet, sc.name) as bar:
+        with progress(int(total), quiet, sc.name) as bar:
             outcome = launch(sc, outdir, opts, on_event=warn, progress=lambda k, n: bar.update(1))
     except OptionError as exc:
         raise click.BadParameter(str(exc), param_hint=exc.option) from None
@@ -583,7 +558,7 @@ def router_cmd(listen: tuple[str, ...]) -> None:
     show_default=True,
     help="How long to wait for the world to accept the claims.",
 )
-@_bad_input
+@bad_input
 def agent_cmd(
     scenario: str,
     router: str,
@@ -828,7 +803,7 @@ def analyze_cmd(
     help="Seconds to reach the scheduler and find a worker.",
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-@_bad_input
+@bad_input
 def montecarlo_cmd(
     scenario: str,
     n: int,
@@ -865,7 +840,7 @@ def montecarlo_cmd(
     total = n * (2 if compare_no_wind else 1)
     t0 = time.perf_counter()
     try:
-        with _progress(total, quiet, f"{sc.name} Monte Carlo") as bar:
+        with progress(total, quiet, f"{sc.name} Monte Carlo") as bar:
             doc = run_montecarlo(
                 sc,
                 n,
@@ -926,7 +901,7 @@ def scenario() -> None:
 
 @scenario.command("check")
 @click.argument("files", nargs=-1, required=True)
-@_bad_input
+@bad_input
 def scenario_check(files: tuple[str, ...]) -> None:
     """Validate scenario files; the first error is printed on one line, exit status 2."""
     for f in files:
@@ -1018,7 +993,7 @@ def scenario_new(
         types=tuple(t.strip() for t in types.split(",")) if types.strip() else (),
     )
     try:
-        with _progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:
+        with progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:
             text = generate(spec, progress=bar.update)
     except GeneratorError as exc:
         click.echo(f"error: {exc}", err=True)

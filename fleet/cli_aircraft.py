@@ -9,7 +9,6 @@ override keys (``mass_kg``, ``v_max_kmh``, ...), in their units.
 from __future__ import annotations
 
 import json
-import sys
 
 import click
 
@@ -22,6 +21,7 @@ from agents.openap_types import (
     type_code,
     type_params,
 )
+from fleet.terminal import fail
 
 # override key -> unit shown in the table
 _UNITS = {
@@ -56,11 +56,6 @@ _FIELD = {
     "gamma_min_deg": "gamma_min_rad",
     "gamma_max_deg": "gamma_max_rad",
 }
-
-
-def _fail(message: str) -> None:
-    click.echo(f"error: {message}", err=True)
-    sys.exit(2)
 
 
 @click.group("aircraft")
@@ -99,11 +94,11 @@ def aircraft_show(type_name: str, alt_km: str | None, json_out: bool) -> None:
             except ValueError:
                 vals = []
             if len(vals) not in (1, 2):
-                _fail(f"--alt-km: expected LOW[,HIGH] in km, got {alt_km!r}")
+                fail(f"--alt-km: expected LOW[,HIGH] in km, got {alt_km!r}")
             lo, hi = vals[0], vals[-1]
         p = type_params(code, "complex", lo, hi)
     except AircraftTypeError as e:
-        _fail(str(e))
+        fail(str(e))
     values = override_values(p)
     if json_out:
         click.echo(json.dumps(values, indent=2))

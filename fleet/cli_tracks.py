@@ -8,37 +8,18 @@ file that does not validate, nothing that can be flown) is one stderr line and e
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
 from fleet.scenario import ScenarioError, load_scenario, resolve_scenario_path
-
-
-def _fail(text: str) -> None:
-    click.echo(f"error: {text}", err=True)
-    sys.exit(2)
+from fleet.terminal import fail, progress
 
 
 def _writable(path: str, option: str) -> None:
     parent = Path(path).resolve().parent
     if not parent.is_dir():
         raise click.BadParameter(f"directory {str(parent)!r} does not exist", param_hint=option)
-
-
-def _progress(total: int):  # noqa: ANN202
-    """A progress bar of the flights on stderr: after 2 s, only when stderr is a terminal."""
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total,
-        desc="planning flights",
-        unit="flight",
-        file=sys.stderr,
-        disable=not sys.stderr.isatty(),
-        delay=2.0,
-    )
 
 
 def _origin(text: str | None) -> tuple[float, float] | None:
@@ -131,14 +112,15 @@ def from_tracks(
     )
     try:
         table = read_tracks(tracks, types_from)
-        with _progress(table[["icao24", "callsign"]].drop_duplicates().shape[0]) as bar:
+        flights = table[["icao24", "callsign"]].drop_duplicates().shape[0]
+        with progress(flights, False, "planning flights", unit="flight") as bar:
             result = scenario_from_tracks(table, spec, progress=bar.update)
     except ScenarioError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     except TracksError as exc:
         for r in exc.rejected:
             click.echo(f"{tracks}: left out: {r}", err=True)
-        _fail(f"{tracks}: {exc}")
+        fail(f"{tracks}: {exc}")
     for r in result.rejected:
         click.echo(f"{tracks}: left out: {r}", err=True)
     Path(out).write_text(result.text, encoding="utf-8")
@@ -161,9 +143,9 @@ def export_bluesky(scenario: str, out: str) -> None:
         sc = load_scenario(resolve_scenario_path(scenario))
         text = to_bluesky(sc)
     except ScenarioError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     except ExportError as exc:
-        _fail(f"{scenario}: {exc}")
+        fail(f"{scenario}: {exc}")
     Path(out).write_text(text, encoding="utf-8")
     n = len(sc.aircraft)
     click.echo(f"wrote {out}: {n} aircraft, {sum(len(a.tws) for a in sc.aircraft)} TWs")

@@ -433,10 +433,10 @@ def test_progress_bar_only_on_a_terminal_and_not_with_quiet(monkeypatch) -> None
             return True
 
     monkeypatch.setattr(sys, "stderr", Tty())
-    assert not cli._progress(10, quiet=False, what="x").disable
-    assert cli._progress(10, quiet=True, what="x").disable
+    assert not cli.progress(10, quiet=False, what="x").disable
+    assert cli.progress(10, quiet=True, what="x").disable
     monkeypatch.setattr(sys, "stderr", io.StringIO())
-    assert cli._progress(10, quiet=False, what="x").disable
+    assert cli.progress(10, quiet=False, what="x").disable
 
 
 AIRCRAFT = """
