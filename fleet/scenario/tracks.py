@@ -303,26 +303,31 @@ def airborne(f: Flight, t0: float, every_s: float) -> bool:
     return bool(f.t[0] <= t0 + 1e-6 and f.t[-1] >= t0 + every_s - 1e-6)
 
 
-def velocities_at(f: Flight, times: Array) -> Array:
+def _hermite(f: Flight) -> CubicHermiteSpline:
+    """The cubic Hermite curve through the flight's points with their recorded velocities."""
+    return CubicHermiteSpline(f.t, f.pos, f.vel, axis=0)
+
+
+def _recorded_at(f: Flight, times: Array, values: Array, recorded: Array) -> Array:
+    """``values`` at ``times``, with the recorded ones where a time is a recorded time."""
+    k = np.searchsorted(f.t, times)
+    on = (k < len(f.t)) & (f.t[np.minimum(k, len(f.t) - 1)] == times)
+    values[on] = recorded[k[on]]
+    return values
+
+
+def velocities_at(f: Flight, times: Array, curve: CubicHermiteSpline | None = None) -> Array:
     """Velocities (n, 3) [m/s] at ``times``: the recorded velocity at a recorded time, else the
-    derivative of the cubic Hermite curve of :func:`positions_at`."""
-    curve = CubicHermiteSpline(f.t, f.pos, f.vel, axis=0)
-    out = curve.derivative()(times)
-    k = np.searchsorted(f.t, times)
-    on = (k < len(f.t)) & (f.t[np.minimum(k, len(f.t) - 1)] == times)
-    out[on] = f.vel[k[on]]
-    return out
+    derivative of the cubic Hermite curve of :func:`positions_at` (``curve``: it, if made)."""
+    curve = _hermite(f) if curve is None else curve
+    return _recorded_at(f, times, curve.derivative()(times), f.vel)
 
 
-def positions_at(f: Flight, times: Array) -> Array:
+def positions_at(f: Flight, times: Array, curve: CubicHermiteSpline | None = None) -> Array:
     """Positions (n, 3) [m] at ``times``: the recorded point at a recorded time, else the cubic
-    Hermite curve through the neighbouring points with their velocities."""
-    curve = CubicHermiteSpline(f.t, f.pos, f.vel, axis=0)
-    out = curve(times)
-    k = np.searchsorted(f.t, times)
-    on = (k < len(f.t)) & (f.t[np.minimum(k, len(f.t) - 1)] == times)
-    out[on] = f.pos[k[on]]
-    return out
+    Hermite curve through the neighbouring points with their velocities (``curve``: it)."""
+    curve = _hermite(f) if curve is None else curve
+    return _recorded_at(f, times, curve(times), f.pos)
 
 
 _ID = re.compile(r"[^A-Za-z0-9_.\-]")
@@ -356,8 +361,9 @@ def aircraft_entry(
     state at t0, its TWs from t0 on at their recorded times minus t0."""
     t0 = float(f.t[0]) if t0 is None else float(t0)
     times = tw_times(t0, float(f.t[-1]), every_s)
-    pos = positions_at(f, times)
-    vel0 = velocities_at(f, np.array([t0]))[0]
+    curve = _hermite(f)
+    pos = positions_at(f, times, curve)
+    vel0 = velocities_at(f, np.array([t0]), curve)[0]
     v0 = vel0 / MS_PER_KMH
     later = f.vel[f.t > t0]
     speeds = np.linalg.norm(np.vstack([vel0[None], later]), axis=1)
