@@ -45,17 +45,6 @@ _UNITS = {
     "gamma_min_deg": "deg",
     "gamma_max_deg": "deg",
 }
-_FIELD = {
-    "v_min_kmh": "v_min_ms",
-    "v_max_kmh": "v_max_ms",
-    "a_l_fts2": "a_l_ms2",
-    "a_n_fts2": "a_n_ms2",
-    "thrust_min_kn": "thrust_min_n",
-    "thrust_max_kn": "thrust_max_n",
-    "phi_max_deg": "phi_max_rad",
-    "gamma_min_deg": "gamma_min_rad",
-    "gamma_max_deg": "gamma_max_rad",
-}
 
 
 @click.group("aircraft")
@@ -81,7 +70,7 @@ def aircraft_list() -> None:
 @click.option("--json", "json_out", is_flag=True, help="Print the override keys as JSON.")
 def aircraft_show(type_name: str, alt_km: str | None, json_out: bool) -> None:
     """The parameters of TYPE (agents/openap_types.py gives the mapping)."""
-    from fleet.scenario.files import override_values
+    from fleet.scenario.files import override_field, override_values
 
     try:
         code = type_code(type_name)
@@ -108,6 +97,6 @@ def aircraft_show(type_name: str, alt_km: str | None, json_out: bool) -> None:
         f"at {lo / 1e3:g}" + (f"-{hi / 1e3:g} km" if hi > lo else " km")
     )
     for key, value in values.items():
-        fallback = _FIELD.get(key, key) in FALLBACK_FIELDS
+        fallback = override_field(key) in FALLBACK_FIELDS
         source = f"thesis preset {FALLBACK_NAME}" if fallback else "OpenAP"
         click.echo(f"  {key:<14} {value:>12.6g} {_UNITS[key]:<9} {source}")

@@ -449,6 +449,11 @@ _OVERRIDES: dict[str, tuple[str, float | str]] = {
 }
 
 
+def override_field(key: str) -> str:
+    """The AircraftParams field an aircraft override key of a scenario file sets."""
+    return _OVERRIDES[key][0]
+
+
 def override_values(p: AircraftParams) -> dict[str, float]:
     """The parameters as the aircraft override keys of a scenario file (in their units)."""
     out = {}
