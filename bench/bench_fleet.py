@@ -275,4 +275,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from fleet.run.threads import single_blas_thread
+
+    single_blas_thread()  # as `python -m bench` and `fleet run`: the world's BLAS on one thread
     main()
