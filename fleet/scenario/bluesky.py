@@ -42,6 +42,7 @@ from agents.units import M_PER_FT, MS_PER_KT
 from comms.geodetic import enu_to_geodetic, true_azimuth_deg
 from fleet.scenario.files import AircraftConfig, Scenario
 from fleet.scenario.planning import plan_aircraft
+from fleet.world.airspeed import planned_air_velocity
 from fleet.world.wind.build import agent_forecast
 from fleet.world.wind.forecast import Forecast
 
@@ -94,11 +95,7 @@ def air_velocity(ac: AircraftConfig, forecast: Forecast | None, times: np.ndarra
     """The planned air velocity (n, 3) [m/s] at the TW times ``times``: the Chapter 4
     reference's (ground) velocity minus the forecast wind at its position and time (the wind
     the plan is flown in as far as an agent knows; None: calm)."""
-    ref = plan_aircraft(ac).reference(times)
-    vel = ref["velocity"]
-    if forecast is None:
-        return vel
-    return vel - forecast.sample_along(ref["position"], times)
+    return planned_air_velocity(plan_aircraft(ac), forecast, times)
 
 
 def initial_air_velocity(ac: AircraftConfig, forecast: Forecast | None) -> np.ndarray:

@@ -61,6 +61,18 @@ class AirspeedCheck:
         }
 
 
+def planned_air_velocity(
+    plan: Trajectory, forecast: Forecast | None, times: np.ndarray
+) -> np.ndarray:
+    """The air velocity (n, 3) [m/s] the reference asks at ``times``: its (ground) velocity
+    minus the forecast wind at its position and time (None: still air)."""
+    ref = plan.reference(times)
+    v = ref["velocity"]
+    if forecast is None:
+        return v
+    return v - forecast.sample_along(ref["position"], times)
+
+
 def reference_airspeed(
     plan: Trajectory,
     forecast: Forecast | None,
@@ -71,11 +83,7 @@ def reference_airspeed(
     """TAS = |v_ref(t) - w_f(p_ref(t), t)| along the reference, every ``step_s`` (whole
     seconds) from the first TW time to the last; no forecast means still air."""
     t = sample_times(plan, step_s)
-    ref = plan.reference(t)
-    v = ref["velocity"]
-    if forecast is not None:
-        v = v - forecast.sample_along(ref["position"], t)
-    tas = np.linalg.norm(v, axis=1)
+    tas = np.linalg.norm(planned_air_velocity(plan, forecast, t), axis=1)
     i_min, i_max = int(np.argmin(tas)), int(np.argmax(tas))
     return AirspeedCheck(
         float(tas[i_min]),
