@@ -33,30 +33,28 @@ class _Layout:
     cls: type
     size: int
     crc_extra: bytes
-    plain: tuple[int, ...] | None  # wire index of each argument, for types without arrays
-    spans: tuple[tuple[int, int], ...]  # (wire index, length) of each argument otherwise
+    spans: tuple[tuple[int, int], ...]  # (wire index, length; 0: a scalar) of each argument
+    text: tuple[int, ...]  # the arguments that are char arrays (bytes on the wire)
 
     @classmethod
     def of(cls, msgtype: type) -> _Layout:
         lens, orders = msgtype.lengths, msgtype.orders
-        if sum(lens) == len(lens):
-            return cls(msgtype, msgtype.unpacker.size, bytes((msgtype.crc_extra,)),
-                       tuple(orders), ())  # fmt: skip
-        spans = tuple((sum(lens[:o]), lens[o]) for o in orders)
-        return cls(msgtype, msgtype.unpacker.size, bytes((msgtype.crc_extra,)), None, spans)
+        wire = msgtype.unpacker.unpack(bytes(msgtype.unpacker.size))  # the wire's types
+        spans, text = [], []
+        for i, o in enumerate(orders):
+            tip, n = sum(lens[:o]), lens[o]
+            if isinstance(wire[tip], bytes):
+                text.append(i)
+            # decode's rule: a length-1 field or a char array is one value, others a list
+            spans.append((tip, 0 if n == 1 or isinstance(wire[tip], bytes) else n))
+        return cls(msgtype, msgtype.unpacker.size, bytes((msgtype.crc_extra,)), tuple(spans),
+                   tuple(text))  # fmt: skip
 
     def arguments(self, payload: bytes) -> list:
         v = self.cls.unpacker.unpack(payload)
-        if self.plain is not None:
-            out = [v[o] for o in self.plain]
-        else:
-            out = []
-            for tip, n in self.spans:
-                f = v[tip]
-                out.append(f if n == 1 or isinstance(f, bytes) else list(v[tip : tip + n]))
-        for i, e in enumerate(out):
-            if isinstance(e, bytes):
-                out[i] = e.rstrip(b"\x00")
+        out = [v[tip] if not n else list(v[tip : tip + n]) for tip, n in self.spans]
+        for i in self.text:
+            out[i] = out[i].rstrip(b"\x00")
         return out
 
 
