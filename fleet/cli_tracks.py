@@ -98,7 +98,12 @@ def from_tracks(
     start; the flights that cannot be flown are reported one line each and left out
     (fleet/scenario/tracks.py)."""
     from fleet.scenario.track_files import read_tracks
-    from fleet.scenario.tracks import TracksError, TracksSpec, scenario_from_tracks
+    from fleet.scenario.tracks import (
+        TracksError,
+        TracksSpec,
+        flight_count,
+        scenario_from_tracks,
+    )
 
     _writable(out, "--out")
     spec = TracksSpec(
@@ -112,8 +117,7 @@ def from_tracks(
     )
     try:
         table = read_tracks(tracks, types_from)
-        flights = table[["icao24", "callsign"]].drop_duplicates().shape[0]
-        with progress(flights, False, "planning flights", unit="flight") as bar:
+        with progress(flight_count(table), False, "planning flights", unit="flight") as bar:
             result = scenario_from_tracks(table, spec, progress=bar.update)
     except ScenarioError as exc:
         fail(str(exc))

@@ -323,6 +323,12 @@ def test_a_row_without_callsign_belongs_to_its_aircraft_if_it_has_one_callsign()
     )
     got = filled_callsigns(table).tolist()
     assert got == ["EZY1", "EZY1", "EZY1", "SWR1", "", "SWR2", ""]  # b2: two, c3: none
+    # the flights counted (the progress bar's total) are those of the filled callsigns: a1
+    # once, b2 three times (SWR1, none, SWR2), c3 once; not the raw pairs (a1 twice)
+    from fleet.scenario.tracks import flight_count
+
+    assert flight_count(table) == 5
+    assert len(table[["icao24", "callsign"]].drop_duplicates()) == 6
 
 
 def test_a_callsign_flown_by_two_aircraft_gets_their_icao24(known: Scenario) -> None:

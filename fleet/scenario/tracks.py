@@ -194,13 +194,24 @@ def filled_callsigns(table: pd.DataFrame) -> pd.Series:
     return call.where(named | fill.isna(), fill)
 
 
+def _flight_keys(table: pd.DataFrame) -> pd.MultiIndex:
+    """Each row's flight: (icao24, callsign), an empty callsign filled by
+    :func:`filled_callsigns`."""
+    return pd.MultiIndex.from_arrays([table["icao24"], filled_callsigns(table)])
+
+
+def flight_count(table: pd.DataFrame) -> int:
+    """How many flights :func:`flights` finds in ``table``."""
+    return len(_flight_keys(table).unique())
+
+
 def flights(table: pd.DataFrame, origin: tuple[float, float, float]) -> list[Flight]:
     """The table's flights (one per (icao24, callsign), in order of first appearance; an empty
     callsign filled by :func:`filled_callsigns`), in the ENU frame of ``origin``: rows with an
     empty numeric cell dropped, in time order, a repeated time keeping its first point."""
     numeric = list(NUMERIC)
-    keys = pd.MultiIndex.from_arrays([table["icao24"], filled_callsigns(table)])
-    all_codes, uniques = pd.factorize(keys, sort=False)  # every flight, even with no point
+    # every flight, even with no point
+    all_codes, uniques = pd.factorize(_flight_keys(table), sort=False)
     ok = table[numeric].notna().all(axis=1).to_numpy()
     t = table[ok]
     codes = all_codes[ok]
@@ -546,7 +557,7 @@ def scenario_from_tracks(
     out_of = [rejected[k] for k in sorted(rejected)]  # in the flights' order
     if not kept:
         raise TracksError(f"none of the {len(fl)} flight(s) can be flown", out_of)
-    parse_scenario(text, "<from-tracks>")  # the file it writes loads
+    # the file it writes loads: _wind_problems has just parsed and checked ``text``
     return Converted(text, [aid for _, aid, _, _ in kept], out_of)
 
 
@@ -564,6 +575,7 @@ __all__ = [
     "common_start",
     "default_origin",
     "filled_callsigns",
+    "flight_count",
     "flights",
     "positions_at",
     "problem",
