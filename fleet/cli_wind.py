@@ -81,7 +81,7 @@ def probe_document(
         i, reason = bad
         where = f"lat {probes['lat_deg'][i]:g}, lon {probes['lon_deg'][i]:g}"
         raise ScenarioError(source, f"row {i + 2}", f"{where}: {reason}")
-    fc, tot = probe_wind(truth, origin, *(probes[c] for c in COLUMNS))
+    fc, tot = probe_wind(truth, origin, *(probes[c] for c in COLUMNS), pos=pos)
     return {
         "probes": [
             {

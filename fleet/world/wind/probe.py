@@ -30,8 +30,10 @@ def probe_wind(
     lon_deg: Array,
     alt_m: Array,
     t_s: Array,
+    pos: Array | None = None,
 ) -> tuple[Array, Array]:
-    """(forecast, truth) winds (K, 3) [m/s] toward local (east, north, up) at each probe.
+    """(forecast, truth) winds (K, 3) [m/s] toward local (east, north, up) at each probe
+    (``pos``: their ENU positions (K, 3) [m], if the caller has them).
 
     The truth wind's stochastic part is generated forward in time, so the probes are sampled
     in time order (each distinct time once); times must be >= 0."""
@@ -39,7 +41,8 @@ def probe_wind(
     t = np.asarray(t_s, dtype=float)
     if np.any(t < 0):
         raise ValueError("probe times must be >= 0 s (the stochastic field starts at t = 0)")
-    pos = geodetic_to_enu(lat, lon, np.asarray(alt_m, float), origin)
+    if pos is None:
+        pos = geodetic_to_enu(lat, lon, np.asarray(alt_m, float), origin)
     fc, st = np.empty((len(t), 3)), np.empty((len(t), 3))
     for tk in np.unique(t):
         at = np.flatnonzero(t == tk)
