@@ -5,7 +5,7 @@ mode (the lockstep's transport overhead, messages per second, loss at 100 aircra
 distributed mode through Zenoh's router (overhead and loss at 10 and 100 aircraft).
 
 Sizes: BENCH_FLEET_STEPS (10 aircraft), BENCH_FLEET_STEPS_100, BENCH_FLEET_E2E_STEPS (150),
-BENCH_FLEET_1000_STEPS (3; 0 skips the 1000-aircraft run), BENCH_FLEET_DIST_STEPS (20)."""
+BENCH_FLEET_1000_STEPS (10; 0 skips the 1000-aircraft run), BENCH_FLEET_DIST_STEPS (20)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from fleet.scenario.traffic import TrafficSpec, generate
 STEPS_10 = int(os.environ.get("BENCH_FLEET_STEPS", "100"))
 STEPS_100 = int(os.environ.get("BENCH_FLEET_STEPS_100", "10"))
 STEPS_E2E = int(os.environ.get("BENCH_FLEET_E2E_STEPS", "150"))
-STEPS_1000 = int(os.environ.get("BENCH_FLEET_1000_STEPS", "3"))
+STEPS_1000 = int(os.environ.get("BENCH_FLEET_1000_STEPS", "10"))
 STEPS_DIST = int(os.environ.get("BENCH_FLEET_DIST_STEPS", "20"))
 
 
