@@ -566,3 +566,41 @@ def test_a_step_decoded_once_per_process_gives_each_agent_its_payloads_picture(e
             assert len(shared.intents) == len(others)  # every intent whole
         drops += whole.dec.counts.total_dropped
     assert (drops == 0) == (edit is None)  # each broken intent is dropped by its receivers
+
+
+def test_intents_judged_ahead_give_the_same_table_from_the_cache() -> None:
+    """prejudge (a worker, while it waits) decodes each agent's command payload into the
+    FrameCache and judges its intent there; the next step's shared_traffic then takes both
+    from the cache: the same table as decoding and judging it then, every intent frame a
+    cache hit and every intent the memo's."""
+    from comms.mavlink.codec import FrameCache, aircraft_frames
+    from fleet.run.lockstep import StepTraffic
+    from fleet.run.node import AGENT_LINK, prejudge, shared_traffic
+
+    adsb, intents, payloads = {}, {}, []
+    for j in range(1, 5):
+        state = np.array([3e4 * j, -2e4 * j, 6e3 + 300 * j, 230.0, 0.3 * j, 0.0, 1.5e5])
+        world = MavEncoder(*system_ids(j), KEY, link_id=0)
+        adsb[j] = aircraft_frames(world, f"AC{j}", 4.0, state, np.zeros(3), 0.5, 0.0, 0.0,
+                                  ORIGIN)[1]  # fmt: skip
+        agent = MavEncoder(*system_ids(j), KEY, link_id=AGENT_LINK)
+        it = dataclasses.replace(_intent(13, j % 2 == 0, seed=j), icao=icao_address(f"AC{j}"))
+        intents[j] = agent.intent(it)
+        payloads.append(intents[j] + agent.command(it.step, np.zeros(4), np.zeros(3), 0))
+    step = StepTraffic(adsb, intents, [])
+    now = shared_traffic(step, MavDecoder(KEY, FrameCache(KEY)), ORIGIN)
+    cache = FrameCache(KEY)
+    ahead = MavDecoder(KEY, cache)
+    for p in payloads:
+        prejudge(p, ahead)
+    memo = dict(cache.table("judged"))
+    assert len(memo) == 4 and all(v[2] is not None for v in memo.values())
+    hits = cache.hits
+    later = shared_traffic(step, MavDecoder(KEY, cache), ORIGIN)
+    n_intent_frames = sum(len(split_frames(b)) for b in intents.values())
+    assert cache.hits - hits == n_intent_frames  # every intent frame from the cache
+    assert {id(v[2]) for v in memo.values()} == {id(e.intent) for e in later.entries}
+    for a, b in zip(now.entries, later.entries, strict=True):
+        assert a.intent == b.intent and a.report == b.report and (a.frames, a.bad) == (
+            b.frames, b.bad)  # fmt: skip
+    assert np.array_equal(now.pos, later.pos) and np.array_equal(now.span, later.span)

@@ -85,6 +85,39 @@ def judge_intent(msgs: list, src: tuple[int, int] | None) -> tuple[int, int, Int
     return wrong, 0, it
 
 
+def judged(parts: list, src: tuple[int, int], cache: FrameCache | None) -> tuple:
+    """:func:`judge_intent` of ``parts`` (decoded messages of one aircraft, ``cache``'s own
+    objects) from ``src``, memoized in the cache (memo "judged", by the messages' identities
+    and the source): a worker judges each intent once, and may do so ahead of the step
+    (:func:`prejudge`)."""
+    if cache is None:
+        return judge_intent(parts, src)
+    memo = cache.table("judged")
+    key = (src, *(id(p) for p in parts))
+    got = memo.get(key)
+    if got is None:
+        got = judge_intent(parts, src)
+        if len(memo) < 2 * cache.max_frames:
+            memo[key] = got
+    return got
+
+
+def prejudge(payload: bytes, dec: MavDecoder) -> None:
+    """Decode an agent's command payload (its intent, status and command frames) into
+    ``dec``'s FrameCache and judge its intent there, ahead of the step that forwards it: the
+    next step's :func:`shared_traffic` then finds both (a worker does this while it waits for
+    the world). Only a cache is filled: what the step decodes and counts is unchanged."""
+    msgs = dec.decode(payload)
+    cmd = [m for m in msgs if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_COMMAND]
+    if len(cmd) != 1 or dec.cache is None:
+        return
+    src = (cmd[0].get_srcSystem(), cmd[0].get_srcComponent())
+    parts = [m for m in msgs if m.get_msgId() in INTENT_IDS and m.step == cmd[0].step
+             and (m.get_srcSystem(), m.get_srcComponent()) == src]  # fmt: skip
+    if parts:
+        judged(parts, src, dec.cache)
+
+
 def event_kind(reason: str) -> str:
     """The events-channel kind of a fallback reason."""
     r = reason.lower()
@@ -185,7 +218,7 @@ def shared_traffic(
                 or (p.get_srcSystem(), p.get_srcComponent()) != src for p in parts
             ):  # fmt: skip
                 continue
-        _, bad, it = judge_intent(parts, src) if parts else (0, 0, None)
+        _, bad, it = judged(parts, src, dec.cache) if parts else (0, 0, None)
         ok.append((row, traffic_report(m), it, 1 + len(parts), bad))
     n = len(index)
     pos, vel, span = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 2), np.nan)
@@ -607,5 +640,5 @@ class AgentNode:
 
 __all__ = [
     "AGENT_LINK", "AgentNode", "SharedTable", "SharedTraffic", "event_kind", "ground_velocity",
-    "judge_intent", "shared_traffic",
+    "judge_intent", "judged", "prejudge", "shared_traffic",
 ]  # fmt: skip

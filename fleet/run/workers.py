@@ -29,7 +29,7 @@ from comms.keys import MAV, everything, mav_key, parse_key
 from comms.mavlink.codec import FrameCache, MavDecoder
 from fleet.run.agents import ensemble_of, make_agent
 from fleet.run.lockstep import LockstepWorld, StepTraffic, WorldRecord
-from fleet.run.node import AgentNode, shared_traffic
+from fleet.run.node import AgentNode, prejudge, shared_traffic
 from fleet.run.prepare import PreparedRun, Progress
 from fleet.scenario import Scenario
 from logs.publisher import Publisher
@@ -73,6 +73,9 @@ class _WorkerSetup:
 
 
 STEP = "\x00step"  # the key of a step's traffic sent whole (no bus key starts with NUL)
+# the key of another worker's agent's command payload, sent on as soon as it arrives: its
+# intent is forwarded with the next step, and the worker decodes and judges it while it waits
+PRE = "\x00pre"
 
 
 def _serve(conn: Connection, w: _WorkerSetup) -> None:
@@ -111,6 +114,7 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
     ]
     by_id = {nd.id: nd for nd in nodes}
     shared = MavDecoder(w.key, frames)  # this process's decoding of each step's traffic
+    ahead = MavDecoder(w.key, frames)  # the next step's intents, decoded into the cache early
 
     def take_step(step: StepTraffic) -> None:
         # each aircraft's frames decoded once, every agent given its rows of them
@@ -128,17 +132,27 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
             batch = conn.recv()
         except EOFError:  # the world is gone
             return
+        stepped = False
         for key, payload in batch:
-            if key == STEP:
+            if key == PRE:
+                prejudge(payload, ahead)
+            elif key == STEP:
                 take_step(payload)
+                stepped = True
             else:
                 bus.publish(key, payload)
+                stepped = True
+        if not stepped:  # only the other workers' commands: nothing was published
+            continue
         if all(nd.ended.is_set() for nd in nodes):
             for nd in nodes:
                 nd.report()
             out.append(("", b""))  # the last batch
         conn.send(out[:])
+        mine = [p for k, p in out if k and parse_key(k).channel == "command"]
         out.clear()
+        for payload in mine:  # this worker's own intents, for the next step, while it waits
+            prejudge(payload, ahead)
 
 
 @dataclass
@@ -217,9 +231,14 @@ class WorkersHost:
                     if not key:
                         done[w].set()
                         return
-                    if parse_key(key).family != MAV:
+                    k = parse_key(key)
+                    if k.family != MAV:
                         with count:
                             self.forwarded += 1
+                    elif k.channel == "command":  # the other workers decode it ahead
+                        for v, box in enumerate(outbox):
+                            if v != w and not done[v].is_set():
+                                box.put((PRE, payload))
                     bus.publish(key, payload)
             done[w].set()
 
