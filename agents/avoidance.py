@@ -5,9 +5,12 @@ MVP velocity as a temporary reference (avoidance "mvp"). Pure computation, SI un
 Detection. Every step, the aircraft's plan (its reference trajectory, what it means to fly) is
 compared with each other aircraft's expected path over the look-ahead, sampled every Ts: the
 other's broadcast intent (its MPC's predicted positions, TWFLEET_INTENT), then a straight line
-to its next TW at that TW's time, then straight on; without an intent, its ADS-B state
-extrapolated (state-based, as BlueSky's StateBased CD). A conflict is a sample where the two
-are closer than the minima both horizontally and vertically. For the resolution the minima
+to its next TW at that TW's time, then straight on (straight on from the intent's end when
+that line asks more than TW_SPEED_FACTOR times its speed: a TW it can no longer meet, late or
+off its plan while it resolves, due just after the intent's end would otherwise send it there
+at thousands of m/s); without an intent, its ADS-B state extrapolated (state-based, as
+BlueSky's StateBased CD). A conflict is a sample where the two are closer than the minima
+both horizontally and vertically. For the resolution the minima
 grow by RESO_MARGIN (BlueSky's resofach 1.05) and by the other's broadcast bound h at that
 time (its tracking error bound: hypot(h_L, h_l) horizontally, h_v vertically).
 
@@ -85,6 +88,9 @@ VS_LEVEL_MS = 1.5
 # a new horizontal half-space whose normal points against a kept one's by more than this
 # (cosine) takes its other side (SeparationAssurance._compatible)
 SQUEEZE_DOT = 0.2
+# an expected path goes to the next TW at its time only at up to this times the speed at the
+# end of the intent (agents.avoidance.reaches)
+TW_SPEED_FACTOR = 1.25
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
@@ -145,9 +151,11 @@ class OtherAircraft:
         v_end = (pp[-1] - pp[-2]) / (pt[-1] - pt[-2]) if len(pt) > 1 else self.velocity
         if self.next_tw is not None and self.next_tw[0] > pt[-1] + 1e-6:
             t_tw, p_tw = self.next_tw
-            v_end = (p_tw - pp[-1]) / (t_tw - pt[-1])
-            knots_t.append(t_tw)
-            knots_p.append(np.asarray(p_tw, dtype=float))
+            v_tw = (p_tw - pp[-1]) / (t_tw - pt[-1])
+            if reaches(v_tw[None], v_end[None])[0]:
+                v_end = v_tw
+                knots_t.append(t_tw)
+                knots_p.append(np.asarray(p_tw, dtype=float))
         kt, kp = np.asarray(knots_t), np.asarray(knots_p)
         out = np.column_stack([np.interp(t, kt, kp[:, c]) for c in range(3)])
         after = t > kt[-1]
@@ -221,10 +229,21 @@ def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> A
         rows = np.array([i for i, _ in tw])
         t_tw = np.array([nt[0] for _, nt in tw])
         p_tw = np.array([nt[1] for _, nt in tw], dtype=float)
-        v_end[rows] = (p_tw - path[rows, -1]) / (t_tw - end_t)[:, None]
+        v_tw = (p_tw - path[rows, -1]) / (t_tw - end_t)[:, None]
+        ok = reaches(v_tw, v_end[rows])
+        v_end[rows[ok]] = v_tw[ok]
     q[:, m:] = path[:, -1, None] + after[None, :, None] * v_end[:, None]
     out[grid] = q
     return out
+
+
+def reaches(v_tw: Array, v_end: Array) -> NDArray[np.bool_]:
+    """Whether the velocities v_tw (n, 3) that reach each one's next TW at its time from the
+    end of its intent are within TW_SPEED_FACTOR of its speed there, v_end (n, 3): a TW it
+    can no longer meet (late, or off its plan while it resolves) would ask thousands of m/s
+    when its time is just after the intent's end; its expected path goes straight on then."""
+    lim = TW_SPEED_FACTOR * np.maximum(np.linalg.norm(v_end, axis=1), 1.0)
+    return np.linalg.norm(v_tw, axis=1) <= lim
 
 
 def detect(

@@ -12,6 +12,7 @@ from agents.avoidance import (
     OtherAircraft,
     SeparationAssurance,
     TheirResolution,
+    expected_paths,
     half_space_normal,
 )
 from agents.params import preset
@@ -156,3 +157,25 @@ def test_a_vertical_half_space_that_would_squeeze_the_intruder_turns_horizontal(
         assert r.normal.tolist() == [0.0, 0.0, -1.0]
     else:
         assert r.normal[2] == 0.0 and r.normal[1] < -0.99
+
+
+def test_an_expected_path_goes_to_a_tw_it_can_no_longer_meet_straight_on():
+    """The next TW 5 km off the end of the intent and due 2 s after it (2500 m/s to meet it):
+    the expected path goes straight on at the intent's last velocity, in the vectorized
+    detection (expected_paths) as in OtherAircraft.positions; a TW it can meet is flown to."""
+    t_now = 10.0
+    pt = t_now + TS * np.arange(M)  # the lockstep's grid: the intent of the last step
+    pp = np.zeros(3) + (pt - t_now)[:, None] * EAST
+    tt = t_now + TS * np.arange(151)
+    end = pp[-1]
+    far = OtherAircraft("AC1", pp[0], EAST, path_t=pt, path=pp,
+                        next_tw=(pt[-1] + 2.0, end + [0.0, 5e3, 0.0]))  # fmt: skip
+    near = OtherAircraft("AC3", pp[0], EAST, path_t=pt, path=pp,
+                         next_tw=(pt[-1] + 100.0, end + [2e4, 2e3, 0.0]))  # fmt: skip
+    got = far.positions(tt, t_now)
+    assert np.allclose(got, np.zeros(3) + (tt - t_now)[:, None] * EAST)
+    to_tw = near.positions(tt, t_now)
+    i = int(np.flatnonzero(np.isclose(tt, pt[-1] + 100.0))[0])
+    assert np.allclose(to_tw[i], end + [2e4, 2e3, 0.0])
+    both = expected_paths([far, near], tt, t_now)
+    assert np.allclose(both[0], got) and np.allclose(both[1], to_tw)
