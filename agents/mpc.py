@@ -215,7 +215,7 @@ class MPCResult:
 class SeparationRows:
     """Separating half-spaces for the scenario program (agents.avoidance makes them): row r
     asks n_r . (p^(j)(t_r) - o_r) >= 0 for every wind scenario j, with o_r folded into
-    ``offsets``: n_r . p^(j)(t_r) >= offsets_r - sigma, sigma >= 0 the step's exact-penalty
+    ``offsets``: n_r . p^(j)(t_r) >= offsets_r - sigma_r, sigma_r >= 0 the row's exact-penalty
     slack. p^(j)(t_r) is the own ground position at the horizon step ``steps``_r (0-based:
     step 0 is k+1) continued straight for ``tau``_r >= 0 seconds at that step's ground
     velocity (tau = 0 inside the horizon; a conflict beyond it is asked at its own time).

@@ -214,9 +214,7 @@ class _StateSpaceProgram:
         self.p, self.m, self.ts = params, int(horizon), float(ts)
         self.path_angle, self.hold, self.kkt = path_angle, hold, kkt_solver
         self.stage = 9 + self.n_h
-        # with separation rows, one exact-penalty slack sigma_i per step after the stages
-        self.n_sigma = self.m if separation_slots else 0
-        self.n = self.stage * self.m + self.n_sigma
+        self.n = self.stage * self.m  # and the separation slacks (_build)
         self.retries = 0  # fresh setups on the other backend after a failed solve
         self.setups = 0
         self.settings: dict[str, object] = dict(STATE_SPACE_PIQP)  # further piqp settings
@@ -232,7 +230,7 @@ class _StateSpaceProgram:
             self.slots["scenario"] = CutSlots(self.m, scenario_slots)
         if separation_slots:
             self.slots["separation"] = SeparationSlots(self.m, separation_slots)
-        self._a_matrix = self._equalities()
+        self._a_matrix = None
         self._b = np.zeros(6 * self.m)
         self._b_pos = self._b.reshape(self.m, 6)[:, 0:3]  # (M, 3) view: the position rows
         self._mu_u2 = 2 * self.mu_u[:, None]
@@ -257,9 +255,17 @@ class _StateSpaceProgram:
         """Columns of h_i, i = 1..M: (..., n_h)."""
         return self.stage * (np.asarray(i)[..., None] - 1) + 9 + np.arange(self.n_h)
 
+    @property
+    def n_sigma(self) -> int:
+        """The separation slacks: one per separation slot (row) of each step, after the
+        stages, so that a half-space that cannot be met leaves the others' rows hard."""
+        s = self.slots.get("separation")
+        return 0 if s is None else self.m * s.k
+
     def col_sigma(self, i: Array | int) -> Index:
-        """Columns of the separation slack sigma_i, i = 1..M (programs with separation)."""
-        return self.stage * self.m + np.asarray(i) - 1
+        """Columns of the separation slacks sigma_i, i = 1..M, one per slot: (..., K)."""
+        k = self.slots["separation"].k
+        return self.stage * self.m + k * (np.asarray(i)[..., None] - 1) + np.arange(k)
 
     def _equalities(self):  # noqa: ANN202
         """A of (3.32) in error coordinates: constant."""
@@ -293,6 +299,9 @@ class _StateSpaceProgram:
         """The patterns of P and G with the current slot counts, the bound vectors, and the
         values that never change; the solver is set up again at the next solve."""
         m = self.m
+        if self._a_matrix is None or self.n != self.stage * m + self.n_sigma:
+            self.n = self.stage * m + self.n_sigma  # the slacks follow the slot count
+            self._a_matrix = self._equalities()
         i0, i1 = np.arange(m), np.arange(1, m + 1)
         nb = 2 if self.p.model == "complex" else 1
         cu, cw, ce, ch = self.col_u(i0), self.col_w(i1), self.col_e(i1), self.col_h(i1)
@@ -325,7 +334,7 @@ class _StateSpaceProgram:
         # rows, sigma_i of the separation rows, and the separation rows' entries on w_i
         bound_col = {"scenario": ch[:, :1]}
         if self.n_sigma:
-            bound_col["separation"] = self.col_sigma(i1)[:, None]
+            bound_col["separation"] = self.col_sigma(i1)
         self._g_slot = {
             name: (
                 g.add(r[:, :, None], on[name][:, None, :]),

@@ -88,6 +88,25 @@ def test_an_infeasible_half_space_is_met_as_far_as_possible_and_its_slack_report
     assert res.u[0] @ right > 0.5  # m/s^2 toward the half-space
 
 
+def test_a_half_space_that_cannot_be_met_leaves_the_others_hard():
+    """Each row has its own slack: at every step from 8 on, 2 km to the right (impossible)
+    and 150 m above the reference (feasible). The lateral rows take the slack, the vertical
+    ones still hold in every scenario (one slack per step leaves them 18 m short: free up to
+    the lateral shortfall, the climb is not worth its cost)."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    steps = np.arange(8, mpc.m)
+    right = np.column_stack([np.sin(psi[steps]), -np.cos(psi[steps]), np.zeros(len(steps))])
+    up = np.tile([0.0, 0.0, 1.0], (len(steps), 1))
+    lateral = np.einsum("rc,rc->r", right, ref[steps]) + 2e3
+    above = ref[steps, 2] + 150.0
+    rows = _rows(np.r_[steps, steps], np.vstack([right, up]), np.r_[lateral, above])
+    res = mpc.solve(state, ref, psi, wind, rest, separation=rows)
+    assert res.status == "solved" and res.extra["separation_slack_m"] > 500.0
+    pos, _ = _scenario_positions(mpc, state, res.u, wind)
+    assert pos[:, steps, 2].min(axis=0).min() >= above.min() - 1e-3
+    np.testing.assert_array_less(above - 1e-3, pos[:, steps, 2].min(axis=0))
+
+
 def test_a_conflict_beyond_the_horizon_is_asked_at_its_own_time():
     """A row at the last step continued 200 s straight: 2 km to the right then. The solution
     turns (its last ground velocity points right of the reference's) and its straight
