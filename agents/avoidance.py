@@ -37,7 +37,9 @@ whose time falls in the conflict window this holds for every wind scenario
 (agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
 window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the straight
 continuations of an early step (CONTINUATION_STEP: without it the program puts the maneuver
-off to the end of every horizon, where its discounted inputs cost least) and of the last.
+off to the end of every horizon, where its discounted inputs cost least) and of the last,
+plus the plan's bend over the same time (_bend: what continues is the deviation from the
+plan, along its turns and level changes).
 The rows are soft (an exact-penalty slack, recorded when positive).
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
@@ -718,14 +720,31 @@ class SeparationAssurance:
             bh, bv = o.bounds(at_t)
             need = (0.5 * mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
                     else 0.5 * mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
+            tau = np.maximum(at_t - t_steps[st_i], 0.0)
             steps += st_i.tolist()
-            taus += np.maximum(at_t - t_steps[st_i], 0.0).tolist()
+            taus += tau.tolist()
             normals += [r.normal] * len(at_t)
-            offsets += (base + need).tolist()
+            offsets += (base + need - _bend(plan, t_steps[st_i], tau, ts) @ r.normal).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
                               np.asarray(offsets))  # fmt: skip
+
+
+def _bend(plan: Callable[[Array], Array], t_s: Array, tau: Array, ts: float) -> Array:
+    """How far the plan bends off the straight continuation of step times t_s over tau
+    (R,) [s], (R, 3): p_R(t_s + tau) - p_R(t_s) - tau v_R(t_s) (0 where tau is 0; the
+    plan's velocity the central difference over ts). A row beyond the horizon asks the
+    step's straight continuation plus this, so that the own deviation from the plan at
+    that step is what continues, along the plan's turns and level changes."""
+    out = np.zeros((len(tau), 3))
+    far = np.flatnonzero(tau > 0)
+    if len(far):
+        t0 = t_s[far]
+        p = plan(np.concatenate([t0 + tau[far], t0, t0 - ts, t0 + ts])).reshape(4, len(far), 3)
+        v = (p[3] - p[2]) / (2 * ts)
+        out[far] = p[0] - p[1] - tau[far, None] * v
+    return out
 
 
 def _describe(c: Conflict, t: float) -> str:
