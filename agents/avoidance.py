@@ -33,13 +33,14 @@ from its side, finds -n), so the two never mirror each other into a new conflict
 keeps to its side of the plane through the midpoint of the two unresolved paths (its own
 plan, and the intruder's expected path as it was when the resolution began), half the
 minimum plus the intruder's broadcast bound away: together, the minimum. At each horizon step
-whose time falls in the conflict window this holds for every wind scenario
-(agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
-window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the straight
-continuations of an early step (CONTINUATION_STEP: without it the program puts the maneuver
-off to the end of every horizon, where its discounted inputs cost least) and of the last,
-plus the plan's bend over the same time (_bend: what continues is the deviation from the
-plan, along its turns and level changes).
+whose time falls in the conflict window (joined with the ADS-B states' conflict window; a
+vertical half-space whose order the two keep, from now on: SeparationAssurance._window) this
+holds for every wind scenario (agents.mpc.SeparationRows: the row-wise worst case of (5.29));
+the part of the window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the
+straight continuations of an early step (CONTINUATION_STEP: without it the program puts the
+maneuver off to the end of every horizon, where its discounted inputs cost least) and of the
+last, plus the plan's bend over the same time (_bend: what continues is the deviation from
+the plan, along its turns and level changes).
 The rows are soft (an exact-penalty slack, recorded when positive).
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
@@ -52,7 +53,7 @@ tracks while the conflict lasts.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import KW_ONLY, dataclass, field
+from dataclasses import KW_ONLY, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -562,7 +563,8 @@ class SeparationAssurance:
                 del self.active[key]
                 out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
         out.active = sorted(self.active)
-        live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
+        live = [self._window(conflicts.get(k) or self._held(k, by_key[k], t), by_state.get(k),
+                             t, own_p[2] - by_key[k].position[2]) for k in out.active]  # fmt: skip
         out.rows = self._rows(t, live, by_key, plan)
         out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal, r.plane)
                          for k in out.active]  # fmt: skip
@@ -675,6 +677,20 @@ class SeparationAssurance:
             c1, c0 = 0.0, float(raw.mean())
         r.plane = (float(c0), float(c1))
         return c0 + c1 * dt
+
+    def _window(self, c: Conflict, state: Conflict | None, t: float, dz: float) -> Conflict:
+        """The times its rows hold: the conflict's window joined with the state-based one's
+        (the aircraft off their plans may meet before their plans would), and for a vertical
+        half-space whose order the two keep now (dz own altitude minus the intruder's), from
+        now on (keeping a level costs little; the plans' window is late when either is off its
+        plan vertically)."""
+        lo, hi = c.t_in, c.t_out
+        if state is not None:
+            lo, hi = min(lo, state.t_in), max(hi, state.t_out)
+        r = self.active[c.key]
+        if r.vertical and dz * r.normal[2] > 0:
+            lo = min(lo, t)
+        return replace(c, t_in=lo, t_out=hi)
 
     def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
         """The conflict of a resolution whose plan is clear now: its last window."""

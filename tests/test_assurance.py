@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from agents.avoidance import (
+    Conflict,
     Minima,
     OtherAircraft,
+    Resolution,
     SeparationAssurance,
     TheirResolution,
     expected_paths,
@@ -179,3 +181,17 @@ def test_an_expected_path_goes_to_a_tw_it_can_no_longer_meet_straight_on():
     assert np.allclose(to_tw[i], end + [2e4, 2e3, 0.0])
     both = expected_paths([far, near], tt, t_now)
     assert np.allclose(both[0], got) and np.allclose(both[1], to_tw)
+
+
+def test_the_rows_hold_over_the_states_window_and_a_kept_level_from_now():
+    """The rows' window: the conflict's joined with the ADS-B states' (they meet before the
+    plans would); a vertical half-space whose order the two keep now holds from now on."""
+    sa = _assurance()
+    c = Conflict("AC1", 100.0, 200.0, 150.0, 0.0, "intent")
+    state = Conflict("AC1", 60.0, 90.0, 70.0, 0.0, "state")
+    sa.active["AC1"] = Resolution("AC1", np.array([0.0, 0.0, 1.0]), True, 0.0, (100.0, 200.0))
+    assert sa._window(c, None, 10.0, 400.0).t_in == 10.0  # above it, as n says: from now
+    assert sa._window(c, None, 10.0, -400.0).t_in == 100.0  # not in that order yet
+    sa.active["AC1"] = Resolution("AC1", np.array([1.0, 0.0, 0.0]), False, 0.0, (100.0, 200.0))
+    w = sa._window(c, state, 10.0, 400.0)
+    assert (w.t_in, w.t_out) == (60.0, 200.0)
