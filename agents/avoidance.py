@@ -5,9 +5,12 @@ MVP velocity as a temporary reference (avoidance "mvp"). Pure computation, SI un
 Detection. Every step, the aircraft's plan (its reference trajectory, what it means to fly) is
 compared with each other aircraft's expected path over the look-ahead, sampled every Ts: the
 other's broadcast intent (its MPC's predicted positions, TWFLEET_INTENT), then a straight line
-to its next TW at that TW's time, then straight on; without an intent, its ADS-B state
-extrapolated (state-based, as BlueSky's StateBased CD). A conflict is a sample where the two
-are closer than the minima both horizontally and vertically. For the resolution the minima
+to its next TW at that TW's time, then straight on (straight on from the intent's end when
+that line asks more than TW_SPEED_FACTOR times its speed: a TW it can no longer meet, late or
+off its plan while it resolves, due just after the intent's end would otherwise send it there
+at thousands of m/s); without an intent, its ADS-B state extrapolated (state-based, as
+BlueSky's StateBased CD). A conflict is a sample where the two are closer than the minima
+both horizontally and vertically. For the resolution the minima
 grow by RESO_MARGIN (BlueSky's resofach 1.05) and by the other's broadcast bound h at that
 time (its tracking error bound: hypot(h_L, h_l) horizontally, h_v vertically).
 
@@ -30,11 +33,14 @@ from its side, finds -n), so the two never mirror each other into a new conflict
 keeps to its side of the plane through the midpoint of the two unresolved paths (its own
 plan, and the intruder's expected path as it was when the resolution began), half the
 minimum plus the intruder's broadcast bound away: together, the minimum. At each horizon step
-whose time falls in the conflict window this holds for every wind scenario
-(agents.mpc.SeparationRows: the row-wise worst case of (5.29)); the part of the
-window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the straight
-continuations of an early step (CONTINUATION_STEP: without it the program puts the maneuver
-off to the end of every horizon, where its discounted inputs cost least) and of the last.
+whose time falls in the conflict window (joined with the ADS-B states' conflict window; a
+vertical half-space whose order the two keep, from now on: SeparationAssurance._window) this
+holds for every wind scenario (agents.mpc.SeparationRows: the row-wise worst case of (5.29));
+the part of the window beyond the horizon is asked, at up to CONTINUATION_ROWS times, of the
+straight continuations of an early step (CONTINUATION_STEP: without it the program puts the
+maneuver off to the end of every horizon, where its discounted inputs cost least) and of the
+last, plus the plan's bend over the same time (_bend: what continues is the deviation from
+the plan, along its turns and level changes).
 The rows are soft (an exact-penalty slack, recorded when positive).
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
@@ -47,7 +53,7 @@ tracks while the conflict lasts.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import KW_ONLY, dataclass, field
+from dataclasses import KW_ONLY, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,6 +91,9 @@ VS_LEVEL_MS = 1.5
 # a new horizontal half-space whose normal points against a kept one's by more than this
 # (cosine) takes its other side (SeparationAssurance._compatible)
 SQUEEZE_DOT = 0.2
+# an expected path goes to the next TW at its time only at up to this times the speed at the
+# end of the intent (agents.avoidance.reaches)
+TW_SPEED_FACTOR = 1.25
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
@@ -145,9 +154,11 @@ class OtherAircraft:
         v_end = (pp[-1] - pp[-2]) / (pt[-1] - pt[-2]) if len(pt) > 1 else self.velocity
         if self.next_tw is not None and self.next_tw[0] > pt[-1] + 1e-6:
             t_tw, p_tw = self.next_tw
-            v_end = (p_tw - pp[-1]) / (t_tw - pt[-1])
-            knots_t.append(t_tw)
-            knots_p.append(np.asarray(p_tw, dtype=float))
+            v_tw = (p_tw - pp[-1]) / (t_tw - pt[-1])
+            if reaches(v_tw[None], v_end[None])[0]:
+                v_end = v_tw
+                knots_t.append(t_tw)
+                knots_p.append(np.asarray(p_tw, dtype=float))
         kt, kp = np.asarray(knots_t), np.asarray(knots_p)
         out = np.column_stack([np.interp(t, kt, kp[:, c]) for c in range(3)])
         after = t > kt[-1]
@@ -221,10 +232,21 @@ def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> A
         rows = np.array([i for i, _ in tw])
         t_tw = np.array([nt[0] for _, nt in tw])
         p_tw = np.array([nt[1] for _, nt in tw], dtype=float)
-        v_end[rows] = (p_tw - path[rows, -1]) / (t_tw - end_t)[:, None]
+        v_tw = (p_tw - path[rows, -1]) / (t_tw - end_t)[:, None]
+        ok = reaches(v_tw, v_end[rows])
+        v_end[rows[ok]] = v_tw[ok]
     q[:, m:] = path[:, -1, None] + after[None, :, None] * v_end[:, None]
     out[grid] = q
     return out
+
+
+def reaches(v_tw: Array, v_end: Array) -> NDArray[np.bool_]:
+    """Whether the velocities v_tw (n, 3) that reach each one's next TW at its time from the
+    end of its intent are within TW_SPEED_FACTOR of its speed there, v_end (n, 3): a TW it
+    can no longer meet (late, or off its plan while it resolves) would ask thousands of m/s
+    when its time is just after the intent's end; its expected path goes straight on then."""
+    lim = TW_SPEED_FACTOR * np.maximum(np.linalg.norm(v_end, axis=1), 1.0)
+    return np.linalg.norm(v_tw, axis=1) <= lim
 
 
 def detect(
@@ -541,7 +563,8 @@ class SeparationAssurance:
                 del self.active[key]
                 out.events.append(("resolution_ended", f"{key} after {t - r.started_s:.0f} s"))
         out.active = sorted(self.active)
-        live = [conflicts.get(k) or self._held(k, by_key[k], t) for k in out.active]
+        live = [self._window(conflicts.get(k) or self._held(k, by_key[k], t), by_state.get(k),
+                             t, own_p[2] - by_key[k].position[2]) for k in out.active]  # fmt: skip
         out.rows = self._rows(t, live, by_key, plan)
         out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal, r.plane)
                          for k in out.active]  # fmt: skip
@@ -655,6 +678,20 @@ class SeparationAssurance:
         r.plane = (float(c0), float(c1))
         return c0 + c1 * dt
 
+    def _window(self, c: Conflict, state: Conflict | None, t: float, dz: float) -> Conflict:
+        """The times its rows hold: the conflict's window joined with the state-based one's
+        (the aircraft off their plans may meet before their plans would), and for a vertical
+        half-space whose order the two keep now (dz own altitude minus the intruder's), from
+        now on (keeping a level costs little; the plans' window is late when either is off its
+        plan vertically)."""
+        lo, hi = c.t_in, c.t_out
+        if state is not None:
+            lo, hi = min(lo, state.t_in), max(hi, state.t_out)
+        r = self.active[c.key]
+        if r.vertical and dz * r.normal[2] > 0:
+            lo = min(lo, t)
+        return replace(c, t_in=lo, t_out=hi)
+
     def _held(self, key: str, other: OtherAircraft, t: float) -> Conflict:
         """The conflict of a resolution whose plan is clear now: its last window."""
         lo, hi = self.active[key].window
@@ -699,14 +736,31 @@ class SeparationAssurance:
             bh, bv = o.bounds(at_t)
             need = (0.5 * mn.v_m * (1 + RESO_MARGIN) + bv if r.vertical
                     else 0.5 * mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
+            tau = np.maximum(at_t - t_steps[st_i], 0.0)
             steps += st_i.tolist()
-            taus += np.maximum(at_t - t_steps[st_i], 0.0).tolist()
+            taus += tau.tolist()
             normals += [r.normal] * len(at_t)
-            offsets += (base + need).tolist()
+            offsets += (base + need - _bend(plan, t_steps[st_i], tau, ts) @ r.normal).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
                               np.asarray(offsets))  # fmt: skip
+
+
+def _bend(plan: Callable[[Array], Array], t_s: Array, tau: Array, ts: float) -> Array:
+    """How far the plan bends off the straight continuation of step times t_s over tau
+    (R,) [s], (R, 3): p_R(t_s + tau) - p_R(t_s) - tau v_R(t_s) (0 where tau is 0; the
+    plan's velocity the central difference over ts). A row beyond the horizon asks the
+    step's straight continuation plus this, so that the own deviation from the plan at
+    that step is what continues, along the plan's turns and level changes."""
+    out = np.zeros((len(tau), 3))
+    far = np.flatnonzero(tau > 0)
+    if len(far):
+        t0 = t_s[far]
+        p = plan(np.concatenate([t0 + tau[far], t0, t0 - ts, t0 + ts])).reshape(4, len(far), 3)
+        v = (p[3] - p[2]) / (2 * ts)
+        out[far] = p[0] - p[1] - tau[far, None] * v
+    return out
 
 
 def _describe(c: Conflict, t: float) -> str:
