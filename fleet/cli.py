@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from fleet.scenario import Scenario, load_scenario, resolve_scenario_path
-from fleet.terminal import bad_input, progress
+from fleet.terminal import bad_input, fail, progress
 
 
 def _load(name: str) -> Scenario:
@@ -223,8 +223,7 @@ def plan_cmd(
         try:
             traj = plan_aircraft(ac)
         except PlanError as exc:
-            click.echo(f"error: {sc.source}: aircraft {ac.id}: {exc}", err=True)
-            sys.exit(2)
+            fail(f"{sc.source}: aircraft {ac.id}: {exc}")
         dt = time.perf_counter() - t0
         plans.append((ac.id, traj))
         checks.append(reference_airspeed(traj, forecast, ac.params.v_min_ms, ac.params.v_max_ms))
@@ -470,8 +469,7 @@ def run_cmd(
     except OptionError as exc:
         raise click.BadParameter(str(exc), param_hint=exc.option) from None
     except (PlanError, RunError, InitialStateError) as exc:
-        click.echo(f"error: {sc.source}: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{sc.source}: {exc}")
     except RecordingError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(1)
@@ -498,8 +496,7 @@ def _read_log(path: str, everything: bool = False):  # noqa: ANN202
     try:
         log = read_run(path, channels=None if everything else RESULT_CHANNELS)
     except LogError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     warning = log.contents.warning()
     if warning:
         click.echo(warning, err=True)
@@ -592,8 +589,7 @@ def agent_cmd(
     try:
         code = host.run()
     except AgentHostError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     sys.exit(code)
 
 
@@ -608,8 +604,7 @@ def summary_cmd(mcap_file: str) -> None:
     try:
         doc = summary_from_log(log)
     except LogError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     click.echo(json.dumps(doc, indent=2))
 
 
@@ -728,8 +723,7 @@ def analyze_cmd(
     try:
         doc = analyze_log(log, h_nm, v_ft, lookahead_s)
     except LogError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     click.echo(
         f"{mcap_file}: {len(doc['aircraft'])} aircraft, t = {doc['time_s'][0]:g}-"
         f"{doc['time_s'][1]:g} s; minima {doc['h_nm']:g} NM / {doc['v_ft']:g} ft, "
@@ -857,14 +851,11 @@ def montecarlo_cmd(
                 scheduler_timeout_s=scheduler_timeout,
             )
     except (PlanError, RunError, InitialStateError) as exc:
-        click.echo(f"error: {sc.source}: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{sc.source}: {exc}")
     except SchedulerError as exc:
-        click.echo(f"error: --scheduler {scheduler}: {exc}", err=True)
-        sys.exit(2)
+        fail(f"--scheduler {scheduler}: {exc}")
     except ResumeError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     plot_distributions(doc, out)
     click.echo(
         f"{sc.name}: {n} runs in {time.perf_counter() - t0:.1f} s; hp = {doc['hp_m']:.1f} m "
@@ -996,8 +987,7 @@ def scenario_new(
         with progress(k, False, f"drawing {k} aircraft", unit="aircraft") as bar:
             text = generate(spec, progress=bar.update)
     except GeneratorError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(f"{exc}")
     with open(out, "w", encoding="utf-8") as fh:
         fh.write(text)
     click.echo(

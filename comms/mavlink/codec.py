@@ -389,9 +389,14 @@ class FrameCache:
         return self._derived.setdefault(tag, {})
 
     def set_derived(self, msg: object, tag: str, value: object) -> None:
+        self.remember(tag, id(msg), value)
+
+    def remember(self, tag: str, key: object, value: object) -> None:
+        """``value`` under ``key`` in memo ``tag`` (a key made of cached messages' ids), while
+        the memo is under twice ``max_frames``."""
         table = self.table(tag)
         if len(table) < 2 * self.max_frames:
-            table[id(msg)] = value
+            table[key] = value
 
 
 class MavDecoder:

@@ -92,13 +92,11 @@ def judged(parts: list, src: tuple[int, int], cache: FrameCache | None) -> tuple
     (:func:`prejudge`)."""
     if cache is None:
         return judge_intent(parts, src)
-    memo = cache.table("judged")
     key = (src, *(id(p) for p in parts))
-    got = memo.get(key)
+    got = cache.table("judged").get(key)
     if got is None:
         got = judge_intent(parts, src)
-        if len(memo) < 2 * cache.max_frames:
-            memo[key] = got
+        cache.remember("judged", key, got)
     return got
 
 
@@ -107,9 +105,11 @@ def prejudge(payload: bytes, dec: MavDecoder) -> None:
     ``dec``'s FrameCache and judge its intent there, ahead of the step that forwards it: the
     next step's :func:`shared_traffic` then finds both (a worker does this while it waits for
     the world). Only a cache is filled: what the step decodes and counts is unchanged."""
+    if dec.cache is None:  # nothing to fill
+        return
     msgs = dec.decode(payload)
     cmd = [m for m in msgs if m.get_msgId() == M.MAVLINK_MSG_ID_TWFLEET_COMMAND]
-    if len(cmd) != 1 or dec.cache is None:
+    if len(cmd) != 1:
         return
     src = (cmd[0].get_srcSystem(), cmd[0].get_srcComponent())
     parts = [m for m in msgs if m.get_msgId() in INTENT_IDS and m.step == cmd[0].step
@@ -224,6 +224,8 @@ def shared_traffic(
     pos, vel, span = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 2), np.nan)
     icao, resolves = np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool)
     keys = np.full(n, "", dtype=object)
+    made, has_intent = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    frames, bad = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
     if ok:
         at = [row for row, *_ in ok]
         reps = [r for _, r, *_ in ok]
@@ -235,16 +237,13 @@ def shared_traffic(
         )
         pos[at] = np.asarray(enu, dtype=float)
         vel[at] = ground_velocity(reps)
-        for (row, r, it, k, bad), p in zip(ok, pos[at], strict=True):
-            entries[row] = SharedTraffic(r.icao, r, p, it, k, bad)
+        for (row, r, it, k, refused), p in zip(ok, pos[at], strict=True):
+            entries[row] = SharedTraffic(r.icao, r, p, it, k, refused)
             icao[row], keys[row] = r.icao, r.callsign
+            made[row], frames[row], bad[row] = True, k, refused
             if it is not None:
                 span[row] = it.z_span
-                resolves[row] = bool(it.resolutions)
-    made = np.array([e is not None for e in entries], dtype=bool)
-    frames = np.array([0 if e is None else e.frames for e in entries], dtype=np.int64)
-    bad = np.array([0 if e is None else e.bad for e in entries], dtype=np.int64)
-    has_intent = np.array([e is not None and e.intent is not None for e in entries], bool)
+                resolves[row], has_intent[row] = bool(it.resolutions), True
     return SharedTable(index, entries, icao, keys, pos, vel, span, resolves, made, frames,
                        bad, has_intent)  # fmt: skip
 
