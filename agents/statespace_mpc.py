@@ -214,7 +214,6 @@ class _StateSpaceProgram:
         self.p, self.m, self.ts = params, int(horizon), float(ts)
         self.path_angle, self.hold, self.kkt = path_angle, hold, kkt_solver
         self.stage = 9 + self.n_h
-        self.n = self.stage * self.m  # and the separation slacks (_build)
         self.retries = 0  # fresh setups on the other backend after a failed solve
         self.setups = 0
         self.settings: dict[str, object] = dict(STATE_SPACE_PIQP)  # further piqp settings
@@ -254,6 +253,11 @@ class _StateSpaceProgram:
     def col_h(self, i: Array | int) -> Index:
         """Columns of h_i, i = 1..M: (..., n_h)."""
         return self.stage * (np.asarray(i)[..., None] - 1) + 9 + np.arange(self.n_h)
+
+    @property
+    def n(self) -> int:
+        """The variables: the M stages, then the separation slacks."""
+        return self.stage * self.m + self.n_sigma
 
     @property
     def n_sigma(self) -> int:
@@ -299,9 +303,8 @@ class _StateSpaceProgram:
         """The patterns of P and G with the current slot counts, the bound vectors, and the
         values that never change; the solver is set up again at the next solve."""
         m = self.m
-        if self._a_matrix is None or self.n != self.stage * m + self.n_sigma:
-            self.n = self.stage * m + self.n_sigma  # the slacks follow the slot count
-            self._a_matrix = self._equalities()
+        if self._a_matrix is None or self._a_matrix.shape[1] != self.n:
+            self._a_matrix = self._equalities()  # its columns follow the slack count
         i0, i1 = np.arange(m), np.arange(1, m + 1)
         nb = 2 if self.p.model == "complex" else 1
         cu, cw, ce, ch = self.col_u(i0), self.col_w(i1), self.col_e(i1), self.col_h(i1)
