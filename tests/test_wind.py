@@ -97,6 +97,34 @@ def test_kronecker_factor_reproduces_the_2_12_covariance_exactly():
     np.testing.assert_allclose(f32.apply(e), f.apply(e), rtol=0, atol=5e-6)
 
 
+def test_field_snapshots_are_the_2_13_recursion_evaluated_where_asked():
+    """The field keeps the white noise's AR(1) state E and applies L only at the points asked
+    for: each snapshot equals W(0) = L e0, W(t+Ts) = a W(t) + sqrt(1 - a^2) L e with the dense
+    factor and the same normals, and ``at`` equals the whole grid's ``values``."""
+    g = WindGrid.covering(0, 30e3, 0, 45e3)
+    g = dataclasses.replace(g, p_pa=g.p_pa[10:16], z_m=g.z_m[10:16])
+    f = StochasticField(g, THESIS, 5.0, np.random.default_rng(3))
+    rng = np.random.default_rng(3)  # the same stream: the normals the field draws
+    lh, lz = f.fh.dense(), f.fz.dense()
+
+    def dense_draw() -> np.ndarray:
+        e = rng.standard_normal((3, g.nx * g.ny, g.nz), dtype=np.float32).astype(float)
+        return np.column_stack([lh @ e[0].ravel(), lh @ e[1].ravel(), lz @ e[2].ravel()])
+
+    want = dense_draw()
+    decay = np.array([f.a, f.a, f.az])
+    pick = np.random.default_rng(4).integers(0, g.n_points, (50, 8))
+    for k in range(4):
+        snap = f.snapshot if k == 0 else f.advance()
+        if k:
+            want = decay * want + np.sqrt(1 - decay**2) * dense_draw()
+        got_at = snap.at(pick)  # asked first: computed row by row, then kept
+        np.testing.assert_allclose(snap.values, want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got_at, want[pick], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(snap.at(pick), got_at)
+    assert np.abs(want).max() > 1.0  # a wind of metres per second, not zeros
+
+
 def _draws(grid, params, n):
     """n independent draws W(0) = Q0 e of all three components, shape (n, n_points, 3)."""
     rng = np.random.default_rng(2024)
@@ -246,7 +274,7 @@ def test_same_seed_same_field_bitwise_other_seed_differs():
     np.testing.assert_array_equal(a.forecast.wind, b.forecast.wind)
     np.testing.assert_array_equal(a.field.values, b.field.values)
     for _ in range(3):
-        np.testing.assert_array_equal(a.field.advance(), b.field.advance())
+        np.testing.assert_array_equal(a.field.advance().values, b.field.advance().values)
     assert not np.array_equal(a.field.values, c.field.values)
     assert not np.array_equal(a.forecast.wind, c.forecast.wind)
 

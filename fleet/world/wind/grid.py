@@ -157,4 +157,9 @@ class WindGrid:
 
 def interpolate(values: Array, idx: NDArray[np.intp], w: Array) -> Array:
     """Tri-linear interpolation of flat grid values (n_points, C) with weights from ``weights``."""
-    return np.einsum("kj,kjc->kc", w, values[idx])
+    return weighted(values[idx], w)
+
+
+def weighted(corners: Array, w: Array) -> Array:
+    """Tri-linear interpolation from the cells' corner values (K, 8, C) and ``weights``' w."""
+    return np.einsum("kj,kjc->kc", w, corners)

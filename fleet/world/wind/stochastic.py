@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.linalg import cholesky
 from scipy.spatial.distance import cdist
 
@@ -88,10 +89,11 @@ class KroneckerFactor:
     def n_xy(self) -> int:
         return self.edges[-1]
 
-    def apply(self, e: Array) -> Array:
-        """L e for c independent draws e of shape (c, n_xy, n_z); returns (c, n_xy, n_z) float64."""
+    def apply(self, e: Array, dtype: type | None = None) -> Array:
+        """L e for c independent draws e of shape (c, n_xy, n_z); returns (c, n_xy, n_z) float64.
+        The products run in ``dtype`` (default: the panels')."""
         c, n_xy, n_z = e.shape
-        dt = self.panels[0].dtype
+        dt = self.panels[0].dtype if dtype is None else np.dtype(dtype)
         mzt = self.mz.T.astype(dt)
         f = np.empty((n_xy, c * n_z), dtype=dt)  # [E_1 Mz^T | ... | E_c Mz^T]
         for i in range(c):
@@ -114,9 +116,80 @@ class KroneckerFactor:
         return np.kron(self.lxy_dense(), self.mz)
 
 
+class FieldSnapshot:
+    """The field at one time, W = (Lxy (x) Mz) E per component, evaluated only where asked.
+
+    E (3, n_xy, n_z) is the AR(1) state of the white noise (see :class:`StochasticField`):
+    a point's value is one row of Lxy against E Mz^T, so a step costs the normals and the
+    points the aircraft's cells need, not the product over the whole grid. Values are kept
+    once computed (``at``); ``values`` is the whole grid, by the same factors."""
+
+    def __init__(self, factors: tuple[KroneckerFactor, KroneckerFactor], state: Array) -> None:
+        self._factors, self._state = factors, state
+        n = state.shape[1] * state.shape[2]
+        self._vals = np.empty((n, 3))
+        self._known = np.zeros(n, dtype=bool)
+        self._mixed_values: Array | None = None
+        self._full: Array | None = None
+
+    def _mixed(self) -> Array:
+        """E Mz^T per component (3, n_xy, n_z): the vertical factor applied."""
+        if self._mixed_values is None:
+            fh, fz = self._factors
+            m = np.empty_like(self._state)
+            np.matmul(self._state[0:2], fh.mz.T, out=m[0:2])
+            np.matmul(self._state[2], fz.mz.T, out=m[2])
+            self._mixed_values = m
+        return self._mixed_values
+
+    def _compute(self, flat: NDArray[np.intp]) -> Array:
+        """Values (P, 3) at distinct flat grid indices: each a row of Lxy's panels times the
+        column of E Mz^T at its level."""
+        n_z = self._state.shape[2]
+        ixy, iz = np.divmod(flat, n_z)
+        mixed = self._mixed()
+        out = np.empty((len(flat), 3))
+        for fac, comps in ((self._factors[0], (0, 1)), (self._factors[1], (2,))):
+            panel_of = np.searchsorted(fac.edges, ixy, side="right") - 1
+            for i in np.unique(panel_of).tolist():
+                a, b, c0 = fac.edges[i], fac.edges[i + 1], fac.starts[i]
+                sel = np.flatnonzero(panel_of == i)
+                rows = fac.panels[i][ixy[sel] - a]  # (P_i, b - c0)
+                for c in comps:
+                    out[sel, c] = np.einsum("pj,jp->p", rows, mixed[c, c0:b][:, iz[sel]])
+        return out
+
+    def at(self, idx: NDArray[np.intp]) -> Array:
+        """Values [m/s] at flat grid indices of any shape: shape + (3,)."""
+        idx = np.asarray(idx, dtype=np.intp)
+        flat = idx.ravel()
+        miss = flat[~self._known[flat]]
+        if miss.size:
+            miss = np.unique(miss)
+            self._vals[miss] = self._compute(miss)
+            self._known[miss] = True
+        return self._vals[flat].reshape(*idx.shape, 3)
+
+    @property
+    def values(self) -> Array:
+        """The whole grid (n_points, 3) [m/s], made on first use (the panels' products in
+        double precision: ``at`` to rounding)."""
+        if self._full is None:
+            fh, fz = self._factors
+            out = np.empty((self._vals.shape[0], 3))
+            out[:, 0:2] = fh.apply(self._state[0:2], np.float64).reshape(2, -1).T
+            out[:, 2] = fz.apply(self._state[2:3], np.float64).reshape(-1)
+            self._full = out
+        return self._full
+
+
 class StochasticField:
     """One realization of the field on the grid, advanced in time by (2.13).
 
+    (2.13), W(t+Ts) = a W(t) + sqrt(1 - a^2) L e(t+Ts) with W(0) = L e(0), is linear in the
+    white noise: W(t) = L E(t) with E(0) = e(0), E(t+Ts) = a E(t) + sqrt(1 - a^2) e(t+Ts).
+    The field keeps E (a step is the normals and one update) and hands out a
+    :class:`FieldSnapshot` per time, which applies L only at the grid points asked for.
     ``values`` is (n_points, 3) [m/s] at time ``time_s``; ``advance()`` moves it by ``step_s``.
     """
 
@@ -135,11 +208,12 @@ class StochasticField:
         self.fh, self.fz = factors if factors is not None else self.build_factors(grid, params)
         self.a = float(np.exp(-params.sigma1 * step_s))
         self.az = float(np.exp(-params.sigma1z * step_s))
-        self._decay = np.array([self.a, self.a, self.az])
+        self._decay = np.array([self.a, self.a, self.az])[:, None, None]
         self._innov_coef = np.sqrt(1 - self._decay**2)
         self.time_s = 0.0
         self.step_index = 0
-        self.values = self._draw()  # W(0) = Q0 e
+        self._state = self._normals().astype(np.float64)  # E(0) = e(0): W(0) = Q0 e
+        self.snapshot = FieldSnapshot((self.fh, self.fz), self._state)
 
     @staticmethod
     def build_factors(
@@ -149,21 +223,22 @@ class StochasticField:
         fz = KroneckerFactor.build(grid, params.sigma2z, params.sigma3z, params.std_z_ms(grid.z_m))
         return fh, fz
 
-    def _draw(self) -> Array:
+    def _normals(self) -> Array:
         g = self.grid
-        e = self._rng.standard_normal((3, g.nx * g.ny, g.nz), dtype=np.float32)
-        out = np.empty((g.n_points, 3))
-        out[:, 0:2] = self.fh.apply(e[0:2]).reshape(2, -1).T
-        out[:, 2] = self.fz.apply(e[2:3]).reshape(-1)
-        return out
+        return self._rng.standard_normal((3, g.nx * g.ny, g.nz), dtype=np.float32)
 
-    def advance(self) -> Array:
-        """W(t+Ts) = a W(t) + Q e with Q Q^T = (1 - a^2) R0, (2.13); returns the new values."""
-        innov = self._draw()
-        # per column (a, a, az) and (sqrt(1 - a^2), .., sqrt(1 - az^2)): contiguous products
-        new = innov * self._innov_coef
-        new += self.values * self._decay
-        self.values = new
+    @property
+    def values(self) -> Array:
+        """The field on the whole grid (n_points, 3) [m/s] at ``time_s``."""
+        return self.snapshot.values
+
+    def advance(self) -> FieldSnapshot:
+        """E(t+Ts) = a E(t) + sqrt(1 - a^2) e, i.e. W(t+Ts) = a W(t) + Q e with
+        Q Q^T = (1 - a^2) R0, (2.13); returns the new snapshot."""
+        new = self._normals() * self._innov_coef
+        new += self._state * self._decay
+        self._state = new
+        self.snapshot = FieldSnapshot((self.fh, self.fz), new)
         self.step_index += 1
         self.time_s = self.step_index * self.step_s
-        return new
+        return self.snapshot

@@ -3,7 +3,8 @@
 One :class:`TruthWind` per run, shared by every aircraft. The stochastic part is interpolated
 tri-linearly in space and linearly in time between its AR(1) snapshots, which are generated
 lazily as time moves forward (only the two bracketing snapshots are kept, so a query earlier
-than the older one is an error).
+than the older one is an error), and evaluated only at the corners of the cells queried
+(fleet.world.wind.stochastic.FieldSnapshot).
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from fleet.world.wind.forecast import Forecast
-from fleet.world.wind.grid import Array, WindGrid, interpolate
-from fleet.world.wind.stochastic import StochasticField
+from fleet.world.wind.grid import Array, WindGrid, weighted
+from fleet.world.wind.stochastic import FieldSnapshot, StochasticField
 
 FEW_POINTS = 4  # up to this many points, ``sample`` works point by point (``_sample_few``)
 N_SLOTS = 4  # the parts of ``_table``: forecast at two times, field at two snapshots
@@ -30,10 +31,12 @@ class TruthWind:
         self._table_values = np.zeros((0, 0))
         self._table_pairs: list[tuple[float, float | None, int, int]] = []
         self._slot_keys: list[object] = [None] * N_SLOTS
+        # the field's slots in use: (slot, its snapshot, the cells whose corners are copied in)
+        self._field_slots: list[tuple[int, FieldSnapshot, set[int]]] = []
         if field is not None:
-            self._prev = field.values
+            self._prev: FieldSnapshot = field.snapshot
             self._prev_t = field.time_s
-            self._next = field.advance()
+            self._next: FieldSnapshot = field.advance()
 
     def _sync(self, t: float) -> None:
         f = self.field
@@ -52,7 +55,7 @@ class TruthWind:
             return np.zeros((self.grid.n_points, 3))
         self._sync(t)
         f = (t - self._prev_t) / self.field.step_s
-        return (1.0 - f) * self._prev + f * self._next
+        return (1.0 - f) * self._prev.values + f * self._next.values
 
     def sample_parts(self, pos: Array, t: float) -> tuple[Array, Array]:
         """(forecast, stochastic) wind (K, 3) each [m/s] at positions (K, 3) [m], time t [s]."""
@@ -67,9 +70,9 @@ class TruthWind:
             return fc, np.zeros((k, 3))
         self._sync(t)
         f = (t - self._prev_t) / self.field.step_s
-        st = interpolate(self._prev, idx, w)
+        st = weighted(self._prev.at(idx), w)
         if f > 0.0:
-            st = (1.0 - f) * st + f * interpolate(self._next, idx, w)
+            st = (1.0 - f) * st + f * weighted(self._next.at(idx), w)
         return fc, st
 
     def sample(self, pos: Array, t: float) -> Array:
@@ -85,8 +88,8 @@ class TruthWind:
         3 columns (n_points, 12): the forecast's two bracketing times in slots 0-1, the field's
         two snapshots in slots 2-3; and the slots' time weights at t (4,), 0 for a slot not in
         use. One gather and one product per point. When t leaves the bracketing times, only
-        the part that changed is copied in (each field step, the new snapshot into the slot
-        of the one dropped)."""
+        the part that changed is put in: a forecast time whole, the field's new snapshot into
+        the slot of the one dropped, filled cell by cell by ``sample_point``."""
         lo, hi_open, hi_closed = self._table_span
         if not (lo <= t < hi_open and t <= hi_closed):
             self._build_table(t)
@@ -99,9 +102,10 @@ class TruthWind:
                 coef[sa], coef[sb] = 1.0 - f, f
         return self._table_values, coef
 
-    def _place(self, group: int, parts: list[tuple[object, Array]]) -> list[int]:
-        """The slots (of ``group``'s two) holding ``parts`` (key, values), copying in those not
-        there yet."""
+    def _place(self, group: int, parts: list[tuple[object, Array | FieldSnapshot]]) -> list[int]:
+        """The slots (of ``group``'s two) holding ``parts`` (key, values), putting in those not
+        there yet: a forecast time's values are copied in whole; a field snapshot's only cell
+        by cell, as ``sample_point`` reaches them (``_field_slots``)."""
         own = (2 * group, 2 * group + 1)
         held = self._slot_keys
         slots = [next((s for s in own if held[s] == key), -1) for key, _ in parts]
@@ -109,7 +113,11 @@ class TruthWind:
         for i, (key, values) in enumerate(parts):
             if slots[i] < 0:
                 s = slots[i] = free.pop(0)
-                self._table_values[:, 3 * s : 3 * s + 3] = values
+                if isinstance(values, FieldSnapshot):
+                    self._field_slots = [f for f in self._field_slots if f[0] != s]
+                    self._field_slots.append((s, values, set()))
+                else:
+                    self._table_values[:, 3 * s : 3 * s + 3] = values
                 held[s] = key
         return slots
 
@@ -146,7 +154,12 @@ class TruthWind:
         ``sample_parts``, summed in another order: equal to ~1e-14 m/s."""
         table, coef = self._table(t)
         base, w = self.grid.cell(x, y, z)
-        r = np.dot(w, table[base + self.grid.corner_offsets]).tolist()
+        corners = base + self.grid.corner_offsets
+        for s, snap, cells in self._field_slots:
+            if base not in cells:  # this cell's corners of the snapshot, once
+                table[corners, 3 * s : 3 * s + 3] = snap.at(corners)
+                cells.add(base)
+        r = np.dot(w, table[corners]).tolist()
         c0, c1, c2, c3 = coef
         return (
             c0 * r[0] + c1 * r[3] + c2 * r[6] + c3 * r[9],
