@@ -172,7 +172,8 @@ class Agent:
         self._age = 0  # steps since the last solved MPC
         self.tws = list(plan.tws)  # the scenario's TWs (a re-plan starts from the state)
         self._resolved = False  # resolutions since the last (re)plan
-        self._plan_grid: Array | None = None  # the plan every Ts from its start (assurance)
+        # the plan's track every Ts from its start (positions, headings)
+        self._plan_grid: tuple[Array, Array] | None = None
         self._plan_grid_of: Trajectory | None = None
 
     def _tail(self, state: Array) -> Array:
@@ -265,19 +266,24 @@ class Agent:
                                 if missed else ""))  # fmt: skip
 
     def _plan_at(self, tt: Array) -> Array:
-        """The plan's positions at times tt (the assurance's look-ahead, every Ts): from its
-        samples every Ts from its start, made once per plan, when tt lies on them."""
+        """The plan's positions at times tt (the assurance's look-ahead, every Ts)."""
+        return self._plan_track(tt)[0]
+
+    def _plan_track(self, tt: Array) -> tuple[Array, Array]:
+        """The plan's positions and headings at times tt (``Trajectory.track``): from its
+        samples every Ts from its start, made once per plan, when tt lies on them (the MPC's
+        reference and the assurance's look-ahead, every step)."""
         p = self.plan
         if self._plan_grid_of is not p:
             n = int(np.ceil((p.t_end - p.t_start + self.assurance.minima.lookahead_s) / self.ts))
-            self._plan_grid = p.track(p.t_start + self.ts * np.arange(n + 2))[0]
+            self._plan_grid = p.track(p.t_start + self.ts * np.arange(n + 2))
             self._plan_grid_of = p
-        grid = self._plan_grid
+        pos, psi = self._plan_grid
         k0 = (tt[0] - p.t_start) / self.ts
         i0 = round(k0)
-        on_grid = (abs(k0 - i0) <= 1e-9 and 0 <= i0 and i0 + len(tt) <= len(grid)
+        on_grid = (abs(k0 - i0) <= 1e-9 and 0 <= i0 and i0 + len(tt) <= len(pos)
                    and abs(tt[-1] - tt[0] - self.ts * (len(tt) - 1)) <= 1e-6)  # fmt: skip
-        return grid[i0 : i0 + len(tt)] if on_grid else p.track(tt)[0]
+        return (pos[i0 : i0 + len(tt)], psi[i0 : i0 + len(tt)]) if on_grid else p.track(tt)
 
     def step(
         self, t: float, state: Array, traffic: Picture | list[OtherAircraft] | None = None
@@ -303,7 +309,7 @@ class Agent:
             self._ws_last = ws
         wf = self._forecast_model(state, t)
         winds = self._winds(wf, state, t)
-        ref_pos, psi_r = self.plan.track(t + self.ts * np.arange(1, self.m + 1))
+        ref_pos, psi_r = self._plan_track(t + self.ts * np.arange(1, self.m + 1))
         rest = None
         if self.n_rest and self.wind_model == "ensemble":  # the members serve every step
             rest = winds
@@ -321,7 +327,7 @@ class Agent:
                 if ev is not None:
                     events.append(ev)
                     if ev[0] == "replanned":
-                        ref_pos, psi_r = self.plan.track(t + self.ts * np.arange(1, self.m + 1))
+                        ref_pos, psi_r = self._plan_track(t + self.ts * np.arange(1, self.m + 1))
             if assured.reference is not None:  # mvp: its velocity is the reference
                 ref_pos, psi_r = assured.reference
             if len(assured.rows.steps):

@@ -327,6 +327,33 @@ def test_fallback_tail_respects_the_vmax_ball():
     np.testing.assert_array_equal(agent._tail(st), u[1])
 
 
+def test_the_agents_plan_lookups_are_the_plans_track():
+    """The agent's reference (and look-ahead) lookups, served from the plan sampled every Ts
+    from its start, equal Trajectory.track on and off those samples, past the plan's end
+    (straight on) included, and follow a new plan."""
+    from agents.agent import Agent
+    from fleet.scenario.planning import plan_aircraft
+
+    ac = load_scenario(resolve_scenario_path("thesis-sim2")).aircraft[0]
+    plan = plan_aircraft(ac)
+    agent = Agent(ac.params, plan, 2.0, 20, n_scenarios=5, rng=np.random.default_rng(0),
+                  forecast=None)  # fmt: skip
+    for t in (plan.t_start, plan.t_start + 2.0 * 137, plan.t_end - 10.0, plan.t_start + 0.7):
+        tt = t + 2.0 * np.arange(1, 21)
+        want_pos, want_psi = plan.track(tt)
+        got_pos, got_psi = agent._plan_track(tt)
+        np.testing.assert_allclose(got_pos, want_pos, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got_psi, want_psi, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(agent._plan_at(tt), got_pos)
+    assert np.ptp(got_pos[:, 0]) > 1e3  # 40 s of flight, not one point
+    agent.plan = other = plan_aircraft(
+        load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]
+    )
+    tt = other.t_start + 2.0 * np.arange(1, 21)
+    np.testing.assert_allclose(agent._plan_track(tt)[0], other.track(tt)[0], atol=1e-6)
+    assert np.abs(agent._plan_track(tt)[0] - plan.track(tt)[0]).max() > 1.0
+
+
 def test_cost_block_in_closed_form_is_the_rotated_weight():
     """R = Rrot' Rnor' Rc Rnor Rrot (5.23) written out for a rotation about z."""
     from agents.atmosphere import G0
