@@ -39,8 +39,19 @@ def main() -> None:
     t_fact = time.perf_counter() - t0
     field = StochasticField(big, THESIS, 5.0, np.random.default_rng(0), factors=factors)
     t_step = best_of(field.advance, repeat=9)
+    t_grid = best_of(lambda: field.advance().values, repeat=5)
     print(row(f"Kronecker factorization, {big.nx}x{big.ny}x{big.nz} = {big.n_points} pts", t_fact))
-    print(row("AR(1) step (2.13), all 3 components", t_step, goal_s=0.050))
+    print(
+        row(
+            "AR(1) step (2.13), all 3 components",
+            t_step,
+            goal_s=0.050,
+            note="the white noise's state; L applied only where sampled",
+        )
+    )
+    print(
+        row("  the same and L on the whole grid", t_grid, note=f"{t_grid / t_step:.0f}x the step")
+    )
 
     # A grid small enough for a dense Cholesky of the whole covariance: same work both ways.
     small = grid(10, levels=30)  # 3,000 points
@@ -83,6 +94,15 @@ def main() -> None:
     )
     t_now = field.time_s - 2.5
     t_sample = best_of(lambda: tw.sample(pos, t_now), repeat=9, number=20)
+    idx = big.weights(pos)[0]
+    t_first = best_of(lambda: field.advance().at(idx), repeat=5)
+    print(
+        row(
+            "a new snapshot at 1000 positions' cell corners",
+            t_first,
+            note=f"L at {len(np.unique(idx))} grid points, the AR(1) step included; then kept",
+        )
+    )
     vals = field.values.reshape(big.nx, big.ny, big.nz, 3)
     rgi = RegularGridInterpolator((big.x_m, big.y_m, big.z_m), vals)
     t_rgi = best_of(lambda: rgi(pos), repeat=9, number=20)
