@@ -49,22 +49,59 @@ def heading_from_north_deg(psi: Array) -> Array:
     return np.degrees((np.pi / 2 - np.asarray(psi)) % (2 * np.pi))
 
 
+def local_axes(lat_deg: Array, lon_deg: Array, origin: tuple[float, float, float]) -> Array:
+    """(n, 2, 2): at each latitude/longitude, the horizontal part in the local east/north/up
+    frame (pymap3d, WGS84) of the origin frame's x (east) and y (north) axes, as columns: the
+    map of a horizontal ENU vector (x, y) to the local (east, north) of its direction there.
+    The origin's north is turned from the local one by the meridian convergence (about
+    dlon sin lat: 1.34 deg at 150 km east of 45 deg N)."""
+    lat0, lon0, _ = origin
+    lat, lon = np.atleast_1d(np.asarray(lat_deg, dtype=float)), np.atleast_1d(lon_deg)
+    out = np.empty((len(lat), 2, 2))
+    for j, (x, y) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+        u, v, w = pymap3d.enu2uvw(x, y, 0.0, lat0, lon0, deg=True)
+        e, n, _ = pymap3d.uvw2enu(u, v, w, lat, lon, deg=True)
+        out[:, 0, j], out[:, 1, j] = e, n
+    return out
+
+
+def azimuths_deg(axes: Array, direction: Array) -> Array:
+    """The true azimuths [deg from the local north, clockwise, in [0, 360)] of horizontal ENU
+    directions (n, >= 2) (their z is ignored) at points of ``local_axes`` (n, 2, 2)."""
+    d = np.atleast_2d(np.asarray(direction, dtype=float))[:, 0:2]
+    en = np.einsum("nij,nj->ni", axes, d)
+    return np.degrees(np.arctan2(en[:, 0], en[:, 1])) % 360.0
+
+
+def directions_of(axes: Array, azimuth_deg: Array) -> Array:
+    """The inverse of ``azimuths_deg``: unit horizontal ENU directions (n, 2) whose true
+    azimuths at points of ``local_axes`` (n, 2, 2) are ``azimuth_deg`` (n,)."""
+    b = np.radians(np.atleast_1d(np.asarray(azimuth_deg, dtype=float)))
+    local = np.column_stack([np.sin(b), np.cos(b)])
+    d = np.linalg.solve(axes, local[:, :, None])[:, :, 0]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
 def true_azimuth_deg(pos: Array, direction: Array, origin: tuple[float, float, float]) -> Array:
     """The true azimuth [deg from the local north, clockwise, in [0, 360)] at each ENU position
     (n, 3) [m] of a horizontal ENU direction (n, >= 2) (e.g. a velocity; its z is ignored).
 
     ``heading_from_north_deg`` measures from the origin's north; the local north at the
     position's latitude/longitude (``enu_to_geodetic``) is turned from it by the meridian
-    convergence (about dlon sin lat: 1.34 deg at 150 km east of 45 deg N). The direction, a
-    vector of the origin's tangent plane, is expressed in the local east/north/up frame at the
-    position (pymap3d, WGS84): its horizontal part is the direction in which the position's
-    latitude/longitude move along it (the azimuth of a short step along it)."""
-    lat0, lon0, _ = origin
-    d = np.atleast_2d(np.asarray(direction, dtype=float))
+    convergence. The direction, a vector of the origin's tangent plane, is expressed in the
+    local east/north/up frame at the position (``local_axes``): its horizontal part is the
+    direction in which the position's latitude/longitude move along it (the azimuth of a
+    short step along it)."""
     lat, lon, _ = enu_to_geodetic(np.atleast_2d(pos), origin)
-    u, v, w = pymap3d.enu2uvw(d[:, 0], d[:, 1], np.zeros(len(d)), lat0, lon0, deg=True)
-    e, n, _ = pymap3d.uvw2enu(u, v, w, lat, lon, deg=True)
-    return np.degrees(np.arctan2(e, n)) % 360.0
+    return azimuths_deg(local_axes(lat, lon, origin), direction)
 
 
-__all__ = ["enu_to_geodetic", "geodetic_to_enu", "heading_from_north_deg", "true_azimuth_deg"]
+__all__ = [
+    "azimuths_deg",
+    "directions_of",
+    "enu_to_geodetic",
+    "geodetic_to_enu",
+    "heading_from_north_deg",
+    "local_axes",
+    "true_azimuth_deg",
+]

@@ -19,9 +19,9 @@ Keys (docs/telemetry.md):
     twfleet/<run>/aircraft/<id>/pose             foxglove.PoseInFrame (frame "enu")
 
 Everything is SI and ENU (heading from the x axis counter-clockwise) except the Foxglove
-messages, which follow Foxglove's conventions (degrees for lat/lon, heading from north
-clockwise in LocationFix.heading; geodetic positions by comms.geodetic: the altitude is the
-origin's plus z).
+messages, which follow Foxglove's conventions (degrees for lat/lon, heading from the local
+(true) north clockwise in LocationFix.heading; geodetic positions by comms.geodetic: the
+altitude is the origin's plus z).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from comms.bus import Bus
-from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from comms.geodetic import azimuths_deg, enu_to_geodetic, local_axes
 from comms.keys import aircraft_key, run_key
 from logs import schema as S
 from logs.recorder import sim_ns
@@ -119,11 +119,16 @@ class Publisher:
         wind: Array,
         roll: Array,
         geodetic: tuple[Array, Array, Array] | None = None,
+        axes: Array | None = None,
     ) -> None:
         """State, LocationFix and PoseInFrame of every aircraft at step k (roll = applied phi).
-        ``geodetic``: (lat, lon, alt) of ``true``'s positions, if the caller has them."""
+        ``geodetic``: (lat, lon, alt) of ``true``'s positions and ``axes`` their
+        comms.geodetic.local_axes, if the caller has them. LocationFix.heading is true: from
+        the local north at the aircraft's latitude/longitude."""
         lat, lon, alt = enu_to_geodetic(true[:, 0:3], self.origin) if geodetic is None else geodetic
-        heading = heading_from_north_deg(true[:, 4])
+        if axes is None:
+            axes = local_axes(lat, lon, self.origin)
+        heading = azimuths_deg(axes, np.column_stack([np.cos(true[:, 4]), np.sin(true[:, 4])]))
         rot = Rotation.from_euler("ZYX", np.column_stack([true[:, 4], -true[:, 5], roll]))
         quat = rot.as_quat()
         east_north = true[:, 3] * np.cos(true[:, 5])

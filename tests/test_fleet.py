@@ -19,6 +19,7 @@ import pymap3d
 import pytest
 
 from comms.bus import InProcessBus
+from comms.geodetic import true_azimuth_deg
 from comms.mavlink.codec import (
     ADSB_FLAGS,
     FrameCache,
@@ -130,14 +131,52 @@ def test_adsb_vehicle_fields_and_conventions() -> None:
     lat, lon, _ = pymap3d.enu2geodetic(s[0], s[1], 0.0, *ORIGIN)
     assert adsb.lat == round(lat * 1e7) and adsb.lon == round(lon * 1e7)
     assert adsb.altitude == 6_000_000  # mm: origin altitude + z
-    assert adsb.heading == 6000  # psi = 30 deg from east, counter-clockwise = 060 from north
+    # psi = 30 deg from east, counter-clockwise = 060 from the origin's north; MAVLink's
+    # headings are true: from the local north, which 60 km west of the origin (at 45.5 N) is
+    # turned by the meridian convergence (~0.55 deg). The true azimuth of a 1 m step along psi
+    # (pymap3d's, in the local frame of the aircraft's position):
+    psi = np.radians(30.0)
+    lat1, lon1, h1 = pymap3d.enu2geodetic(s[0], s[1], 0.0, *ORIGIN)
+    lat2, lon2, h2 = pymap3d.enu2geodetic(s[0] + np.cos(psi), s[1] + np.sin(psi), 0.0, *ORIGIN)
+    true = float(pymap3d.geodetic2aer(lat2, lon2, h2, lat1, lon1, h1)[0])
+    assert 59.3 < true < 59.6
+    assert adsb.heading == round(true * 100)
     assert adsb.hor_velocity == 23000 and adsb.flags == ADSB_FLAGS and adsb.tslc <= 1
     assert adsb.flags & M.ADSB_FLAGS_VALID_COORDS and adsb.flags & M.ADSB_FLAGS_SIMULATED
     assert adsb.ICAO_address == icao_address("AC7") and adsb.callsign == callsign("AC7")
-    assert gpi.vx == round(230 * np.sin(np.radians(30)) * 100)  # north
-    assert gpi.vy == round(230 * np.cos(np.radians(30)) * 100)  # east
-    assert att.roll == pytest.approx(0.1) and att.yaw == pytest.approx(np.radians(60))
+    assert gpi.vx == round(230 * np.cos(np.radians(true)) * 100)  # local north
+    assert gpi.vy == round(230 * np.sin(np.radians(true)) * 100)  # local east
+    assert gpi.hdg == round(true * 100) and hud.heading == round(true)
+    assert att.roll == pytest.approx(0.1) and att.yaw == pytest.approx(np.radians(true))
     assert hud.airspeed == pytest.approx(230.0) and hud.throttle == 40
+
+
+def test_adsb_courses_are_true_and_come_back_as_the_enu_ground_velocity() -> None:
+    """Far from the origin (300 km east, 250 km north, 400 km west) the ADS-B course differs
+    from the origin-frame one by the meridian convergence (up to ~3 deg), and a receiver's
+    ground_velocity turns it back into the ENU ground velocity, to the frame's quantization
+    (0.01 deg of course, 1 cm/s)."""
+    from comms.mavlink.codec import traffic_report
+    from fleet.run.node import ground_velocity
+
+    rng = np.random.default_rng(3)
+    reps, want, off = [], [], []
+    for i, (x, y) in enumerate([(300e3, 0.0), (0.0, 250e3), (-400e3, -100e3), (150e3, 150e3)]):
+        psi, wind = rng.uniform(0, 2 * np.pi), rng.normal(0.0, 15.0, 3)
+        s = np.array([x, y, 9000.0, 240.0, psi, 0.01, 15e4])
+        frames = aircraft_frames(MavEncoder(*system_ids(i)), f"AC{i}", 5.0, s, wind, 0.5, 0.0,
+                                 0.0, ORIGIN)  # fmt: skip
+        adsb = MavDecoder().decode(frames[1])[0]
+        reps.append(traffic_report(adsb))
+        g = np.array([240 * np.cos(0.01) * np.cos(psi), 240 * np.cos(0.01) * np.sin(psi),
+                      240 * np.sin(0.01)]) + wind  # fmt: skip
+        want.append(g)
+        origin_course = np.degrees(np.arctan2(g[0], g[1])) % 360
+        off.append(abs((adsb.heading / 100 - origin_course + 180) % 360 - 180))
+    got = ground_velocity(reps, ORIGIN)
+    err = np.abs(got - np.array(want))
+    assert err[:, :2].max() < 0.03 and err[:, 2].max() <= 0.005 + 1e-9, err
+    assert max(off) > 2.0  # 400 km west: the convergence is ~3 deg, well above the 0.01 deg
 
 
 def test_icao_addresses_and_system_ids_are_distinct_for_a_fleet() -> None:
@@ -474,12 +513,15 @@ def test_udp_bridge_streams_adsb_for_every_aircraft(four: Path) -> None:
             lat, lon, _ = pymap3d.enu2geodetic(x, y, 0.0, *ORIGIN)
             assert abs(m.lat / 1e7 - lat) < 1.5e-7 and abs(m.lon / 1e7 - lon) < 1.5e-7
             assert abs(m.altitude / 1000 - z) < 1e-3
-            # course over ground: the air velocity plus the truth wind the log recorded
+            # course over ground: the air velocity plus the truth wind the log recorded, as a
+            # true azimuth (from the local north there)
             w = log.aircraft[ac.id].wind_truth[k]
             ge, gn = v * np.cos(gam) * np.cos(psi) + w[0], v * np.cos(gam) * np.sin(psi) + w[1]
-            cog = np.degrees(np.arctan2(ge, gn)) % 360.0
+            cog = float(true_azimuth_deg(np.array([[x, y, z]]), np.array([[ge, gn]]), ORIGIN)[0])
             assert abs((m.heading / 100.0 - cog + 180) % 360 - 180) < 0.011
-            drift.append(abs(((90.0 - np.degrees(psi)) - cog + 180) % 360 - 180))
+            air = np.array([[np.cos(psi), np.sin(psi)]])
+            hdg = float(true_azimuth_deg(np.array([[x, y, z]]), air, ORIGIN)[0])
+            drift.append(abs((hdg - cog + 180) % 360 - 180))
             assert m.flags & M.ADSB_FLAGS_VALID_COORDS and m.tslc <= 1
             assert m.callsign == callsign(ac.id)
     assert max(drift) > 0.5

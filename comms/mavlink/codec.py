@@ -21,7 +21,7 @@ from typing import Protocol, TypeVar
 
 import numpy as np
 
-from comms.geodetic import enu_to_geodetic, heading_from_north_deg
+from comms.geodetic import enu_to_geodetic, local_axes
 from comms.mavlink.dialect import mavlink as M
 from comms.mavlink.drops import DROP_REASONS
 from comms.mavlink.frame_decode import decode_frame
@@ -254,30 +254,44 @@ def aircraft_frames(
     origin: tuple[float, float, float],
     traffic_only: bool = False,
     geodetic: tuple[float, float, float] | None = None,
+    axes: np.ndarray | None = None,
 ) -> list[bytes]:
     """HEARTBEAT, ADSB_VEHICLE, GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of one aircraft
     (with ``traffic_only`` the first two: what a ground station needs for the traffic).
 
-    ADSB_VEHICLE: heading = course over ground from north (MAVLink's definition: the
-    direction of the ground velocity, psi plus the wind's drift), velocities over ground (air
-    velocity plus the wind). GLOBAL_POSITION_INT: NED velocities; relative_alt = z; hdg =
-    psi from north. ATTITUDE: roll = phi, pitch = gamma + alpha (alpha = 0 for the simple
-    model), yaw = psi from north.
+    Headings and courses are true, as MAVLink defines them: from the local north at the
+    aircraft's latitude/longitude, clockwise (comms.geodetic.azimuths_deg; the origin's north
+    is turned from it by the meridian convergence, 1.34 deg at 150 km east of 45 deg N).
+    ADSB_VEHICLE: heading = course over ground (the direction of the ground velocity, psi
+    plus the wind's drift), velocities over ground (air velocity plus the wind).
+    GLOBAL_POSITION_INT: NED velocities (local north and east); relative_alt = z; hdg = the true
+    heading of psi. ATTITUDE: roll = phi, pitch = gamma + alpha (alpha = 0 for the simple
+    model), yaw = the true heading.
 
-    ``geodetic``: the aircraft's (lat [deg], lon [deg], alt [m]) if already known (a fleet's
-    positions convert in one call), else converted from ``state`` here."""
+    ``geodetic``: the aircraft's (lat [deg], lon [deg], alt [m]) and ``axes`` its
+    comms.geodetic.local_axes (2, 2) if already known (a fleet's convert in one call), else
+    computed from ``state`` here."""
     x, y, z, v, psi, gam = state[:6].tolist()
     if geodetic is None:
         la, lo, al = enu_to_geodetic(state[None, 0:3], origin)
         geodetic = (float(la[0]), float(lo[0]), float(al[0]))
     lat, lon, alt_m = geodetic
+    if axes is None:
+        axes = local_axes(np.array([lat]), np.array([lon]), origin)[0]
     lat_e7, lon_e7 = int(round(lat * 1e7)), int(round(lon * 1e7))
     w = np.asarray(wind, dtype=float).tolist()
     cg = math.cos(gam)
     gnd = (v * cg * math.cos(psi) + w[0], v * cg * math.sin(psi) + w[1], v * math.sin(gam) + w[2])
-    hdg = float(heading_from_north_deg(psi))
+    (ex, ey), (nx, ny) = axes.tolist()  # local (east, north) = axes @ (x, y)
+    cp, sp = math.cos(psi), math.sin(psi)
+    hdg = math.degrees(math.atan2(ex * cp + ey * sp, nx * cp + ny * sp)) % 360.0
     gs = math.hypot(gnd[0], gnd[1])
-    cog = math.degrees(math.atan2(gnd[0], gnd[1])) % 360.0 if gs > 0 else hdg
+    cog = hdg
+    g_east, g_north = gnd[0], gnd[1]  # the ground velocity along the local east and north
+    if gs > 0:
+        le, ln = ex * gnd[0] + ey * gnd[1], nx * gnd[0] + ny * gnd[1]
+        cog = math.degrees(math.atan2(le, ln)) % 360.0
+        g_east, g_north = gs * math.sin(math.radians(cog)), gs * math.cos(math.radians(cog))
     ms = int(t * 1000) & 0xFFFFFFFF
     mav = enc.mav
     traffic = [
@@ -313,8 +327,8 @@ def aircraft_frames(
                 lon_e7,
                 int(round(alt_m * 1000)),
                 int(round(z * 1000)),
-                _clip(gnd[1] * 100, -32768, 32767),
-                _clip(gnd[0] * 100, -32768, 32767),
+                _clip(g_north * 100, -32768, 32767),
+                _clip(g_east * 100, -32768, 32767),
                 _clip(-gnd[2] * 100, -32768, 32767),
                 _clip(hdg * 100, 0, 35999),
             )

@@ -32,7 +32,7 @@ from scipy.spatial import cKDTree
 from agents.agent import lost_step
 from agents.trajectory import Trajectory
 from comms.bus import Bus
-from comms.geodetic import enu_to_geodetic
+from comms.geodetic import enu_to_geodetic, local_axes
 from comms.keys import mav_key, parse_key
 from comms.mavlink.codec import (
     INTENT_IDS,
@@ -212,6 +212,7 @@ class LockstepWorld:
         adsb = []
         lat, lon, alt = enu_to_geodetic(st[:, 0:3], self.origin)  # the fleet in one call
         geo = list(zip(lat.tolist(), lon.tolist(), alt.tolist(), strict=True))
+        axes = local_axes(lat, lon, self.origin)  # for the true headings
         for i, ac in enumerate(self.sc.aircraft):
             tmax = ac.params.thrust_max_n
             frames = aircraft_frames(
@@ -225,6 +226,7 @@ class LockstepWorld:
                 float(self._alpha[i]),
                 self.origin,
                 geodetic=geo[i],
+                axes=axes[i],
             )
             adsb.append(frames[1])
             self.bus.publish(
@@ -245,11 +247,12 @@ class LockstepWorld:
                             self.origin,
                             traffic_only=True,
                             geodetic=geo[i],
+                            axes=axes[i],
                         )
                     )
                 )
         if self.telemetry is not None:
-            self.telemetry.states(t, k, st, meas, wind, roll, geodetic=(lat, lon, alt))
+            self.telemetry.states(t, k, st, meas, wind, roll, geodetic=(lat, lon, alt), axes=axes)
         if not to_agents:
             return
         live = [i for i, aid in enumerate(self.ids) if aid not in self.lost]

@@ -32,7 +32,7 @@ from agents.agent import Agent, AgentStep
 from agents.avoidance import OtherAircraft, Picture, TheirResolution
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
-from comms.geodetic import geodetic_to_enu
+from comms.geodetic import directions_of, geodetic_to_enu, local_axes
 from comms.keys import mav_key
 from comms.mavlink.codec import (
     INTENT_IDS,
@@ -182,13 +182,17 @@ class _RowIntents:
         return self.entries[int(self.rows[j])].intent  # type: ignore[union-attr]
 
 
-def ground_velocity(reports: list[TrafficReport]) -> np.ndarray:
-    """(n, 3) ENU ground velocities of ADSB_VEHICLE reports: course over ground from north,
-    ground speed, vertical speed."""
-    hdg = np.radians([r.heading_deg for r in reports])
+def ground_velocity(reports: list[TrafficReport], origin: tuple[float, float, float]) -> np.ndarray:
+    """(n, 3) ENU ground velocities of ADSB_VEHICLE reports: the course over ground (true, from
+    the local north at the report's latitude/longitude: comms.geodetic.directions_of), the
+    ground speed, the vertical speed."""
+    if not reports:
+        return np.zeros((0, 3))
+    axes = local_axes(np.array([r.lat_deg for r in reports]),
+                      np.array([r.lon_deg for r in reports]), origin)  # fmt: skip
+    d = directions_of(axes, np.array([r.heading_deg for r in reports]))
     gs = np.array([r.hor_velocity_ms for r in reports])
-    return np.column_stack([gs * np.sin(hdg), gs * np.cos(hdg),
-                            [r.ver_velocity_ms for r in reports]]).reshape(-1, 3)  # fmt: skip
+    return np.column_stack([gs[:, None] * d, [r.ver_velocity_ms for r in reports]])
 
 
 def shared_traffic(
@@ -236,7 +240,7 @@ def shared_traffic(
             origin,
         )
         pos[at] = np.asarray(enu, dtype=float)
-        vel[at] = ground_velocity(reps)
+        vel[at] = ground_velocity(reps, origin)
         for (row, r, it, k, refused), p in zip(ok, pos[at], strict=True):
             entries[row] = SharedTraffic(r.icao, r, p, it, k, refused)
             icao[row], keys[row] = r.icao, r.callsign
@@ -278,6 +282,7 @@ class AgentNode:
         # other aircraft the world sent (those within ADS-B range)
         # (``traffic``; made from the SharedTable when one was handed over, when asked)
         self._traffic: dict[int, tuple[TrafficReport, np.ndarray]] | None = {}
+        self._velocity: dict[int, np.ndarray] = {}  # ICAO address -> ENU ground velocity [m/s]
         # this step's intents: ICAO address -> Intent (of step k-1) of the aircraft in the
         # traffic picture whose whole intent came with this step's state (``intents``)
         self._intents_in: dict[int, Intent] | None = {}
@@ -319,11 +324,12 @@ class AgentNode:
         intents, then this aircraft's TWFLEET_STATE; step END ends the run."""
         todo = []
         with self._lock:
-            # the ADSB_VEHICLEs this process already took in come with their TrafficReport
-            # and ENU position (FrameCache "traffic" memo): one lookup each, in payload order
+            # the ADSB_VEHICLEs this process already took in come with their TrafficReport,
+            # ENU position and velocity (FrameCache "traffic" memo): one lookup each, in
+            # payload order
             known = self.frame_cache.table("traffic") if self.frame_cache is not None else {}
             own = self._own_icao
-            entries: list = []  # (TrafficReport, ENU) per other aircraft, None until made
+            entries: list = []  # (TrafficReport, ENU, velocity) per other, None until made
             new: list = []  # (index in entries, message) of the ADSB_VEHICLEs new here
             adsb: dict[int, object] = {}  # ICAO address -> its ADSB_VEHICLE here
             parts: list = []  # the intents' frames
@@ -352,7 +358,8 @@ class AgentNode:
                     made = self._reports([m for _, m in new])
                     for (j, _), r in zip(new, made, strict=True):
                         entries[j] = r
-                self._traffic = {r.icao: (r, p) for r, p in entries}
+                self._traffic = {r.icao: (r, p) for r, p, _ in entries}
+                self._velocity = {r.icao: v for r, _, v in entries}
                 self._shared = None
                 self._intents_in = self._intents(parts, adsb) if parts else {}
         self._run(todo)
@@ -405,9 +412,10 @@ class AgentNode:
             getattr(self.telemetry, kind)(*args, **kw)
             self.published += 1
 
-    def _reports(self, msgs: list) -> list[tuple[TrafficReport, np.ndarray]]:
-        """The TrafficReport and ENU position of each ADSB_VEHICLE new to this process (their
-        positions in one call), kept in the FrameCache's "traffic" memo for its other nodes."""
+    def _reports(self, msgs: list) -> list[tuple[TrafficReport, np.ndarray, np.ndarray]]:
+        """The TrafficReport, ENU position and ground velocity of each ADSB_VEHICLE new to
+        this process (in one call each), kept in the FrameCache's "traffic" memo for its other
+        nodes."""
         reps = [traffic_report(m) for m in msgs]
         enu = geodetic_to_enu(
             np.array([r.lat_deg for r in reps]),
@@ -415,7 +423,8 @@ class AgentNode:
             np.array([r.alt_m for r in reps]),
             self.origin,
         )
-        out = list(zip(reps, np.asarray(enu, dtype=float), strict=True))
+        vel = ground_velocity(reps, self.origin)
+        out = list(zip(reps, np.asarray(enu, dtype=float), vel, strict=True))
         if self.frame_cache is not None:
             for m, v in zip(msgs, out, strict=True):
                 self.frame_cache.set_derived(m, "traffic", v)
@@ -437,7 +446,7 @@ class AgentNode:
         else:
             items = list(self.traffic.items())
             rep = [r for _, (r, _) in items]
-            vel = ground_velocity(rep)
+            vel = np.array([self._velocity[a] for a, _ in items]).reshape(-1, 3)
             pos = np.array([p for _, (_, p) in items], dtype=float).reshape(-1, 3)
             keys = [r.callsign for r in rep]
             its = [self.intents.get(a) for a, _ in items]
