@@ -130,23 +130,45 @@ def _end_to_end() -> None:
     )
 
 
+def _in_range(prep) -> float:  # noqa: ANN001
+    """The mean number of aircraft in ADS-B range of each at the start of the run."""
+    from fleet.run.lockstep import in_range
+
+    st = prep.world.state
+    near = in_range(st[:, 0:3], list(range(len(st))), prep.scenario.traffic.range_m)
+    return float(np.mean([len(n) for n in near]))
+
+
 def _thousand() -> None:
     if STEPS_1000 <= 0:
         return
     from fleet.run.workers import cores
 
     n = cores()
-    print(f"1000 generated aircraft, {STEPS_1000} steps, --workers {n} (goal: >= 1 x real time)")
-    sc, t_gen = _scenario(1000, 1, 1)
-    prep, fly_s, per, rec_s, _ = _workers_flight(sc, STEPS_1000, n, None)
-    print(
-        f"  {per:.2f} s per step = {2.0 / per:.2f} x real time "
-        f"({'ok' if per <= 2.0 else 'MISSED'}); generation {t_gen:.0f} s, planning "
-        f"{prep.timing['planning_s']:.1f} s, recording {rec_s / max(1, STEPS_1000):.2f} s per "
-        f"step; limits: the agent steps (MPC ~2 ms each, the separation assurance over the ~K "
-        f"aircraft in range), their telemetry, and the world's step (each worker gets the "
-        f"frames of its agents' ranges once, decoded once there)"
-    )
+    # the generator's default airspace (300 km square: ten times the 100-aircraft run's
+    # density, nearly every aircraft in range of every other), then one of the 100-aircraft
+    # run's density (the side grown by sqrt(10): 949 km)
+    for box in (TrafficSpec(1000, 1).box_km, TrafficSpec(100, 1).box_km * np.sqrt(10.0)):
+        print(
+            f"1000 generated aircraft in a {box:.0f} km square, {STEPS_1000} steps, "
+            f"--workers {n} (goal: >= 1 x real time)"
+        )
+        t0 = time.perf_counter()
+        sc = parse_scenario(
+            generate(TrafficSpec(1000, 1, box_km=float(box), crossings=1, merges=1)),
+            f"<traffic 1000, {box:.0f} km>",
+        )
+        t_gen = time.perf_counter() - t0
+        prep, fly_s, per, rec_s, _ = _workers_flight(sc, STEPS_1000, n, None)
+        print(
+            f"  {per:.2f} s per step = {2.0 / per:.2f} x real time "
+            f"({'ok' if per <= 2.0 else 'MISSED'}); {_in_range(prep):.0f} aircraft in range of "
+            f"each; generation {t_gen:.0f} s, planning {prep.timing['planning_s']:.1f} s, "
+            f"recording {rec_s / max(1, STEPS_1000):.2f} s per step; limits: the agent steps "
+            f"(MPC ~2 ms each, the separation assurance over the aircraft in range), their "
+            f"telemetry, and the world's step (each worker gets the frames of its agents' "
+            f"ranges once, decoded once there)"
+        )
 
 
 def _distributed(k: int, steps: int, hosts: int) -> None:
