@@ -9,7 +9,13 @@ from fleet.scenario import load_scenario, resolve_scenario_path
 from fleet.world.wind.build import build_truth_wind
 from fleet.world.wind.forecast import JetParams, synthetic_forecast
 from fleet.world.wind.grid import WindGrid, interpolate
-from fleet.world.wind.stochastic import THESIS, KroneckerFactor, StochasticField, StochasticParams
+from fleet.world.wind.stochastic import (
+    THESIS,
+    WHOLE_GRID_FRACTION,
+    KroneckerFactor,
+    StochasticField,
+    StochasticParams,
+)
 from fleet.world.wind.truth import TruthWind
 
 
@@ -118,10 +124,14 @@ def test_field_snapshots_are_the_2_13_recursion_evaluated_where_asked():
         snap = f.snapshot if k == 0 else f.advance()
         if k:
             want = decay * want + np.sqrt(1 - decay**2) * dense_draw()
-        got_at = snap.at(pick)  # asked first: computed row by row, then kept
-        np.testing.assert_allclose(snap.values, want, rtol=1e-12, atol=1e-12)
+        few = pick[:1, :2]  # 2 of the 120 points: row by row, then kept
+        assert 2 <= WHOLE_GRID_FRACTION * g.n_points
+        got_few = snap.at(few)
+        np.testing.assert_allclose(got_few, want[few], rtol=1e-12, atol=1e-12)
+        got_at = snap.at(pick)  # most of the grid: the whole grid in one product
         np.testing.assert_allclose(got_at, want[pick], rtol=1e-12, atol=1e-12)
-        np.testing.assert_array_equal(snap.at(pick), got_at)
+        np.testing.assert_allclose(snap.values, want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(snap.at(few), got_few)  # kept as first computed
     assert np.abs(want).max() > 1.0  # a wind of metres per second, not zeros
 
 

@@ -36,6 +36,11 @@ THESIS = StochasticParams()  # Sec. 5.5
 
 
 PANELS = 12  # row panels of the triangular factor; see KroneckerFactor
+# A snapshot asked for more than this fraction of its grid points at once computes the whole
+# grid in one product instead, row by row being the slower then (1000 aircraft's 7722 cell
+# corners on a 77 x 77 x 37 grid: 145 ms by rows, 101 ms for the whole grid; one aircraft's
+# 8: 0.1 ms against 0.4 ms on Sim 2's grid)
+WHOLE_GRID_FRACTION = 1 / 40
 
 
 @dataclass(frozen=True)
@@ -166,8 +171,13 @@ class FieldSnapshot:
         miss = flat[~self._known[flat]]
         if miss.size:
             miss = np.unique(miss)
-            self._vals[miss] = self._compute(miss)
-            self._known[miss] = True
+            if miss.size > WHOLE_GRID_FRACTION * len(self._known):  # many: one BLAS product
+                fill = ~self._known  # what was computed before stays as it was
+                self._vals[fill] = self.values[fill]
+                self._known[:] = True
+            else:
+                self._vals[miss] = self._compute(miss)
+                self._known[miss] = True
         return self._vals[flat].reshape(*idx.shape, 3)
 
     @property
