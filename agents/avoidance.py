@@ -18,8 +18,9 @@ Resolution "mpc". One separating half-space per intruder, chosen when its confli
 kept until it ends (so that the program does not jump between sides):
   * vertical, n = +-z, when the plan and the intruder's path are already VERTICAL_FRACTION
     of the vertical minimum apart at the closest approach and keep that order over the
-    window (widening that gap is cheapest), unless that would squeeze either aircraft
-    between one above and one below (SeparationAssurance._score);
+    window and the two are in that order now (widening that gap is cheapest; in the other
+    order, off their plans, it would make them swap levels through each other), unless that
+    would squeeze either aircraft between one above and one below (SeparationAssurance._score);
   * otherwise horizontal (half_space_normal): along the relative position at the closest
     approach plus TURN_RIGHT_WEIGHT times the right-hand directions' difference (head-on,
     or a crossing designed to meet: "both turn right"); on one track and line the smaller
@@ -517,7 +518,11 @@ class SeparationAssurance:
                 geometry = (p_own[1] - p_other[1], (p_own[1] - p_own[0]) / self.ts,
                             (p_other[1] - p_other[0]) / self.ts, self.key, key, mn.h_m,
                             mn.v_m)  # fmt: skip
-                n, vert = half_space_normal(*geometry, bool(np.all(dz * dz[0] > 0)))
+                # the order kept over the window, and the one the two are in now (off their
+                # plans vertically, a vertical half-space in the plans' order would swap them)
+                dz_now = own_p[2] - o.position[2]
+                keeps = bool(np.all(dz * dz[0] > 0) and dz_now * dz[0] > 0)
+                n, vert = half_space_normal(*geometry, keeps)
                 if vert and self._score(n, o) < -SQUEEZE_DOT:  # a vertical squeeze: horizontal
                     n, vert = half_space_normal(*geometry, level_order=False)
                 if not vert:

@@ -151,6 +151,11 @@ def test_a_vertical_half_space_that_would_squeeze_the_intruder_turns_horizontal(
     own_p = np.array([0.0, 0.0, 8000.0])
     other = OtherAircraft("AC1", np.array([60e3, 0.0, 8300.0]), -EAST,
                           kept=None if kept is None else np.array(kept))  # fmt: skip
+    _assert_below_or_right(own_p, other, vertical)
+
+
+def _assert_below_or_right(own_p: np.ndarray, other: OtherAircraft, vertical: bool) -> None:
+    """East-bound AC2 against ``other``: below it (vertical), or to the south (head-on, right)."""
     sa = _assurance("AC2")
     sa.step(0.0, own_p, EAST, _straight(own_p, EAST), [other])
     r = sa.active["AC1"]
@@ -159,6 +164,19 @@ def test_a_vertical_half_space_that_would_squeeze_the_intruder_turns_horizontal(
         assert r.normal.tolist() == [0.0, 0.0, -1.0]
     else:
         assert r.normal[2] == 0.0 and r.normal[1] < -0.99
+
+
+def test_no_vertical_half_space_against_the_order_the_two_are_in_now():
+    """Head-on, the other's intent 300 m above the own plan all along, yet its ADS-B state
+    shows it 300 m below the own aircraft now (off its plan): a vertical half-space in the
+    plans' order would make the two swap levels through each other; horizontal instead. In
+    the plans' order now too, vertical (this one below)."""
+    own_p = np.array([0.0, 0.0, 8000.0])
+    pt = TS * np.arange(M)
+    for z_now, vertical in ((7700.0, False), (8300.0, True)):
+        path = np.array([60e3, 0.0, 8300.0])[None] - pt[:, None] * EAST[None]
+        other = OtherAircraft("AC1", np.array([60e3, 0.0, z_now]), -EAST, path_t=pt, path=path)
+        _assert_below_or_right(own_p, other, vertical)
 
 
 def test_an_expected_path_goes_to_a_tw_it_can_no_longer_meet_straight_on():
