@@ -42,7 +42,8 @@ straight continuations of an early step (CONTINUATION_STEP: without it the progr
 maneuver off to the end of every horizon, where its discounted inputs cost least) and of the
 last, plus the plan's bend over the same time (_bend: what continues is the deviation from
 the plan, along its turns and level changes).
-The rows are soft (an exact-penalty slack, recorded when positive).
+The rows are soft (an exact-penalty slack, recorded when positive), each row's penalty the
+heavier the nearer its time (slack_penalty): a squeezed aircraft gives up the far rows first.
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
 
@@ -95,6 +96,8 @@ SQUEEZE_DOT = 0.2
 # an expected path goes to the next TW at its time only at up to this times the speed at the
 # end of the intent (agents.avoidance.reaches)
 TW_SPEED_FACTOR = 1.25
+# the lightest separation slack penalty, against the one at the horizon's end (slack_penalty)
+PENALTY_FLOOR = 0.1
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
@@ -714,7 +717,7 @@ class SeparationAssurance:
         intruder's expected path when the resolution began), S/2 + its bound away."""
         mn, ts, m = self.minima, self.ts, self.m
         t_steps = t + ts * np.arange(1, m + 1)
-        steps, taus, normals, offsets = [], [], [], []
+        steps, taus, normals, offsets, penalty = [], [], [], [], []
         for c in conflicts:
             r, o = self.active[c.key], by_key[c.key]
             lo, hi = c.t_in - ts, c.t_out + ts
@@ -744,12 +747,26 @@ class SeparationAssurance:
             tau = np.maximum(at_t - t_steps[st_i], 0.0)
             steps += st_i.tolist()
             taus += tau.tolist()
+            penalty += slack_penalty(at_t - t, m * ts, ts).tolist()
             normals += [r.normal] * len(at_t)
             offsets += (base + need - _bend(plan, t_steps[st_i], tau, ts) @ r.normal).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
-                              np.asarray(offsets))  # fmt: skip
+                              np.asarray(offsets), np.asarray(penalty))  # fmt: skip
+
+
+def slack_penalty(ahead_s: Array, horizon_s: float, ts: float) -> Array:
+    """Each separation row's slack penalty, in agents.statespace_mpc.SEPARATION_PENALTY, for
+    rows ``ahead_s`` [s] ahead of now: horizon_s / ahead (ahead at least one step ts, and the
+    penalty at most 1 / PENALTY_FLOOR times lighter than at the horizon's end). A metre short
+    of a row t seconds ahead takes ~1/t m/s of velocity to make up, so this prices the
+    shortfalls alike in velocity; where the half-spaces cannot all be met (one aircraft
+    among several intruders), the program gives up the far rows, re-asked at later steps,
+    before the near ones. Exact still: the lightest, PENALTY_FLOOR x 1e4 per metre, is above
+    any multiplier a feasible row has (29 per metre)."""
+    return np.maximum(horizon_s / np.maximum(np.asarray(ahead_s, dtype=float), ts),
+                      PENALTY_FLOOR)  # fmt: skip
 
 
 def _bend(plan: Callable[[Array], Array], t_s: Array, tau: Array, ts: float) -> Array:

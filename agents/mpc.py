@@ -219,17 +219,24 @@ class SeparationRows:
     slack. p^(j)(t_r) is the own ground position at the horizon step ``steps``_r (0-based:
     step 0 is k+1) continued straight for ``tau``_r >= 0 seconds at that step's ground
     velocity (tau = 0 inside the horizon; a conflict beyond it is asked at its own time).
-    ``normals`` (R, 3) are unit vectors, horizontal or vertical; offsets [m] in ENU."""
+    ``normals`` (R, 3) are unit vectors, horizontal or vertical; offsets [m] in ENU.
+    ``penalty`` (R,) scales each slack's exact penalty (1 by default; agents.avoidance makes
+    it heavier for the rows nearer in time)."""
 
     steps: NDArray[np.intp]
     tau: Array
     normals: Array
     offsets: Array
+    penalty: Array | None = None
 
     def __post_init__(self) -> None:
         r = len(self.steps)
         if self.normals.shape != (r, 3) or self.tau.shape != (r,) or self.offsets.shape != (r,):
             raise ValueError("SeparationRows: steps (R,), tau (R,), normals (R, 3), offsets (R,)")
+        if self.penalty is None:
+            object.__setattr__(self, "penalty", np.ones(r))
+        elif np.shape(self.penalty) != (r,) or np.any(np.asarray(self.penalty) <= 0):
+            raise ValueError("SeparationRows: penalty (R,), positive")
 
     @classmethod
     def none(cls) -> SeparationRows:

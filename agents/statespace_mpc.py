@@ -92,7 +92,8 @@ SHRINK_AFTER = 50  # solves without use before a family's idle slots are given b
 UNUSED_SLOT_BOUND = 1.0  # 0 <= 1: an unused slot is a zero row that never binds
 # The exact penalty of the separation slack, per metre: above any multiplier a separation row
 # can have while it is feasible (the bounds cost at most mu_c = 8 per metre, 29 summed over
-# the horizon's mu_d^i), so sigma = 0 whenever the half-spaces can be met.
+# the horizon's mu_d^i), so sigma = 0 whenever the half-spaces can be met. Each row scales it
+# by its SeparationRows.penalty (agents.avoidance.slack_penalty: 0.1 and more, still exact).
 SEPARATION_PENALTY = 1e4
 H_REG = 1e-9  # the condensed program's regularization of h (strictly convex in h)
 
@@ -167,26 +168,31 @@ class SeparationSlots(CutSlots):
     def __init__(self, m: int, k: int, k_min: int | None = None) -> None:
         super().__init__(m, k, k_min)
         self.normals_w = np.zeros((m, self.k, 3))
+        self.penalty = np.ones((m, self.k))  # each slack's penalty, in SEPARATION_PENALTY
 
     def clear(self) -> None:
         super().clear()
         self.normals_w[:] = 0.0
+        self.penalty[:] = 1.0
 
     def copy(self, k: int | None = None) -> SeparationSlots:
         out = SeparationSlots(len(self.used), self.k if k is None else k, self.k_min)
         out.peaks = list(self.peaks)
         out.normals[:, : self.k], out.rhs[:, : self.k] = self.normals, self.rhs
         out.bound[:, : self.k], out.normals_w[:, : self.k] = self.bound, self.normals_w
+        out.penalty[:, : self.k] = self.penalty
         out.used[:] = self.used
         return out
 
     def add_rows(
-        self, steps: Index, normals: Array, normals_w: Array, rhs: Array, bound: float
-    ) -> tuple[Index, Index]:
+        self, steps: Index, normals: Array, normals_w: Array, rhs: Array, bound: float,
+        penalty: Array,
+    ) -> tuple[Index, Index]:  # fmt: skip
         st, slot = self.add(steps, normals, rhs, bound)
         # add() wrote the rows in step order: the same order for the w part
         order = np.argsort(steps, kind="stable") if steps.size > 1 else slice(None)
         self.normals_w[st, slot] = normals_w[order]
+        self.penalty[st, slot] = penalty[order]
         return st, slot
 
 
@@ -221,6 +227,7 @@ class _StateSpaceProgram:
         self._seed_u: Array | None = None
         self._solver: piqp.SparseSolver | None = None
         self._reuse = False  # the solver's preconditioner_reuse_on_update
+        self._c_written = False  # the cost c changed since the solver last had it
         self._inputs: tuple = ()
         self._solver_s = 0.0  # wall time in piqp's update/setup and solve, this solve
         self.v_max = np.full(self.m, float(params.v_max_ms))
@@ -391,8 +398,8 @@ class _StateSpaceProgram:
         self.x_l = np.full(self.n, -np.inf)
         self.x_u = np.full(self.n, np.inf)
         self._c = np.zeros(self.n)
-        if self.n_sigma:  # sigma_i >= 0 at the exact-penalty cost
-            self._c[self.col_sigma(i1)] = SEPARATION_PENALTY
+        if self.n_sigma:  # sigma_i >= 0 at the exact-penalty cost (each row's)
+            self._c[self.col_sigma(i1)] = SEPARATION_PENALTY * self.slots["separation"].penalty
             self.x_l[self.col_sigma(i1)] = 0.0
         # views of the limit rows' bounds written every step
         self._hl_bank = self.h_l[self._sl_bank].reshape(nb, m)
@@ -590,8 +597,11 @@ class _StateSpaceProgram:
         if need > s.k:
             self._grow("separation", int(2 ** np.ceil(np.log2(need))))
             s = self.slots["separation"]
-        step_, slot = s.add_rows(st, -n, -tau[:, None] * n, rhs, -1.0)
+        step_, slot = s.add_rows(st, -n, -tau[:, None] * n, rhs, -1.0, rows.penalty)
         self._write_rows("separation", step_, slot)
+        cols = self.col_sigma(step_ + 1)[np.arange(len(step_)), slot]
+        self._c[cols] = SEPARATION_PENALTY * s.penalty[step_, slot]
+        self._c_written = True
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
         """n . (v_k + w_i) <= (1 - inset) Vmax_i: the tangent cuts of (3.34) (BallRule). The
@@ -659,10 +669,12 @@ class _StateSpaceProgram:
                 if cuts_only:
                     self._solver.update(G=self._pat_g.matrix, h_u=self.h_u)
                 else:
+                    c = {"c": self._c} if self._c_written else {}
                     self._solver.update(
-                        P=self._pat_p.matrix, b=self._b, G=self._pat_g.matrix,
+                        P=self._pat_p.matrix, b=self._b, G=self._pat_g.matrix, **c,
                         h_l=self.h_l, h_u=self.h_u, x_l=self.x_l, x_u=self.x_u,
                     )  # fmt: skip
+            self._c_written = False
             st = self._solver.solve()
             result = self._solver.result
             info = result.info

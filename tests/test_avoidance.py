@@ -107,6 +107,38 @@ def test_a_half_space_that_cannot_be_met_leaves_the_others_hard():
     np.testing.assert_array_less(above - 1e-3, pos[:, steps, 2].min(axis=0))
 
 
+def test_of_two_half_spaces_that_cannot_both_hold_the_heavier_one_is_met():
+    """At step 10, 1 km right of the reference and 1 km left of it: 2 km apart, one must give.
+    With the right-hand row's penalty 10 times the left's, the right one holds in every
+    scenario and the left one takes the whole shortfall; with the penalties swapped, the
+    other way round."""
+    mpc, (state, ref, psi, wind, rest) = _program()
+    right = np.array([np.sin(psi[10]), -np.cos(psi[10]), 0.0])
+    offs = [right @ ref[10] + 1e3, -right @ ref[10] + 1e3]
+    for pen, met in (([10.0, 1.0], 0), ([1.0, 10.0], 1)):
+        rows = SeparationRows(np.array([10, 10], np.intp), np.zeros(2), np.array([right, -right]),
+                              np.asarray(offs), np.asarray(pen))  # fmt: skip
+        res = mpc.solve(state, ref, psi, wind, rest, separation=rows)
+        assert res.status == "solved"
+        # 2 km and the scenarios' spread across the track at step 10 (both rows hold for
+        # every scenario: the met one for its worst, the other short of its own worst)
+        assert 2e3 - 1.0 < res.extra["separation_slack_m"] < 2e3 + 400.0
+        pos, _ = _scenario_positions(mpc, state, res.u, wind)
+        got = (pos[:, 10] @ rows.normals[met]).min()
+        assert got >= offs[met] - 1e-3
+
+
+def test_slack_penalty_is_heavier_for_the_rows_nearer_in_time():
+    from agents.avoidance import PENALTY_FLOOR, slack_penalty
+
+    got = slack_penalty(np.array([0.0, 2.0, 4.0, 40.0, 200.0, 2000.0]), 40.0, 2.0)
+    np.testing.assert_allclose(got, [20.0, 20.0, 10.0, 1.0, 0.2, PENALTY_FLOOR])
+    assert SeparationRows.none().penalty.shape == (0,)
+    with pytest.raises(ValueError, match="penalty"):
+        SeparationRows(np.zeros(1, np.intp), np.zeros(1), np.zeros((1, 3)), np.zeros(1),
+                       np.zeros(1))  # fmt: skip
+
+
 def test_a_conflict_beyond_the_horizon_is_asked_at_its_own_time():
     """A row at the last step continued 200 s straight: 2 km to the right then. The solution
     turns (its last ground velocity points right of the reference's) and its straight
