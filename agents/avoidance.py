@@ -18,8 +18,9 @@ Resolution "mpc". One separating half-space per intruder, chosen when its confli
 kept until it ends (so that the program does not jump between sides):
   * vertical, n = +-z, when the plan and the intruder's path are already VERTICAL_FRACTION
     of the vertical minimum apart at the closest approach and keep that order over the
-    window (widening that gap is cheapest), unless that would squeeze either aircraft
-    between one above and one below (SeparationAssurance._score);
+    window and the two are in that order now (widening that gap is cheapest; in the other
+    order, off their plans, it would make them swap levels through each other), unless that
+    would squeeze either aircraft between one above and one below (SeparationAssurance._score);
   * otherwise horizontal (half_space_normal): along the relative position at the closest
     approach plus TURN_RIGHT_WEIGHT times the right-hand directions' difference (head-on,
     or a crossing designed to meet: "both turn right"); on one track and line the smaller
@@ -41,7 +42,8 @@ straight continuations of an early step (CONTINUATION_STEP: without it the progr
 maneuver off to the end of every horizon, where its discounted inputs cost least) and of the
 last, plus the plan's bend over the same time (_bend: what continues is the deviation from
 the plan, along its turns and level changes).
-The rows are soft (an exact-penalty slack, recorded when positive).
+The rows are soft (an exact-penalty slack, recorded when positive), each row's penalty the
+heavier the nearer its time (slack_penalty): a squeezed aircraft gives up the far rows first.
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
 
@@ -94,6 +96,8 @@ SQUEEZE_DOT = 0.2
 # an expected path goes to the next TW at its time only at up to this times the speed at the
 # end of the intent (agents.avoidance.reaches)
 TW_SPEED_FACTOR = 1.25
+# the lightest separation slack penalty, against the one at the horizon's end (slack_penalty)
+PENALTY_FLOOR = 0.1
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
@@ -517,7 +521,11 @@ class SeparationAssurance:
                 geometry = (p_own[1] - p_other[1], (p_own[1] - p_own[0]) / self.ts,
                             (p_other[1] - p_other[0]) / self.ts, self.key, key, mn.h_m,
                             mn.v_m)  # fmt: skip
-                n, vert = half_space_normal(*geometry, bool(np.all(dz * dz[0] > 0)))
+                # the order kept over the window, and the one the two are in now (off their
+                # plans vertically, a vertical half-space in the plans' order would swap them)
+                dz_now = own_p[2] - o.position[2]
+                keeps = bool(np.all(dz * dz[0] > 0) and dz_now * dz[0] > 0)
+                n, vert = half_space_normal(*geometry, keeps)
                 if vert and self._score(n, o) < -SQUEEZE_DOT:  # a vertical squeeze: horizontal
                     n, vert = half_space_normal(*geometry, level_order=False)
                 if not vert:
@@ -709,7 +717,7 @@ class SeparationAssurance:
         intruder's expected path when the resolution began), S/2 + its bound away."""
         mn, ts, m = self.minima, self.ts, self.m
         t_steps = t + ts * np.arange(1, m + 1)
-        steps, taus, normals, offsets = [], [], [], []
+        steps, taus, normals, offsets, penalty = [], [], [], [], []
         for c in conflicts:
             r, o = self.active[c.key], by_key[c.key]
             lo, hi = c.t_in - ts, c.t_out + ts
@@ -739,12 +747,26 @@ class SeparationAssurance:
             tau = np.maximum(at_t - t_steps[st_i], 0.0)
             steps += st_i.tolist()
             taus += tau.tolist()
+            penalty += slack_penalty(at_t - t, m * ts, ts).tolist()
             normals += [r.normal] * len(at_t)
             offsets += (base + need - _bend(plan, t_steps[st_i], tau, ts) @ r.normal).tolist()
         if not steps:
             return SeparationRows.none()
         return SeparationRows(np.asarray(steps, np.intp), np.asarray(taus), np.asarray(normals),
-                              np.asarray(offsets))  # fmt: skip
+                              np.asarray(offsets), np.asarray(penalty))  # fmt: skip
+
+
+def slack_penalty(ahead_s: Array, horizon_s: float, ts: float) -> Array:
+    """Each separation row's slack penalty, in agents.statespace_mpc.SEPARATION_PENALTY, for
+    rows ``ahead_s`` [s] ahead of now: horizon_s / ahead (ahead at least one step ts, and the
+    penalty at most 1 / PENALTY_FLOOR times lighter than at the horizon's end). A metre short
+    of a row t seconds ahead takes ~1/t m/s of velocity to make up, so this prices the
+    shortfalls alike in velocity; where the half-spaces cannot all be met (one aircraft
+    among several intruders), the program gives up the far rows, re-asked at later steps,
+    before the near ones. Exact still: the lightest, PENALTY_FLOOR x 1e4 per metre, is above
+    any multiplier a feasible row has (29 per metre)."""
+    return np.maximum(horizon_s / np.maximum(np.asarray(ahead_s, dtype=float), ts),
+                      PENALTY_FLOOR)  # fmt: skip
 
 
 def _bend(plan: Callable[[Array], Array], t_s: Array, tau: Array, ts: float) -> Array:
