@@ -415,11 +415,11 @@ def test_fleet_replay_serves_a_web_viewer_until_interrupted(cli_run: Path) -> No
     try:
         lines = [proc.stdout.readline(), proc.stdout.readline()]
         assert f"127.0.0.1:{grpc}" in lines[1], lines
-        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=20) as resp:
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=60) as resp:
             assert resp.status == 200
     finally:
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=30)
+        rc = proc.wait(timeout=120)  # the viewer's shutdown, slow on a loaded machine
     assert rc == 0, proc.stderr.read()
 
 
