@@ -282,6 +282,7 @@ def aircraft_frames(
     w = np.asarray(wind, dtype=float).tolist()
     cg = math.cos(gam)
     gnd = (v * cg * math.cos(psi) + w[0], v * cg * math.sin(psi) + w[1], v * math.sin(gam) + w[2])
+    # comms.geodetic.azimuths_deg in Python floats (one aircraft: numpy's per-call cost)
     (ex, ey), (nx, ny) = axes.tolist()  # local (east, north) = axes @ (x, y)
     cp, sp = math.cos(psi), math.sin(psi)
     hdg = math.degrees(math.atan2(ex * cp + ey * sp, nx * cp + ny * sp)) % 360.0
@@ -291,7 +292,8 @@ def aircraft_frames(
     if gs > 0:
         le, ln = ex * gnd[0] + ey * gnd[1], nx * gnd[0] + ny * gnd[1]
         cog = math.degrees(math.atan2(le, ln)) % 360.0
-        g_east, g_north = gs * math.sin(math.radians(cog)), gs * math.cos(math.radians(cog))
+        scale = gs / math.hypot(le, ln)  # the ground speed kept: axes is not quite orthonormal
+        g_east, g_north = le * scale, ln * scale
     ms = int(t * 1000) & 0xFFFFFFFF
     mav = enc.mav
     traffic = [
