@@ -9,6 +9,7 @@ BENCH_FLEET_1000_STEPS (10; 0 skips the 1000-aircraft run), BENCH_FLEET_DIST_STE
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 import time
@@ -29,11 +30,14 @@ STEPS_1000 = int(os.environ.get("BENCH_FLEET_1000_STEPS", "10"))
 STEPS_DIST = int(os.environ.get("BENCH_FLEET_DIST_STEPS", "20"))
 
 
-def _scenario(k: int, crossings: int, merges: int):  # noqa: ANN202
+def _scenario(k: int, crossings: int, merges: int, box_km: float | None = None):  # noqa: ANN202
+    """A generated scenario of k aircraft (the generator's airspace unless ``box_km``) and the
+    time its generation took."""
     t0 = time.perf_counter()
-    sc = parse_scenario(
-        generate(TrafficSpec(k, 1, crossings=crossings, merges=merges)), f"<traffic {k}>"
-    )
+    spec = TrafficSpec(k, 1, crossings=crossings, merges=merges)
+    if box_km is not None:
+        spec = dataclasses.replace(spec, box_km=float(box_km))
+    sc = parse_scenario(generate(spec), f"<traffic {k}, {spec.box_km:.0f} km>")
     return sc, time.perf_counter() - t0
 
 
@@ -153,12 +157,7 @@ def _thousand() -> None:
             f"1000 generated aircraft in a {box:.0f} km square, {STEPS_1000} steps, "
             f"--workers {n} (goal: >= 1 x real time)"
         )
-        t0 = time.perf_counter()
-        sc = parse_scenario(
-            generate(TrafficSpec(1000, 1, box_km=float(box), crossings=1, merges=1)),
-            f"<traffic 1000, {box:.0f} km>",
-        )
-        t_gen = time.perf_counter() - t0
+        sc, t_gen = _scenario(1000, 1, 1, box)
         prep, fly_s, per, rec_s, _ = _workers_flight(sc, STEPS_1000, n, None)
         print(
             f"  {per:.2f} s per step = {2.0 / per:.2f} x real time "
