@@ -461,6 +461,10 @@ class SeparationAssurance:
     ) -> AvoidanceStep:
         """Detection and resolution at time t: own ground position and velocity, ``plan``
         (times -> positions (T, 3)) its reference."""
+        if not len(picture.keys if isinstance(picture, Picture) else picture) and not (
+            self.active or self._known or self.mode == "mvp"
+        ):  # nothing in range, nothing to clear: what the full pass would find, at once
+            return AvoidanceStep(SeparationRows.none(), conflicts=[])
         mn = self.minima
         n_t = int(np.floor(mn.lookahead_s / self.ts)) + 1
         times = t + self.ts * np.arange(n_t)

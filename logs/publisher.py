@@ -31,7 +31,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from comms.bus import Bus
 from comms.geodetic import azimuths_deg, enu_to_geodetic, local_axes
@@ -47,6 +46,22 @@ def _state(msg: object, s: Array) -> None:
     msg.x_m, msg.y_m, msg.z_m = float(s[0]), float(s[1]), float(s[2])
     msg.tas_ms, msg.heading_rad, msg.path_angle_rad = float(s[3]), float(s[4]), float(s[5])
     msg.mass_kg = float(s[6])
+
+
+def zyx_quaternions(yaw: Array, pitch: Array, roll: Array) -> Array:
+    """Quaternions (K, 4) (x, y, z, w) of the intrinsic Z-Y-X rotations by yaw, pitch, roll
+    (K,) [rad]: qz(yaw) qy(pitch) qx(roll) in closed form, as scipy's
+    ``Rotation.from_euler("ZYX", ...).as_quat()`` gives them (a test pins the two), without
+    its ~0.15 ms per call, paid at every step of a small fleet."""
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    return np.column_stack([
+        cy * cp * sr - sy * sp * cr,
+        cy * sp * cr + sy * cp * sr,
+        sy * cp * cr - cy * sp * sr,
+        cy * cp * cr + sy * sp * sr,
+    ])  # fmt: skip
 
 
 class Publisher:
@@ -129,8 +144,7 @@ class Publisher:
         if axes is None:
             axes = local_axes(lat, lon, self.origin)
         heading = azimuths_deg(axes, np.column_stack([np.cos(true[:, 4]), np.sin(true[:, 4])]))
-        rot = Rotation.from_euler("ZYX", np.column_stack([true[:, 4], -true[:, 5], roll]))
-        quat = rot.as_quat()
+        quat = zyx_quaternions(true[:, 4], -true[:, 5], roll)
         east_north = true[:, 3] * np.cos(true[:, 5])
         sec, nsec = divmod(sim_ns(t), 1_000_000_000)
         for i, aid in enumerate(self.ids):

@@ -584,3 +584,26 @@ def test_a_recording_waits_for_the_messages_still_on_their_way(tmp_path: Path) -
         bus.go.set()  # delivery starts as the run ends: the exit must wait for all 50
     assert rec.recorder.recorded == 50
     assert len(read_mcap(path).messages["twfleet/late/clock"]) == 50
+
+
+def test_pose_quaternions_are_scipys_intrinsic_zyx_rotations() -> None:
+    """The PoseInFrame orientation is the intrinsic Z-Y-X rotation (yaw, -gamma, roll) that
+    scipy's Rotation.from_euler gives, quaternion for quaternion (x, y, z, w), sign included,
+    over every quadrant of each angle; and a unit quaternion that turns the body x axis onto
+    the heading and flight-path angle."""
+    from scipy.spatial.transform import Rotation
+
+    from logs.publisher import zyx_quaternions
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-7.0, 7.0, (2000, 3))
+    q = zyx_quaternions(a[:, 0], a[:, 1], a[:, 2])
+    np.testing.assert_allclose(q, Rotation.from_euler("ZYX", a).as_quat(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    psi, gamma = 0.7, 0.1
+    nose = Rotation.from_quat(zyx_quaternions(np.array([psi]), np.array([-gamma]), np.zeros(1)))
+    np.testing.assert_allclose(
+        nose.apply([1.0, 0.0, 0.0])[0],
+        [np.cos(gamma) * np.cos(psi), np.cos(gamma) * np.sin(psi), np.sin(gamma)],
+        atol=1e-15,
+    )

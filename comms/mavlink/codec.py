@@ -539,6 +539,10 @@ class IntentError(ValueError):
 T = TypeVar("T")
 
 
+# a TWFLEET_INTENT_PATH's columns: the positions (x, y, z), then the bounds (L, l, v)
+_PATH_FIELDS = ("x", "y", "z", "h_along", "h_lateral", "h_vertical")
+
+
 def assemble_intent(header: object, paths: Sequence[object], make: Callable[..., T]) -> T:
     """One aircraft's intent from its decoded TWFLEET_INTENT, TWFLEET_INTENT_PATH and
     TWFLEET_RESOLUTION messages of one step (the others in any order): ``make`` (e.g.
@@ -572,22 +576,26 @@ def assemble_intent(header: object, paths: Sequence[object], make: Callable[...,
         raise IntentError("an empty horizon")
     if header.bound_kind not in (M.TWFLEET_BOUND_COMPONENTWISE, M.TWFLEET_BOUND_TWO_NORM):
         raise IntentError(f"unknown bound kind {header.bound_kind}")
-    pos = np.empty((m, 3))
-    b = np.empty((m, 3))
-    seen = np.zeros(m, dtype=bool)
+    cover = [False] * m
+    chunks = []
     for p in paths:
         if p.icao_address != icao or p.step != step:
             raise IntentError("a path message of another aircraft or step")
         i0, n = p.first - 1, p.count
-        if not (1 <= n <= INTENT_CHUNK and 0 <= i0 and i0 + n <= m) or seen[i0 : i0 + n].any():
+        if not (1 <= n <= INTENT_CHUNK and 0 <= i0 and i0 + n <= m) or any(cover[i0 : i0 + n]):
             raise IntentError(f"path entries {p.first}..{p.first + n - 1} do not fit 1..{m} once")
-        seen[i0 : i0 + n] = True
-        pos[i0 : i0 + n] = np.array([p.x[:n], p.y[:n], p.z[:n]]).T
-        b[i0 : i0 + n] = np.array([p.h_along[:n], p.h_lateral[:n], p.h_vertical[:n]]).T
-    if not seen.all():
-        raise IntentError(f"path entries missing: {np.flatnonzero(~seen)[:3] + 1} ...")
-    b1 = np.array([header.bound1_along, header.bound1_lateral, header.bound1_vertical])
-    if not np.array_equal(b1, b[0], equal_nan=True):
+        cover[i0 : i0 + n] = [True] * n
+        chunks.append((i0, n, p))
+    if not all(cover):
+        missing = np.flatnonzero(~np.array(cover))
+        raise IntentError(f"path entries missing: {missing[:3] + 1} ...")
+    chunks.sort(key=lambda c: c[0])  # they cover 1..M once each: in order, end to end
+    cols = np.array([[v for _, n, p in chunks for v in getattr(p, f)[:n]] for f in _PATH_FIELDS])
+    pos, b = np.ascontiguousarray(cols[0:3].T), np.ascontiguousarray(cols[3:6].T)
+    b1 = (header.bound1_along, header.bound1_lateral, header.bound1_vertical)
+    first = chunks[0][2]  # the path's step 1
+    path1 = (first.h_along[0], first.h_lateral[0], first.h_vertical[0])
+    if not all(x == y or (x != x and y != y) for x, y in zip(b1, path1, strict=True)):  # NaN
         raise IntentError("the header's first-step bounds are not the path's")
     tw = None
     if header.tw_index:

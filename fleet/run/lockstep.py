@@ -105,7 +105,7 @@ def in_range(positions: np.ndarray, receivers: list[int], range_m: float | None)
     """For each receiver, the other aircraft within ``range_m`` of it (slant range in the ENU
     frame; None: every other one), in index order: a KD-tree query, O(K log K + pairs)."""
     n = len(positions)
-    if range_m is None:
+    if range_m is None or n == 1:  # a lone aircraft (a Monte Carlo run's) has no one in range
         return [[j for j in range(n) if j != i] for i in receivers]
     tree = cKDTree(positions)
     hits = tree.query_ball_point(positions[receivers], r=range_m, return_sorted=True)

@@ -29,6 +29,7 @@ class TruthWind:
         self.grid, self.forecast, self.field = grid, forecast, field
         self._table_span = (np.inf, -np.inf, -np.inf)  # [lo, hi) and <= hi: no table yet
         self._table_values = np.zeros((0, 0))
+        self._corner_rows: dict[int, Array] = {}  # a cell's corner rows of the table (8, 12)
         self._table_pairs: list[tuple[float, float | None, int, int]] = []
         self._slot_keys: list[object] = [None] * N_SLOTS
         # the field's slots in use: (slot, its snapshot, the cells whose corners are copied in)
@@ -122,6 +123,7 @@ class TruthWind:
         return slots
 
     def _build_table(self, t: float) -> None:
+        self._corner_rows = {}
         if self._table_values.shape != (self.grid.n_points, 3 * N_SLOTS):
             self._table_values = np.zeros((self.grid.n_points, 3 * N_SLOTS))
         pairs: list[tuple[float, float | None, int, int]] = []
@@ -154,12 +156,17 @@ class TruthWind:
         ``sample_parts``, summed in another order: equal to ~1e-14 m/s."""
         table, coef = self._table(t)
         base, w = self.grid.cell(x, y, z)
-        corners = base + self.grid.corner_offsets
+        rows = self._corner_rows.get(base)
         for s, snap, cells in self._field_slots:
             if base not in cells:  # this cell's corners of the snapshot, once
+                corners = base + self.grid.corner_offsets
                 table[corners, 3 * s : 3 * s + 3] = snap.at(corners)
                 cells.add(base)
-        r = np.dot(w, table[corners]).tolist()
+                rows = None
+        if rows is None:  # kept until the table is built again (a neighbour's fill writes
+            # the same values into the corners they share)
+            rows = self._corner_rows[base] = table[base + self.grid.corner_offsets]
+        r = np.dot(w, rows).tolist()
         c0, c1, c2, c3 = coef
         return (
             c0 * r[0] + c1 * r[3] + c2 * r[6] + c3 * r[9],
