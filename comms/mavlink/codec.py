@@ -25,6 +25,7 @@ from comms.geodetic import enu_to_geodetic, local_axes
 from comms.mavlink.dialect import mavlink as M
 from comms.mavlink.drops import DROP_REASONS
 from comms.mavlink.frame_decode import decode_frame
+from comms.mavlink.frame_encode import encode_frame
 
 # MAVLink 2 signing timestamps: units of 10 us since 2015-01-01 00:00:00 UTC
 _EPOCH_2015 = 1420070400.0
@@ -119,6 +120,11 @@ class MavEncoder:
     def pack(self, msg: object) -> bytes:
         return bytes(msg.pack(self.mav))
 
+    def frame(self, msgtype: type, *args: object) -> bytes:
+        """``pack(msgtype(*args))``, byte for byte, without the message object
+        (comms.mavlink.frame_encode)."""
+        return encode_frame(self.mav, msgtype, *args)
+
     def sync(self, now: int | None = None) -> None:
         """Move the signing timestamp up to the wall clock (``now``: a signing_timestamp()
         already read). pymavlink counts it up by one a frame from the encoder's creation, and
@@ -132,26 +138,24 @@ class MavEncoder:
                 sig.timestamp = t
 
     def heartbeat(self) -> bytes:
-        return self.pack(
-            self.mav.heartbeat_encode(
-                M.MAV_TYPE_FIXED_WING,
-                M.MAV_AUTOPILOT_GENERIC,
-                M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_GUIDED_ENABLED,
-                0,
-                M.MAV_STATE_ACTIVE,
-            )
+        return self.frame(
+            M.MAVLink_heartbeat_message,
+            M.MAV_TYPE_FIXED_WING,
+            M.MAV_AUTOPILOT_GENERIC,
+            M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_GUIDED_ENABLED,
+            0,
+            M.MAV_STATE_ACTIVE,
         )
 
     def state(self, step: int, t: float, s: np.ndarray) -> bytes:
         """TWFLEET_STATE: the exact state (7,) for the lockstep."""
-        return self.pack(self.mav.twfleet_state_encode(step, t, *(float(v) for v in s[:7])))
+        return self.frame(M.MAVLink_twfleet_state_message, step, t, *(float(v) for v in s[:7]))
 
     def command(self, step: int, inputs: np.ndarray, u: np.ndarray, status: int) -> bytes:
-        return self.pack(
-            self.mav.twfleet_command_encode(
-                step, *(float(v) for v in inputs[:4]), *(float(v) for v in u[:3]), status
-            )
-        )
+        return self.frame(
+            M.MAVLink_twfleet_command_message,
+            step, *(float(v) for v in inputs[:4]), *(float(v) for v in u[:3]), status,
+        )  # fmt: skip
 
     def mpc_status(
         self,
@@ -163,15 +167,14 @@ class MavEncoder:
         iters: int,
         status: int,
     ) -> bytes:
-        return self.pack(
-            self.mav.twfleet_mpc_status_encode(
-                step, solve_ms, bound1_m, min(n, 65535), min(cuts, 65535), min(iters, 65535), status
-            )
-        )
+        return self.frame(
+            M.MAVLink_twfleet_mpc_status_message,
+            step, solve_ms, bound1_m, min(n, 65535), min(cuts, 65535), min(iters, 65535), status,
+        )  # fmt: skip
 
     def tw(self, index: int, count: int, t: float, pos: np.ndarray, hw: float, hh: float) -> bytes:
-        return self.pack(
-            self.mav.twfleet_tw_encode(t, *(float(v) for v in pos), hw, hh, index, count)
+        return self.frame(
+            M.MAVLink_twfleet_tw_message, t, *(float(v) for v in pos), hw, hh, index, count
         )
 
     def intent(self, it: IntentLike) -> bytes:
@@ -196,32 +199,22 @@ class MavEncoder:
         kind = M.TWFLEET_BOUND_TWO_NORM if it.two_norm else M.TWFLEET_BOUND_COMPONENTWISE
         icao, step = int(it.icao), int(it.step)
         b1 = [_f32(v) for v in b[0].tolist()]
-        mav = self.mav
         out = [
-            self.pack(
-                mav.twfleet_intent_encode(
-                    icao,
-                    step,
-                    float(it.t_s),
-                    float(it.ts_s),
-                    m,
-                    kind,
-                    *b1,
-                    tw[0],
-                    *tw[1:],
-                    len(res),
-                )
+            self.frame(
+                M.MAVLink_twfleet_intent_message,
+                icao, step, float(it.t_s), float(it.ts_s), m, kind, *b1, tw[0], *tw[1:], len(res),
             )
-        ]
+        ]  # fmt: skip
         pad = [0.0] * INTENT_CHUNK
         for i0 in range(0, m, INTENT_CHUNK):
             n = min(INTENT_CHUNK, m - i0)
             p, h = pos[i0 : i0 + n].T.tolist(), b[i0 : i0 + n].T.tolist()
             cols = [c + pad[n:] for c in p] + [[_f32(v) for v in c] + pad[n:] for c in h]
-            out.append(self.pack(mav.twfleet_intent_path_encode(icao, step, i0 + 1, n, *cols)))
+            out.append(self.frame(M.MAVLink_twfleet_intent_path_message, icao, step, i0 + 1, n,
+                                  *cols))  # fmt: skip
         for r in res:
-            out.append(self.pack(mav.twfleet_resolution_encode(
-                icao, step, int(r[0]), *(float(v) for v in r[1:9]))))  # fmt: skip
+            out.append(self.frame(M.MAVLink_twfleet_resolution_message, icao, step, int(r[0]),
+                                  *(float(v) for v in r[1:9])))  # fmt: skip
         return b"".join(out)
 
 
@@ -295,25 +288,23 @@ def aircraft_frames(
         scale = gs / math.hypot(le, ln)  # the ground speed kept: axes is not quite orthonormal
         g_east, g_north = le * scale, ln * scale
     ms = int(t * 1000) & 0xFFFFFFFF
-    mav = enc.mav
     traffic = [
         enc.heartbeat(),
-        enc.pack(
-            mav.adsb_vehicle_encode(
-                icao_address(aircraft_id),
-                lat_e7,
-                lon_e7,
-                M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                int(round(alt_m * 1000)),
-                _clip(cog * 100, 0, 35999),
-                _clip(gs * 100, 0, 65535),
-                _clip(gnd[2] * 100, -32768, 32767),
-                callsign(aircraft_id).encode(),
-                M.ADSB_EMITTER_TYPE_HEAVY,
-                1,
-                ADSB_FLAGS,
-                0,
-            )
+        enc.frame(
+            M.MAVLink_adsb_vehicle_message,
+            icao_address(aircraft_id),
+            lat_e7,
+            lon_e7,
+            M.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+            int(round(alt_m * 1000)),
+            _clip(cog * 100, 0, 35999),
+            _clip(gs * 100, 0, 65535),
+            _clip(gnd[2] * 100, -32768, 32767),
+            callsign(aircraft_id).encode(),
+            M.ADSB_EMITTER_TYPE_HEAVY,
+            1,
+            ADSB_FLAGS,
+            0,
         ),
     ]
     if traffic_only:
@@ -322,25 +313,28 @@ def aircraft_frames(
     yaw = yaw - 2 * math.pi if yaw > math.pi else yaw
     return [
         *traffic,
-        enc.pack(
-            mav.global_position_int_encode(
-                ms,
-                lat_e7,
-                lon_e7,
-                int(round(alt_m * 1000)),
-                int(round(z * 1000)),
-                _clip(g_north * 100, -32768, 32767),
-                _clip(g_east * 100, -32768, 32767),
-                _clip(-gnd[2] * 100, -32768, 32767),
-                _clip(hdg * 100, 0, 35999),
-            )
+        enc.frame(
+            M.MAVLink_global_position_int_message,
+            ms,
+            lat_e7,
+            lon_e7,
+            int(round(alt_m * 1000)),
+            int(round(z * 1000)),
+            _clip(g_north * 100, -32768, 32767),
+            _clip(g_east * 100, -32768, 32767),
+            _clip(-gnd[2] * 100, -32768, 32767),
+            _clip(hdg * 100, 0, 35999),
         ),
-        enc.pack(mav.attitude_encode(ms, bank, gam + alpha, yaw, 0.0, 0.0, 0.0)),
-        enc.pack(
-            mav.vfr_hud_encode(
-                v, gs, _clip(hdg, 0, 359), _clip(100 * thrust_ratio, 0, 100), alt_m, gnd[2]
-            )
-        ),
+        enc.frame(M.MAVLink_attitude_message, ms, bank, gam + alpha, yaw, 0.0, 0.0, 0.0),
+        enc.frame(
+            M.MAVLink_vfr_hud_message,
+            v,
+            gs,
+            _clip(hdg, 0, 359),
+            _clip(100 * thrust_ratio, 0, 100),
+            alt_m,
+            gnd[2],
+        ),  # fmt: skip
     ]
 
 

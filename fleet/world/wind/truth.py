@@ -30,6 +30,8 @@ class TruthWind:
         self._table_span = (np.inf, -np.inf, -np.inf)  # [lo, hi) and <= hi: no table yet
         self._table_values = np.zeros((0, 0))
         self._corner_rows: dict[int, Array] = {}  # a cell's corner rows of the table (8, 12)
+        self._coef_t: float | None = None  # the time of the slots' weights last made
+        self._coef: list[float] = []
         self._table_pairs: list[tuple[float, float | None, int, int]] = []
         self._slot_keys: list[object] = [None] * N_SLOTS
         # the field's slots in use: (slot, its snapshot, the cells whose corners are copied in)
@@ -91,6 +93,8 @@ class TruthWind:
         use. One gather and one product per point. When t leaves the bracketing times, only
         the part that changed is put in: a forecast time whole, the field's new snapshot into
         the slot of the one dropped, filled cell by cell by ``sample_point``."""
+        if t == self._coef_t:  # the RK4 asks each stage time twice or more
+            return self._table_values, self._coef
         lo, hi_open, hi_closed = self._table_span
         if not (lo <= t < hi_open and t <= hi_closed):
             self._build_table(t)
@@ -101,6 +105,7 @@ class TruthWind:
             else:
                 f = (t - t_a) / span
                 coef[sa], coef[sb] = 1.0 - f, f
+        self._coef_t, self._coef = t, coef
         return self._table_values, coef
 
     def _place(self, group: int, parts: list[tuple[object, Array | FieldSnapshot]]) -> list[int]:
@@ -124,6 +129,7 @@ class TruthWind:
 
     def _build_table(self, t: float) -> None:
         self._corner_rows = {}
+        self._coef_t = None
         if self._table_values.shape != (self.grid.n_points, 3 * N_SLOTS):
             self._table_values = np.zeros((self.grid.n_points, 3 * N_SLOTS))
         pairs: list[tuple[float, float | None, int, int]] = []
