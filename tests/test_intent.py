@@ -229,6 +229,7 @@ class Spy:
         self.plans: dict[str, list] = {}
         spy = self
         real_step, real_state = Agent.step, agent_node.AgentNode._on_state
+        real_take = agent_node.AgentNode.take_step
         real_control = agent_node.AgentNode.control
 
         def control(node, k, t, state):  # noqa: ANN001, ANN202
@@ -242,15 +243,27 @@ class Spy:
             spy.steps[aid][k] = st
             return st
 
-        def on_state(node, key, payload):  # noqa: ANN001, ANN202
-            before = node.steps_done
-            real_state(node, key, payload)
-            spy.pictures[node.id].append(
-                (before, dict(node.intents), dict(node.dec.counts.as_dict()))
-            )
+        def took(real):  # noqa: ANN001, ANN202
+            # a step comes as a payload (_on_state) or as a host's decoded table (take_step,
+            # which falls back to _on_state for rows it cannot share): recorded once
+            def took_in(node, *a):  # noqa: ANN001, ANN002, ANN202
+                if getattr(node, "_spy_in", False):
+                    return real(node, *a)
+                before = node.steps_done
+                node._spy_in = True
+                try:
+                    real(node, *a)
+                finally:
+                    node._spy_in = False
+                spy.pictures[node.id].append(
+                    (before, dict(node.intents), dict(node.dec.counts.as_dict()))
+                )
+
+            return took_in
 
         monkeypatch.setattr(agent_node.AgentNode, "control", control)
-        monkeypatch.setattr(agent_node.AgentNode, "_on_state", on_state)
+        monkeypatch.setattr(agent_node.AgentNode, "_on_state", took(real_state))
+        monkeypatch.setattr(agent_node.AgentNode, "take_step", took(real_take))
         monkeypatch.setattr(Agent, "step", step)
 
 
@@ -378,8 +391,8 @@ def test_forged_intents_are_dropped_counted_and_change_nothing(monkeypatch) -> N
             bus.publish("twfleet/bad/mav/B/command", frames)
 
     bus.subscribe("twfleet/bad/clock", inject)
-    with recording_for(sc, "bad", bus=bus) as rec:
-        recs = run(sc, steps=5, recording=rec, key=KEY)
+    with recording_for(sc, "bad", bus=bus) as rec:  # the payloads on the bus, to be edited
+        recs = run(sc, steps=5, recording=rec, key=KEY, payloads=True)
     for a, b in zip(clean, recs, strict=True):  # the flight: unchanged
         assert np.array_equal(a.states, b.states) and np.array_equal(a.u, b.u)
     b_icao = icao_address("B")
@@ -447,7 +460,9 @@ def test_processes_mode_forwards_and_keeps_the_same_intents(tmp_path: Path) -> N
     bus = InProcessBus()
     _forwarded(bus, "ip", inproc)
     with recording_for(sc, "ip", bus=bus, path=tmp_path / "ip.mcap") as rec:
-        run(sc, steps=steps, recording=rec, key=KEY)
+        run(sc, steps=steps, recording=rec, key=KEY, payloads=True)  # forwarded on the bus
+    with recording_for(sc, "sh", path=tmp_path / "sh.mcap") as rec_s:
+        run(sc, steps=steps, recording=rec_s, key=KEY)  # the host's table, decoded once
     procs: dict = {}
     zbus = ZenohBus(listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
     try:
@@ -462,6 +477,7 @@ def test_processes_mode_forwards_and_keeps_the_same_intents(tmp_path: Path) -> N
     from logs.reader import read_run
 
     log_i, log_p = read_run(tmp_path / "ip.mcap"), read_run(tmp_path / "pr.mcap")
+    log_s = read_run(tmp_path / "sh.mcap")
     assert not world.lost
     assert sorted(procs) == sorted(inproc) and len(inproc) == 3 * (steps + 1)
     assert sum(len(v) for v in inproc.values()) == 4 * (steps - 1)  # A-B, B-A, B-C, C-B
@@ -473,6 +489,10 @@ def test_processes_mode_forwards_and_keeps_the_same_intents(tmp_path: Path) -> N
         ri, rp = log_i.aircraft[a].report, log_p.aircraft[a].report
         assert {**ri, "telemetry_published": 0} == {**rp, "telemetry_published": 0}
         assert np.array_equal(log_i.aircraft[a].state, log_p.aircraft[a].state)
+        shared = log_s.aircraft[a]
+        assert [t.intents_known for t in shared.traffic] == want
+        assert {**shared.report, "telemetry_published": 0} == {**ri, "telemetry_published": 0}
+        assert np.array_equal(shared.state, log_i.aircraft[a].state)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -132,9 +132,10 @@ def test_plain_mcap_reader_with_protobuf_decoder_reads_the_same(sim2: Recorded) 
 def test_nothing_lost_and_metadata_recorded(sim2: Recorded) -> None:
     telemetry = sim2.bus.published - sim2.recorder.ignored  # MAVLink frames are not recorded
     assert sim2.recorder.recorded == telemetry == len(sim2.captured)
-    # MAVLink payloads: traffic + state (world -> agent) and command (agent -> world) at
-    # 0..K-1, telemetry (for ground stations) at 0..K, the plan announcement and the end
-    assert sim2.recorder.ignored == 30 * 2 + 31 + 2
+    # MAVLink payloads: the command (agent -> world) at 0..K-1, telemetry (for ground
+    # stations) at 0..K, the plan announcement and the end; the traffic and state of each
+    # step (world -> agent) are handed over in process, not published (InProcessHost)
+    assert sim2.recorder.ignored == 30 + 31 + 2
     assert sim2.recorder.unknown == 0 and sim2.bus.errors == 0
     cont = read_mcap(sim2.path)
     assert cont.count == telemetry

@@ -7,10 +7,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from comms.mavlink.codec import FrameCache
+from comms.mavlink.codec import FrameCache, MavDecoder
 from fleet.run.agents import ensemble_of, make_agent
 from fleet.run.lockstep import LockstepWorld, WorldRecord
-from fleet.run.node import AgentNode
+from fleet.run.node import AgentNode, delivery
 from fleet.run.prepare import PreparedRun, Progress
 from logs.recording import Recording
 
@@ -24,6 +24,10 @@ class InProcessHost:
     key: bytes | None = None
     bridge: Callable[[bytes], None] | None = None
     traffic_log: int = 10
+    # each agent parses its own state payload from the bus, as an agent process does, instead
+    # of the step's traffic decoded once for all (the same run; a test that edits payloads on
+    # the bus needs them there)
+    payloads: bool = False
 
     def fly(
         self, prep: PreparedRun, recording: Recording, progress: Progress | None = None
@@ -51,9 +55,20 @@ class InProcessHost:
             )
             for i, (ac, plan) in enumerate(zip(sc.aircraft, prep.plans, strict=True))
         ]
+
+        # each step's traffic handed over whole: every aircraft's frames decoded once for
+        # all the agents (not each agent's payload parsed)
+        def failed(exc: Exception) -> None:  # counted as the bus counts a callback's error
+            bus.errors += 1
+            bus.last_error = exc
+
+        deliver = None
+        if not self.payloads:
+            deliver = delivery(nodes, MavDecoder(self.key, frames), prep.origin, failed)
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=recording.run_id, telemetry=pub,
             key=self.key, timeout_s=0.0, bridge=self.bridge, frame_cache=frames,
+            deliver=deliver,
         )  # fmt: skip
         try:
             for nd in nodes:

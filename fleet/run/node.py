@@ -252,6 +252,33 @@ def shared_traffic(
                        bad, has_intent)  # fmt: skip
 
 
+def delivery(
+    nodes: list[AgentNode],
+    dec: MavDecoder,
+    origin: tuple[float, float, float],
+    on_error: Callable[[Exception], None] | None = None,
+) -> Callable[[StepTraffic], None]:
+    """A host's hand-over of each step's traffic to its agents' nodes (the LockstepWorld's
+    ``deliver``, or a worker's): each aircraft's frames decoded once by ``dec``
+    (:func:`shared_traffic`), every agent given its rows of the table. An agent that raises
+    is ``on_error``'s (the others still get their step; the world finds it silent), or the
+    caller's without one."""
+    by_id = {nd.id: nd for nd in nodes}
+
+    def deliver(step: StepTraffic) -> None:
+        table = shared_traffic(step, dec, origin)
+        for row in step.agents:
+            aid, others, state = row
+            try:
+                by_id[aid].take_step(table, others, state, lambda r=row: step.payload(r))
+            except Exception as exc:
+                if on_error is None:
+                    raise
+                on_error(exc)
+
+    return deliver
+
+
 class AgentNode:
     def __init__(
         self,

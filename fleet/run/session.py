@@ -80,15 +80,17 @@ def run(
     bridge: Callable[[bytes], None] | None = None,
     traffic_log: int = 10,
     run_id: str = "run",
+    payloads: bool = False,
 ) -> RunResult:
     """Fly every aircraft of the scenario in this process (fleet.run.inprocess) and return
     their RunRecords, computed from the recording (``recording``, or one in memory).
     ``key`` signs every MAVLink frame; ``bridge`` receives every aircraft's HEARTBEAT and
-    ADSB_VEHICLE each step; ``progress(k, K)`` is called after each step."""
+    ADSB_VEHICLE each step; ``progress(k, K)`` is called after each step. ``payloads``: each
+    agent parses its own payload from the bus (InProcessHost.payloads), the same run."""
     if recording is not None and seed is not None:
         raise ValueError("run: give the seed to the scenario the recording was made for")
     prep = prepare(scenario, steps, seed, truth_wind)
-    host = InProcessHost(key=key, bridge=bridge, traffic_log=traffic_log)
+    host = InProcessHost(key=key, bridge=bridge, traffic_log=traffic_log, payloads=payloads)
     if recording is not None:
         fly(prep, host, recording, progress)
         return records(recording)

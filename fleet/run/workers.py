@@ -29,7 +29,7 @@ from comms.keys import MAV, everything, mav_key, parse_key
 from comms.mavlink.codec import FrameCache, MavDecoder
 from fleet.run.agents import ensemble_of, make_agent
 from fleet.run.lockstep import LockstepWorld, StepTraffic, WorldRecord
-from fleet.run.node import AgentNode, prejudge, shared_traffic
+from fleet.run.node import AgentNode, delivery, prejudge
 from fleet.run.prepare import PreparedRun, Progress
 from fleet.scenario import Scenario
 from logs.publisher import Publisher
@@ -112,16 +112,9 @@ def _serve(conn: Connection, w: _WorkerSetup) -> None:
         )
         for i, plan in zip(w.indices, w.plans, strict=True)
     ]
-    by_id = {nd.id: nd for nd in nodes}
-    shared = MavDecoder(w.key, frames)  # this process's decoding of each step's traffic
+    # this process's decoding of each step's traffic, once per aircraft for every agent
+    take_step = delivery(nodes, MavDecoder(w.key, frames), w.origin)
     ahead = MavDecoder(w.key, frames)  # the next step's intents, decoded into the cache early
-
-    def take_step(step: StepTraffic) -> None:
-        # each aircraft's frames decoded once, every agent given its rows of them
-        table = shared_traffic(step, shared, w.origin)
-        for row in step.agents:
-            aid, others, state = row
-            by_id[aid].take_step(table, others, state, lambda r=row: step.payload(r))
 
     for nd in nodes:
         nd.announce()
