@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from comms.mavlink.codec import FrameCache, MavDecoder
 from fleet.run.agents import ensemble_of, make_agent
-from fleet.run.lockstep import LockstepWorld, WorldRecord
+from fleet.run.lockstep import LockstepWorld, StepTraffic, WorldRecord
 from fleet.run.node import AgentNode, delivery
 from fleet.run.prepare import PreparedRun, Progress
 from logs.recording import Recording
@@ -64,7 +64,11 @@ class InProcessHost:
 
         deliver = None
         if not self.payloads:
-            deliver = delivery(nodes, MavDecoder(self.key, frames), prep.origin, failed)
+            handover = delivery(nodes, MavDecoder(self.key, frames), prep.origin, failed)
+
+            def deliver(step: StepTraffic) -> None:  # only the aircraft someone has in range
+                handover(step.part(step.agents))
+
         lw = LockstepWorld(
             sc, prep.world, prep.plans, bus, run_id=recording.run_id, telemetry=pub,
             key=self.key, timeout_s=0.0, bridge=self.bridge, frame_cache=frames,

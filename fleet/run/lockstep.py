@@ -90,7 +90,8 @@ class StepTraffic:
 
     def part(self, agents: list[tuple[str, list[int], bytes]]) -> StepTraffic:
         """The traffic of these agents' rows only: the frames of the aircraft in their ranges."""
-        need = np.unique(np.concatenate([np.asarray(r[1], dtype=np.intp) for r in agents]))
+        rows = [np.asarray(r[1], dtype=np.intp) for r in agents]
+        need = np.unique(np.concatenate(rows)) if rows else np.zeros(0, dtype=np.intp)
         return StepTraffic(
             {j: self.adsb[j] for j in need.tolist()},
             {j: self.intents[j] for j in need.tolist() if j in self.intents},
