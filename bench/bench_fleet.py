@@ -91,15 +91,18 @@ def _processes(sc, steps: int, per_process: int):  # noqa: ANN001, ANN202
 
 
 def _workers_flight(sc, steps: int, workers: int, path: Path | None):  # noqa: ANN001, ANN202
-    """(prep, wall of the flight, ms per step after the first, recorder busy s, close s)."""
+    """(prep, wall of the flight, ms per step after the first, recorder busy s, close s);
+    ``workers`` 1 flies in-process, as `fleet run --workers 1` does."""
+    from fleet.run.inprocess import InProcessHost
     from fleet.run.workers import WorkersHost
 
     prep = prepare(sc, steps, workers=workers)
+    host = WorkersHost(workers=workers) if workers > 1 else InProcessHost()
     marks: list[float] = []
     t0 = time.perf_counter()
     rec = prep.recording("bench", path=path)
     with rec:
-        fly(prep, WorkersHost(workers=workers), rec, lambda k, n: marks.append(time.perf_counter()))
+        fly(prep, host, rec, lambda k, n: marks.append(time.perf_counter()))
         t_fly = time.perf_counter()
     t_end = time.perf_counter()
     per = (marks[-1] - marks[0]) / max(1, len(marks) - 1)
@@ -129,7 +132,8 @@ def _end_to_end() -> None:
     base_steps = max(5, STEPS_E2E // 5)
     _, _, per1, _, _ = _workers_flight(sc, base_steps, 1, None)
     print(
-        f"  baseline --workers 1 ({base_steps} steps, memory only): {per1 * 1e3:.0f} ms/step: "
+        f"  baseline --workers 1 (in-process, {base_steps} steps, memory only): "
+        f"{per1 * 1e3:.0f} ms/step: "
         f"{n} workers {per1 / per:.2f} x faster per step"
     )
 
