@@ -80,3 +80,19 @@ def test_defaults_are_those_of_pymavlinks_encode() -> None:
         encode_frame(ours, M.MAVLink_heartbeat_message, 1, 8, 128)
     with pytest.raises(TypeError, match="got 7"):
         encode_frame(ours, M.MAVLink_heartbeat_message, 1, 8, 128, 0, 4, 3, 9)
+
+
+def test_all_zero_payloads_and_nuls_in_char_fields() -> None:
+    """A payload of zeros keeps one byte (MAVLink 2 trims to 1, not 0); a callsign with NULs
+    inside and at its end goes as pymavlink packs it."""
+    ours, theirs = (M.MAVLink(None, srcSystem=9, srcComponent=1) for _ in range(2))
+    for name in TYPES:
+        t = getattr(M, f"MAVLink_{name}_message")
+        zeros = _arguments(t, random.Random(0))
+        zeros = [[0] * len(v) if isinstance(v, list) else (b"" if isinstance(v, bytes) else 0)
+                 for v in zeros]  # fmt: skip
+        want = bytes(t(*zeros).pack(theirs))
+        assert encode_frame(ours, t, *zeros) == want and want[1] == 1, name
+    args = [0x4B1D, 1, 2, 0, 3, 4, 5, 6, b"AB\x00C\x00\x00", 7, 1, 3, 0]
+    t = M.MAVLink_adsb_vehicle_message
+    assert encode_frame(ours, t, *args) == bytes(t(*args).pack(theirs))

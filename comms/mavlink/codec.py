@@ -584,7 +584,9 @@ def assemble_intent(header: object, paths: Sequence[object], make: Callable[...,
         missing = np.flatnonzero(~np.array(cover))
         raise IntentError(f"path entries missing: {missing[:3] + 1} ...")
     chunks.sort(key=lambda c: c[0])  # they cover 1..M once each: in order, end to end
-    cols = np.array([[v for _, n, p in chunks for v in getattr(p, f)[:n]] for f in _PATH_FIELDS])
+    cols = np.array(
+        [[v for _, n, p in chunks for v in getattr(p, f)[:n]] for f in _PATH_FIELDS], dtype=float
+    )
     pos, b = np.ascontiguousarray(cols[0:3].T), np.ascontiguousarray(cols[3:6].T)
     b1 = (header.bound1_along, header.bound1_lateral, header.bound1_vertical)
     first = chunks[0][2]  # the path's step 1

@@ -1,11 +1,11 @@
 """One MAVLink 2 frame packed as pymavlink's ``msg.pack(mav)`` packs it, byte for byte, in
-about a third of its time: from the message's constructor arguments, with no message object.
+about half its time: from the message's constructor arguments, with no message object.
 The payload goes through the message type's own struct (so floats round to float32 as there),
 loses its trailing zeros, and gets pymavlink's header, CRC (with the type's CRC extra) and,
 when ``mav`` signs, its signature; the signing timestamp moves on by one as pymavlink moves it.
 The sequence number is ``mav.seq``, which pymavlink's pack reads and only ``send`` moves.
 A fleet packs five frames per aircraft and its intent's every step: this is the world's and
-the agents' hot loop (tests/test_frame_decode.py pins it against pymavlink's pack)."""
+the agents' hot loop (tests/test_frame_encode.py pins it against pymavlink's pack)."""
 
 from __future__ import annotations
 

@@ -59,7 +59,7 @@ class InProcessHost:
         # each step's traffic handed over whole: every aircraft's frames decoded once for
         # all the agents (not each agent's payload parsed)
         def failed(exc: Exception) -> None:  # counted as the bus counts a callback's error
-            bus.errors += 1
+            bus.errors = getattr(bus, "errors", 0) + 1
             bus.last_error = exc
 
         deliver = None

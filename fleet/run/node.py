@@ -262,7 +262,8 @@ def delivery(
     ``deliver``, or a worker's): each aircraft's frames decoded once by ``dec``
     (:func:`shared_traffic`), every agent given its rows of the table. An agent that raises
     is ``on_error``'s (the others still get their step; the world finds it silent), or the
-    caller's without one."""
+    caller's without one. The table itself refuses nothing (a frame it cannot share is left
+    to each receiver's own parse): an error there is the caller's."""
     by_id = {nd.id: nd for nd in nodes}
 
     def deliver(step: StepTraffic) -> None:
