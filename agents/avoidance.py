@@ -199,32 +199,32 @@ class Conflict:
 
 
 def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> Array:
-    """Every other's :meth:`OtherAircraft.positions` at own_t (T,), (n, T, 3), in one pass
-    for the intents on the own sample grid (the lockstep's: an intent of the last step has
-    its positions at own_t[0..M-1]), one by one for the others."""
+    """Every other's :meth:`OtherAircraft.positions` at own_t (T,), (n, T, 3): in one pass per
+    horizon length for the intents on the own sample grid (the lockstep's: an intent of the
+    last step has its positions at own_t[0..M-1]), one by one for the others. Each row is what
+    it would be alone (every operation is row by row): a process may keep each aircraft's row
+    for all its receivers of a step (``Picture.paths``)."""
     n, t_len = len(others), len(own_t)
     out = np.empty((n, t_len, 3))
     ts = own_t[1] - own_t[0] if t_len > 1 else 0.0
-    grid = []
+    by_m: dict[int, list[int]] = {}
     for j, o in enumerate(others):
         pt = o.path_t
         if (pt is not None and len(pt) >= 2 and len(pt) <= t_len and abs(pt[0] - t_now) < 1e-6
                 and abs(pt[1] - pt[0] - ts) < 1e-9):  # fmt: skip
-            grid.append(j)
+            by_m.setdefault(len(pt), []).append(j)
         else:
             out[j] = o.positions(own_t, t_now)
-    if not grid:
-        return out
-    g = [others[j] for j in grid]
-    m = len(g[0].path_t)
-    same = [o for o in g if len(o.path_t) == m]
-    if len(same) != len(g):  # several horizons: one by one
-        for j in grid:
-            out[j] = others[j].positions(own_t, t_now)
-        return out
+    for m, grid in by_m.items():
+        out[grid] = _on_grid([others[j] for j in grid], m, own_t, ts)
+    return out
+
+
+def _on_grid(g: list[OtherAircraft], m: int, own_t: Array, ts: float) -> Array:
+    """:func:`expected_paths` of intents of horizon m on the own grid, (k, T, 3)."""
     path = np.stack([o.path for o in g])  # (k, M, 3)
     path[:, 0] = [o.position for o in g]  # now: the ADS-B state, as positions() does
-    q = out[grid]
+    q = np.empty((len(g), len(own_t), 3))
     q[:, :m] = path
     end_t = own_t[m - 1]
     v_end = (path[:, -1] - path[:, -2]) / ts
@@ -240,8 +240,7 @@ def expected_paths(others: list[OtherAircraft], own_t: Array, t_now: float) -> A
         ok = reaches(v_tw, v_end[rows])
         v_end[rows[ok]] = v_tw[ok]
     q[:, m:] = path[:, -1, None] + after[None, :, None] * v_end[:, None]
-    out[grid] = q
-    return out
+    return q
 
 
 def reaches(v_tw: Array, v_end: Array) -> NDArray[np.bool_]:
@@ -260,14 +259,17 @@ def detect(
     others: list[OtherAircraft],
     h_m: float | Array,
     v_m: float | Array,
+    q: Array | None = None,
 ) -> list[Conflict]:
     """Conflicts of the own path (positions (T, 3) at times own_t, own_t[0] = now) with each
-    other aircraft's expected path: the intent-based detection of the analysis
-    (agents.detection.intent_based_own), with minima per other when arrays (n,) (one pass
-    at their largest, then each candidate at its own)."""
+    other aircraft's expected path (``q`` (n, T, 3) if given, else :func:`expected_paths`):
+    the intent-based detection of the analysis (agents.detection.intent_based_own), with
+    minima per other when arrays (n,) (one pass at their largest, then each candidate at its
+    own)."""
     if not others:
         return []
-    q = expected_paths(others, own_t, t_now)  # (n, T, 3)
+    if q is None:
+        q = expected_paths(others, own_t, t_now)  # (n, T, 3)
     tau = own_t - t_now
     h, v = np.broadcast_to(h_m, len(others)), np.broadcast_to(v_m, len(others))
     det = intent_based_own(own_path, q, tau, float(h.max()), float(v.max()), tau[-1])
@@ -303,6 +305,17 @@ class Picture:
     # an intent), and which ones resolve a conflict with the own aircraft (their intents say)
     z_span: Array | None = None
     resolving: NDArray[np.intp] | None = None
+    # ``paths(idx, own_t, t_now)``: expected_paths of the candidates idx, (len(idx), T, 3),
+    # where the picture's source keeps each aircraft's row for all its receivers of a step
+    # (None: made from ``make``)
+    paths: Callable[[NDArray[np.intp], Array, float], Array] | None = None
+
+    def expected(self, idx: NDArray[np.intp], others: list[OtherAircraft], own_t: Array,
+                 t_now: float) -> Array:  # fmt: skip
+        """expected_paths of the candidates idx (``others``, their OtherAircraft)."""
+        if self.paths is None:
+            return expected_paths(others, own_t, t_now)
+        return self.paths(idx, own_t, t_now)
 
     @classmethod
     def of(cls, others: list[OtherAircraft]) -> Picture:
@@ -483,7 +496,8 @@ class SeparationAssurance:
         idx = np.flatnonzero(near)
         others = [picture.make(int(j)) for j in idx]
         pos, vel = picture.positions[idx], picture.velocities[idx]
-        plain = detect(t, times, own_path, others, mn.h_m, mn.v_m)
+        q = picture.expected(idx, others, times, t) if others else None
+        plain = detect(t, times, own_path, others, mn.h_m, mn.v_m, q)
         by_state: dict[str, Conflict] = {}  # the state-based detection on the ADS-B states
         if others:
             lv = vel.copy()
@@ -513,7 +527,7 @@ class SeparationAssurance:
         # the minima grown by the margin and by each other's largest broadcast bound
         bh, bv = np.array([[b.max() for b in o.bounds(times)] for o in others]).T
         grown = detect(t, times, own_path, others, mn.h_m * (1 + RESO_MARGIN) + bh,
-                       mn.v_m * (1 + RESO_MARGIN) + bv)  # fmt: skip
+                       mn.v_m * (1 + RESO_MARGIN) + bv, q)  # fmt: skip
         conflicts = {c.key: c for c in grown}
         for key, c in conflicts.items():
             o = by_key[key]

@@ -201,6 +201,31 @@ def test_an_expected_path_goes_to_a_tw_it_can_no_longer_meet_straight_on():
     assert np.allclose(both[0], got) and np.allclose(both[1], to_tw)
 
 
+def test_each_expected_path_is_the_same_made_alone_or_among_others():
+    """expected_paths row by row: the same bits alone as among intents of other horizons, of
+    other grids and without intent, in any order (a process keeps each aircraft's row for
+    every receiver of a step: fleet.run.node.SharedTable.expected), and each row what
+    OtherAircraft.positions gives."""
+    rng = np.random.default_rng(5)
+    t_now = 10.0
+    tt = t_now + TS * np.arange(151)
+    others = []
+    for k, (m, shift) in enumerate([(20, 0.0), (20, 0.0), (12, 0.0), (20, 0.0), (12, 0.0),
+                                    (5, 0.0), (20, 1.0)]):  # fmt: skip
+        pt = t_now + shift + TS * np.arange(m)
+        v = EAST + rng.normal(0.0, 20.0, 3)
+        pp = rng.normal(0.0, 1e4, 3) + (pt - t_now)[:, None] * v
+        tw = None if k % 3 == 0 else (pt[-1] + rng.uniform(2.0, 200.0),
+                                      pp[-1] + rng.normal(0.0, 1e4, 3))  # fmt: skip
+        others.append(OtherAircraft(f"AC{k}", pp[0] + 1.0, v, path_t=pt, path=pp, next_tw=tw))
+    others.append(OtherAircraft("AC9", np.array([1e3, 2e3, 9e3]), EAST))
+    together = expected_paths(others, tt, t_now)
+    assert np.array_equal(expected_paths(others[::-1], tt, t_now), together[::-1])
+    for j, o in enumerate(others):
+        assert np.array_equal(expected_paths([o], tt, t_now)[0], together[j])
+        assert np.allclose(together[j], o.positions(tt, t_now), rtol=0.0, atol=1e-6)
+
+
 def test_the_rows_hold_over_the_states_window_and_a_kept_level_from_now():
     """The rows' window: the conflict's joined with the ADS-B states' (they meet before the
     plans would); a vertical half-space whose order the two keep now holds from now on."""

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from agents.agent import Agent
+from agents.avoidance import expected_paths
 from agents.traffic import Intent, NextTW, horizon_bounds, next_tw
 from agents.units import M_PER_NM
 from comms.bus import InProcessBus
@@ -582,6 +583,18 @@ def test_a_step_decoded_once_per_process_gives_each_agent_its_payloads_picture(e
         pw, ps = whole._picture(), shared._picture()
         assert list(ps.keys) == list(pw.keys) and np.array_equal(ps.positions, pw.positions)
         assert np.array_equal(ps.velocities, pw.velocities)
+        idx = np.arange(len(ps.keys), dtype=np.intp)
+        t0 = next(iter(shared.intents.values())).times[0] if shared.intents else 0.0
+        assert pw.paths is None  # made from its intents; the table's rows where it has them
+        assert (ps.paths is not None) == (shared._shared is not None and len(idx) > 0)
+        for t_now in (t0, t0 + 0.5) if len(idx) else ():  # the intents' grid, and off it
+            tt = t_now + 2.0 * np.arange(151)
+            direct = expected_paths([pw.make(int(j)) for j in idx], tt, t_now)
+            got = ps.expected(idx, [ps.make(int(j)) for j in idx], tt, t_now)
+            assert np.array_equal(got, direct)
+            back = idx[::-1]  # again, in another order: the table's rows as kept
+            got = ps.expected(back, [ps.make(int(j)) for j in back], tt, t_now)
+            assert np.array_equal(got, direct[::-1])
         if edit is None and others:
             assert len(shared.intents) == len(others)  # every intent whole
         drops += whole.dec.counts.total_dropped

@@ -23,13 +23,13 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from agents.agent import Agent, AgentStep
-from agents.avoidance import OtherAircraft, Picture, TheirResolution
+from agents.avoidance import OtherAircraft, Picture, TheirResolution, expected_paths
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
 from comms.geodetic import directions_of, geodetic_to_enu, local_axes
@@ -164,10 +164,41 @@ class SharedTable:
     frames: np.ndarray
     bad: np.ndarray
     has_intent: np.ndarray
+    # the expected paths made so far, by sample grid: (rows' paths (n, T, 3), which are made)
+    _paths: dict[bytes, tuple[np.ndarray, np.ndarray]] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
     def rows(self, others: list[int]) -> np.ndarray:
         """The rows of the aircraft ``others`` (ascending indices, all in the table)."""
         return np.searchsorted(self.index, np.asarray(others, dtype=np.intp))
+
+    def expected(self, rows: np.ndarray, own_t: np.ndarray, t_now: float) -> np.ndarray:
+        """agents.avoidance.expected_paths of the aircraft of ``rows`` at own_t (all with an
+        entry), (len(rows), T, 3): each aircraft's made once for every receiver of the step
+        that asks it on this grid (a row does not depend on the others made with it)."""
+        key = np.float64(t_now).tobytes() + np.asarray(own_t, dtype=float).tobytes()
+        got = self._paths.get(key)
+        if got is None:
+            got = self._paths[key] = (np.empty((len(self.index), len(own_t), 3)),
+                                      np.zeros(len(self.index), dtype=bool))  # fmt: skip
+        paths, made = got
+        have = made[rows]
+        if not have.all():
+            need = np.unique(rows[~have])
+            paths[need] = expected_paths([self.other(r) for r in need.tolist()], own_t, t_now)
+            made[need] = True
+        return paths[rows]
+
+    def other(self, row: int) -> OtherAircraft:
+        """The aircraft of ``row`` as expected_paths takes it: its state and its intent's
+        path and next TW (no bounds, nor what its intent says of a receiver)."""
+        it = self.entries[row].intent  # type: ignore[union-attr]
+        key, p, v = self.keys[row], self.pos[row], self.vel[row]
+        if it is None:
+            return OtherAircraft(key, p, v)
+        tw = None if it.next_tw is None else (it.next_tw.t_s, it.next_tw[2:5])
+        return OtherAircraft(key, p, v, path_t=it.times, path=it.positions, next_tw=tw)
 
 
 @dataclass(frozen=True)
@@ -502,7 +533,14 @@ class AgentNode:
 
         mine = np.array([j for j in np.flatnonzero(resolves).tolist()
                          if its[j].resolving(own) is not None], dtype=np.intp)  # fmt: skip
-        return Picture(keys, pos, vel, make, span, mine)
+        if self._shared is None:
+            return Picture(keys, pos, vel, make, span, mine)
+        table, rows = self._shared
+
+        def paths(idx: np.ndarray, own_t: np.ndarray, t_now: float) -> np.ndarray:
+            return table.expected(rows[idx], own_t, t_now)
+
+        return Picture(keys, pos, vel, make, span, mine, paths)
 
     def _intents(self, parts: list, adsb: dict[int, object]) -> dict[int, Intent]:
         """The intents of a payload's frames, by the aircraft they claim; each aircraft's
