@@ -20,10 +20,53 @@ def enu_to_geodetic(pos: Array, origin: tuple[float, float, float]) -> tuple[Arr
     """(n, 3) ENU positions [m] -> latitude [deg], longitude [deg], altitude [m] (WGS84)."""
     lat0, lon0, alt0 = origin
     pos = np.atleast_2d(pos)
-    lat, lon, _ = pymap3d.enu2geodetic(
-        pos[:, 0], pos[:, 1], np.zeros(len(pos)), lat0, lon0, alt0, deg=True
+    got = _plane_to_geodetic(pos[:, 0], pos[:, 1], origin)
+    if got is None:
+        got = pymap3d.enu2geodetic(
+            pos[:, 0], pos[:, 1], np.zeros(len(pos)), lat0, lon0, alt0, deg=True
+        )[:2]
+    return np.asarray(got[0]), np.asarray(got[1]), alt0 + pos[:, 2]
+
+
+_A, _B = 6378137.0, 6356752.31424518  # WGS84's semi-axes, as pymap3d's Ellipsoid has them
+_ORIGINS: dict[tuple[float, float, float], tuple] = {}
+
+
+def _plane_to_geodetic(e: Array, n: Array, origin: tuple[float, float, float]) -> tuple | None:
+    """Latitude and longitude [deg] of the tangent-plane points (e, n, 0): pymap3d's
+    enu2geodetic (enu2ecef, then ecef2geodetic by You (2000)), the same numpy operations in
+    the same order and so the same bits, without its per-call checks (a lone aircraft's world
+    step spent ~0.2 ms in them). None where pymap3d takes another branch (a point within
+    1e-8 m of the earth's axis or centre): the caller asks pymap3d then."""
+    lat0, lon0, alt0 = origin
+    c = _ORIGINS.get(origin)
+    if c is None:
+        x0, y0, z0 = pymap3d.geodetic2ecef(lat0, lon0, alt0, deg=True)
+        la, lo = np.radians(lat0), np.radians(lon0)
+        c = _ORIGINS[origin] = (x0, y0, z0, np.cos(la), np.sin(la), np.cos(lo), np.sin(lo))
+    x0, y0, z0, cla, sla, clo, slo = c
+    up = np.zeros(len(e))
+    t = cla * up - sla * n  # enu2uvw
+    w = sla * up + cla * n
+    x = x0 + (clo * t - slo * e)
+    y = y0 + (slo * t + clo * e)
+    z = z0 + w
+    r = np.sqrt(x**2 + y**2 + z**2)  # ecef2geodetic
+    big_e = np.sqrt(_A**2 - _B**2)
+    u = np.sqrt(0.5 * (r**2 - big_e**2) + 0.5 * np.hypot(r**2 - big_e**2, 2 * big_e * z))
+    hxy = np.hypot(x, y)
+    if not ((np.abs(u) > 1e-8) & (np.abs(hxy) > 1e-8)).all():  # np.isclose(., 0) there
+        return None
+    hue = np.hypot(u, big_e)
+    beta = np.arctan(hue / u * z / hxy)
+    beta = beta + ((_B * u - _A * hue + big_e**2) * np.sin(beta)) / (
+        _A * hue * 1 / np.cos(beta) - big_e**2 * np.cos(beta)
     )
-    return np.asarray(lat), np.asarray(lon), alt0 + pos[:, 2]
+    lat = np.arctan(_A / _B * np.tan(beta))
+    lim = np.pi / 2 - np.finfo(beta.dtype).eps
+    lat = np.where(beta >= lim, np.pi / 2, lat)
+    lat = np.where(beta <= -lim, -np.pi / 2, lat)
+    return np.degrees(lat), np.degrees(np.arctan2(y, x))
 
 
 def geodetic_to_enu(
