@@ -457,6 +457,16 @@ def ball_cut_steps(
     return bad, v[bad] / speed[bad, None]
 
 
+def turned_about_vertical(normals: Array, angle: float) -> Array:
+    """Unit normals (k, 3) turned by ``angle`` [rad] about the vertical (counter-clockwise
+    seen from above): still unit, the same vertical component."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = normals.copy()
+    out[:, 0] = c * normals[:, 0] - s * normals[:, 1]
+    out[:, 1] = s * normals[:, 0] + c * normals[:, 1]
+    return out
+
+
 def ball_cuts(
     state: Array,
     u: Array,
@@ -466,14 +476,19 @@ def ball_cuts(
     near: float | None = None,
     rtol_rest: float | None = None,
     inset: float = 0.0,
+    fan: float = 0.0,
 ) -> Rows:
     """The tangent cuts of :func:`ball_cut_steps` as rows on the stacked inputs u (3M,),
-    tangent to the ball of radius (1 - inset) v_max."""
+    tangent to the ball of radius (1 - inset) v_max; with ``fan`` also, at each of those
+    steps, the cuts whose normals are turned by +-fan rad about the vertical."""
     m = len(u) // 3
     v = predicted_velocities(state, u, ts)
     bad, nrm = ball_cut_steps(v, v_max, rtol, near, rtol_rest)
     if not bad.size:
         return Rows(np.zeros((0, 3 * m)), np.zeros(0), ())
+    if fan:
+        bad = np.concatenate([bad, bad, bad])
+        nrm = np.vstack([nrm, turned_about_vertical(nrm, fan), turned_about_vertical(nrm, -fan)])
     vk = linear_state(state)[3:6]
     S = velocity_map(m, ts)
     g = np.array([n @ S[3 * i : 3 * i + 3] for i, n in zip(bad, nrm, strict=True)])

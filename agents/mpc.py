@@ -57,6 +57,16 @@ BALL_RTOL_REST = 1e-6
 # solves, 3.13 -> 2.64 s per run; the speed where a cut binds is 2.5 cm/s (at 910 km/h) below
 # Vmax. Both forms cut alike (the same rule).
 BALL_INSET = 1e-4
+# The seed's cuts (the last solution, shifted) fan out: at each seeded step also the tangent
+# planes whose normals are turned +-0.04 rad about the vertical. In Sim 2 the far steps'
+# directions turn by 0.014-0.05 rad from one step to the next (their excess after the seed was
+# 1e-4..1e-3 of Vmax), beyond the inset's cover, so the seeded cut alone took another round.
+# 500 steps: 1.45 -> 1.27 solves and 27.7 -> 24.3 piqp iterations per step (+-0.03: 1.36;
+# +-0.05: 1.25 / 24.1; +-0.06: 1.32; turned up and down as well, +-0.04: 1.27 / 24.8). They
+# are tangent to the inset ball, as the seed's own cut: the optimum moves only within the
+# inset's band (120 recorded Sim 2 steps: u_0 within 1.6e-5 relative, the far steps' bounds
+# within 9e-4 of the largest; tests/test_statespace_mpc.py).
+BALL_FAN_RAD = 0.04
 BALL_RTOL = 1e-10  # the 2-norm programs: (3.34) to 1e-10 on every step
 PIQP_MAX_ITER = 500
 # piqp's tolerances for both forms. The far horizon steps weigh little in (5.23) (mu_d^19 ~
@@ -88,13 +98,15 @@ class BallRule:
     ball are valid anywhere: they change no optimum, they only save re-solves). A predicted
     velocity is cut when it leaves the ball by more than ``rtol`` (step 1) or ``rtol_rest``
     (steps 2..M); with ``near``, once any step leaves it every step above near * Vmax is cut.
-    A cut is tangent to the ball of radius (1 - ``inset``) Vmax (valid for the ball too)."""
+    A cut is tangent to the ball of radius (1 - ``inset``) Vmax (valid for the ball too); a
+    seeded step also gets the cuts of its normal turned by +-``fan`` rad about the vertical."""
 
     seed: bool = True
     near: float | None = BALL_NEAR
     rtol: float = 1e-9
     rtol_rest: float | None = BALL_RTOL_REST
     inset: float = BALL_INSET
+    fan: float = BALL_FAN_RAD
 
     @property
     def seed_cuts_rtol(self) -> float:
@@ -456,7 +468,7 @@ class ComponentwiseMPC:
         seed = getattr(self, "_seed_u", None)
         if rule.seed and seed is not None:  # the last solution, shifted
             add(ball_cuts(state, seed, self.ts, v_max, rtol=rule.seed_cuts_rtol,
-                          inset=rule.inset))  # fmt: skip
+                          inset=rule.inset, fan=rule.fan))  # fmt: skip
         for _ in range(MAX_ROUNDS):
             res = self._solve_qp(P, c, G, hu, x_l)
             iters += int(res.info.iter)

@@ -39,6 +39,7 @@ from agents.constraints import (
     ball_factors,
     limit_scalars,
     position_map,
+    turned_about_vertical,
     worst_case_speeds,
 )
 from agents.models import PSI
@@ -703,11 +704,13 @@ class _StateSpaceProgram:
         retries0 = self.retries
         self._solver_s = 0.0
         cu = self._cu_flat
-        if rule.seed and self._seed_u is not None:  # the last solution, shifted
+        if rule.seed and self._seed_u is not None:  # the last solution, shifted, fanned out
             steps, nrm = self._ball_steps(self._seed_u, self._seed_thr, None)
             if steps.size:
-                cuts += steps.size
-                self._add_ball_cuts(steps, nrm)
+                fans = (rule.fan, -rule.fan) if rule.fan else ()
+                for normals in (nrm, *(turned_about_vertical(nrm, a) for a in fans)):
+                    cuts += steps.size
+                    self._add_ball_cuts(steps, normals)
         for r in range(MAX_ROUNDS):
             x, it, ms, status = self._run(cuts_only=r > 0)
             iters, piqp_ms = iters + it, piqp_ms + ms

@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from agents import linearization as fl
-from agents.constraints import ball_cuts, horizon_rows, predicted_velocities, velocity_map
+from agents.constraints import (
+    ball_cuts,
+    horizon_rows,
+    predicted_velocities,
+    turned_about_vertical,
+    velocity_map,
+)
 from agents.limits import Limits
+from agents.models import linear_state
 from agents.params import preset
 
 M, TS = 20, 2.0
@@ -155,3 +162,28 @@ def test_thrust_bounds_are_the_exact_extremes_over_the_alpha_range():
         s_max = np.min(p.thrust_max_n * np.cos(al) - drag)
         assert s_min - 1e-6 <= t_min <= s_min + 1e-3  # exact max >= sampled, barely
         assert s_max - 1e-6 <= t_max <= s_max + 1e-6
+
+
+def test_a_fanned_cut_is_a_tangent_plane_of_the_same_ball():
+    """ball_cuts' fan: each cut step thrice, the normals turned +-angle about the vertical
+    (unit, same vertical part, the horizontal parts that angle apart); every row is tangent
+    to the inset ball: its right-hand side puts the ball's point along its normal on it."""
+    rng = np.random.default_rng(4)
+    n = rng.normal(size=(6, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    t = turned_about_vertical(n, 0.04)
+    assert np.allclose(np.linalg.norm(t, axis=1), 1.0) and np.array_equal(t[:, 2], n[:, 2])
+    cos = np.einsum("ka,ka->k", n[:, :2], t[:, :2]) / np.hypot(n[:, 0], n[:, 1]) ** 2
+    assert np.allclose(cos, np.cos(0.04))
+    p = preset("thesis-sim2")
+    state = np.array([0.0, 0.0, 9000.0, p.v_max_ms - 1.0, 0.3, 0.0, 60000.0])
+    u = np.tile([0.5, 0.2, 0.0], M)  # speeds up through Vmax
+    plain = ball_cuts(state, u, TS, p.v_max_ms, inset=1e-4)
+    fan = ball_cuts(state, u, TS, p.v_max_ms, inset=1e-4, fan=0.04)
+    k = len(plain.h)
+    assert k > 0 and len(fan.h) == 3 * k and np.array_equal(fan.G[:k], plain.G[:k])
+    v_k = linear_state(state)[3:6]
+    for g, h in zip(fan.G, fan.h, strict=True):  # n . (v_k + Ts sum_j<=i u_j) <= r
+        nrm = g[0:3] / TS
+        assert np.isclose(np.linalg.norm(nrm), 1.0)
+        assert np.isclose(h, (1 - 1e-4) * p.v_max_ms - nrm @ v_k, rtol=0.0, atol=1e-9)

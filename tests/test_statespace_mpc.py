@@ -13,7 +13,7 @@ from agents.constraints import alpha_range, step_limits
 from agents.hold_margin import hold_margin
 from agents.linearization import inverse
 from agents.models import linear_state, rhs
-from agents.mpc import ComponentwiseMPC, TwoNormMPC
+from agents.mpc import BALL_FAN_RAD, ComponentwiseMPC, TwoNormMPC
 from agents.params import preset
 from agents.sparse_pattern import SparsePattern
 from fleet.analysis.summary import summary
@@ -90,6 +90,34 @@ def test_both_forms_give_the_same_u0_and_bounds_over_200_recorded_steps(name, pr
     assert len(calls) == 200
     du, dh = compare(ac, calls)
     assert du <= 1e-6 and dh <= 1e-6, (du, dh)
+
+
+def test_the_fanned_seed_cuts_keep_the_solution_within_the_inset_and_save_rounds():
+    """The seed's cuts fanned out +-BALL_FAN_RAD about the vertical (agents.mpc): tangent
+    planes of the ball of radius (1 - BALL_INSET) Vmax, as the seed's own cut, so the optimum
+    moves only within that band. On 120 recorded Sim 2 steps, against the seed's cuts alone
+    (measured: u_0 within 1.6e-5 relative, the bounds within 9.2e-4 of the largest, i.e. 5 cm
+    on 50 m, at the far steps), in both forms, on fewer piqp iterations (2390 against 2534 in
+    the state-space form)."""
+    ac, calls = record("thesis-sim2", 120)
+    c, p = ac.controller, ac.params
+    for cls in (ssm.StateSpaceComponentwiseMPC, ComponentwiseMPC):
+        fan, alone = cls(p, c.horizon, c.ts_s), cls(p, c.horizon, c.ts_s)
+        assert fan.ball_rule.fan == BALL_FAN_RAD > 0.0
+        alone.ball_rule = dataclasses.replace(fan.ball_rule, fan=0.0)
+        its, du, dh = np.zeros(2), 0.0, 0.0
+        for state, ref, psi, wind, rest, seed in calls:
+            got = []
+            for j, mpc in enumerate((fan, alone)):
+                mpc._seed_u = None if seed is None else seed.copy()
+                got.append(mpc.solve(state, ref, psi, wind, rest))
+                its[j] += got[-1].iterations
+            a, b = got
+            assert a.status == b.status == "solved"
+            du = max(du, np.linalg.norm(a.u[0] - b.u[0]) / max(np.linalg.norm(b.u[0]), 1e-12))
+            dh = max(dh, float(np.abs(a.h - b.h).max() / np.abs(b.h).max()))
+        assert du <= 1e-4 and dh <= 2e-3, (cls.__name__, du, dh)
+        assert its[0] < 0.97 * its[1], (cls.__name__, its)
 
 
 OTHER_PROGRAMS = [
