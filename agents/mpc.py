@@ -65,7 +65,9 @@ BALL_INSET = 1e-4
 # +-0.05: 1.25 / 24.1; +-0.06: 1.32; turned up and down as well, +-0.04: 1.27 / 24.8). They
 # are tangent to the inset ball, as the seed's own cut: the optimum moves only within the
 # inset's band (120 recorded Sim 2 steps: u_0 within 1.6e-5 relative, the far steps' bounds
-# within 9e-4 of the largest; tests/test_statespace_mpc.py).
+# within 9e-4 of the largest; tests/test_statespace_mpc.py). What it saves is small: piqp's own
+# solve time 0.88 x, the solve rounds' wall time 0.95 x (1.51, 1.43 -> 1.42, 1.38 ms a step,
+# 2 pairs of 3 runs): each iteration costs more with three seeded cuts a step.
 BALL_FAN_RAD = 0.04
 BALL_RTOL = 1e-10  # the 2-norm programs: (3.34) to 1e-10 on every step
 PIQP_MAX_ITER = 500
