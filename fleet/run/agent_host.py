@@ -49,7 +49,9 @@ class AgentHost:
     workers: int = 1
     key: bytes | None = None
     wait_s: float = 60.0
-    linger_s: float = 2.0  # after the world's token goes, before agents still running stop
+    # after the world's token goes, how long agents still running have to send their reports
+    # and close (they exit on their own within ~0.3 s; on a loaded machine 2 s ran out)
+    linger_s: float = 10.0
 
     def check(self) -> None:
         """AgentHostError unless every aircraft is in the scenario, once."""
@@ -152,9 +154,11 @@ class AgentHost:
             t.start()
         while any(t.is_alive() for t in threads):
             if world_gone.wait(0.5) and any(p.poll() is None for _, p in procs):
-                time.sleep(self.linger_s)  # the agents' last messages (the reports) go out
+                end = time.monotonic() + self.linger_s  # their last messages (the reports)
                 for _, p in procs:
-                    if p.poll() is None:
+                    try:
+                        p.wait(max(0.0, end - time.monotonic()))
+                    except subprocess.TimeoutExpired:
                         p.terminate()
         sub.undeclare()
         for t in threads:
