@@ -467,6 +467,14 @@ def turned_about_vertical(normals: Array, angle: float) -> Array:
     return out
 
 
+def fanned(normals: Array, fan: float) -> tuple[Array, ...]:
+    """The cuts' normals (k, 3) and, with ``fan`` [rad], the same turned by +-fan about the
+    vertical (agents.mpc.BallRule.fan)."""
+    if not fan:
+        return (normals,)
+    return normals, turned_about_vertical(normals, fan), turned_about_vertical(normals, -fan)
+
+
 def ball_cuts(
     state: Array,
     u: Array,
@@ -486,9 +494,8 @@ def ball_cuts(
     bad, nrm = ball_cut_steps(v, v_max, rtol, near, rtol_rest)
     if not bad.size:
         return Rows(np.zeros((0, 3 * m)), np.zeros(0), ())
-    if fan:
-        bad = np.concatenate([bad, bad, bad])
-        nrm = np.vstack([nrm, turned_about_vertical(nrm, fan), turned_about_vertical(nrm, -fan)])
+    fans = fanned(nrm, fan)
+    bad, nrm = np.tile(bad, len(fans)), np.vstack(fans)
     vk = linear_state(state)[3:6]
     S = velocity_map(m, ts)
     g = np.array([n @ S[3 * i : 3 * i + 3] for i, n in zip(bad, nrm, strict=True)])

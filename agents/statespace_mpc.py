@@ -37,9 +37,9 @@ from numpy.typing import NDArray
 
 from agents.constraints import (
     ball_factors,
+    fanned,
     limit_scalars,
     position_map,
-    turned_about_vertical,
     worst_case_speeds,
 )
 from agents.models import PSI
@@ -707,8 +707,7 @@ class _StateSpaceProgram:
         if rule.seed and self._seed_u is not None:  # the last solution, shifted, fanned out
             steps, nrm = self._ball_steps(self._seed_u, self._seed_thr, None)
             if steps.size:
-                fans = (rule.fan, -rule.fan) if rule.fan else ()
-                for normals in (nrm, *(turned_about_vertical(nrm, a) for a in fans)):
+                for normals in fanned(nrm, rule.fan):
                     cuts += steps.size
                     self._add_ball_cuts(steps, normals)
         for r in range(MAX_ROUNDS):

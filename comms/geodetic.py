@@ -29,6 +29,7 @@ def enu_to_geodetic(pos: Array, origin: tuple[float, float, float]) -> tuple[Arr
 
 
 _A, _B = 6378137.0, 6356752.31424518  # WGS84's semi-axes, as pymap3d's Ellipsoid has them
+_E = np.sqrt(_A**2 - _B**2)  # its linear eccentricity, as ecef2geodetic computes it
 _ORIGINS: dict[tuple[float, float, float], tuple] = {}
 
 
@@ -52,15 +53,14 @@ def _plane_to_geodetic(e: Array, n: Array, origin: tuple[float, float, float]) -
     y = y0 + (slo * t + clo * e)
     z = z0 + w
     r = np.sqrt(x**2 + y**2 + z**2)  # ecef2geodetic
-    big_e = np.sqrt(_A**2 - _B**2)
-    u = np.sqrt(0.5 * (r**2 - big_e**2) + 0.5 * np.hypot(r**2 - big_e**2, 2 * big_e * z))
+    u = np.sqrt(0.5 * (r**2 - _E**2) + 0.5 * np.hypot(r**2 - _E**2, 2 * _E * z))
     hxy = np.hypot(x, y)
     if not ((np.abs(u) > 1e-8) & (np.abs(hxy) > 1e-8)).all():  # np.isclose(., 0) there
         return None
-    hue = np.hypot(u, big_e)
+    hue = np.hypot(u, _E)
     beta = np.arctan(hue / u * z / hxy)
-    beta = beta + ((_B * u - _A * hue + big_e**2) * np.sin(beta)) / (
-        _A * hue * 1 / np.cos(beta) - big_e**2 * np.cos(beta)
+    beta = beta + ((_B * u - _A * hue + _E**2) * np.sin(beta)) / (
+        _A * hue * 1 / np.cos(beta) - _E**2 * np.cos(beta)
     )
     lat = np.arctan(_A / _B * np.tan(beta))
     lim = np.pi / 2 - np.finfo(beta.dtype).eps

@@ -34,25 +34,23 @@ class _Layout:
     cls: type
     size: int
     crc_extra: bytes
-    spans: tuple[tuple[int, int], ...]  # (wire index, length; 0: a scalar) of each argument
-    text: tuple[int, ...]  # the arguments that are char arrays (bytes on the wire)
-    # the unpacked wire values -> the arguments, one expression per type (made from ``spans``
-    # and ``text`` by _arguments_of: ~2.5 x faster than walking them for every frame)
+    # the unpacked wire values -> the arguments, one expression per type (_arguments_of:
+    # ~2.5 x faster than walking the arguments' spans for every frame)
     build: Callable[[tuple], list]
 
     @classmethod
     def of(cls, msgtype: type) -> _Layout:
         lens, orders = msgtype.lengths, msgtype.orders
         wire = msgtype.unpacker.unpack(bytes(msgtype.unpacker.size))  # the wire's types
-        spans, text = [], []
+        spans, text = [], []  # (wire index, length; 0: a scalar) of each argument; char arrays
         for i, o in enumerate(orders):
             tip, n = sum(lens[:o]), lens[o]
             if isinstance(wire[tip], bytes):
                 text.append(i)
             # decode's rule: a length-1 field or a char array is one value, others a list
             spans.append((tip, 0 if n == 1 or isinstance(wire[tip], bytes) else n))
-        return cls(msgtype, msgtype.unpacker.size, bytes((msgtype.crc_extra,)), tuple(spans),
-                   tuple(text), _arguments_of(spans, text))  # fmt: skip
+        return cls(msgtype, msgtype.unpacker.size, bytes((msgtype.crc_extra,)),
+                   _arguments_of(spans, text))  # fmt: skip
 
     def arguments(self, payload: bytes) -> list:
         return self.build(self.cls.unpacker.unpack(payload))

@@ -197,8 +197,14 @@ class SharedTable:
         key, p, v = self.keys[row], self.pos[row], self.vel[row]
         if it is None:
             return OtherAircraft(key, p, v)
-        tw = None if it.next_tw is None else (it.next_tw.t_s, it.next_tw[2:5])
-        return OtherAircraft(key, p, v, path_t=it.times, path=it.positions, next_tw=tw)
+        return OtherAircraft(key, p, v, path_t=it.times, path=it.positions,
+                             next_tw=_next_tw(it))  # fmt: skip
+
+
+def _next_tw(it: Intent) -> tuple[float, tuple[float, float, float]] | None:
+    """An intent's next TW as OtherAircraft takes it: (time, centre)."""
+    tw = it.next_tw
+    return None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z))
 
 
 @dataclass(frozen=True)
@@ -519,11 +525,10 @@ class AgentNode:
             if it is None:
                 return OtherAircraft(keys[j], pos[j], vel[j])
             bh, bv = it.separation_bounds
-            tw = it.next_tw
             r = it.resolving(own)
             return OtherAircraft(
                 keys[j], pos[j], vel[j], path_t=it.times, path=it.positions, bound_h=bh,
-                bound_v=bv, next_tw=None if tw is None else (tw.t_s, (tw.x, tw.y, tw.z)),
+                bound_v=bv, next_tw=_next_tw(it),
                 kept=np.array([[q.nx, q.ny, q.nz] for q in it.resolutions if q.icao != own]
                               ).reshape(-1, 3),
                 resolving=None if r is None else TheirResolution(
