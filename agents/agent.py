@@ -43,8 +43,9 @@ REPLAN_LEAD_S = 30.0  # a TW closer in time than this is not planned through
 FORMULATIONS = ("state-space", "condensed")
 
 Array = NDArray[np.float64]
-# (positions (K, 3), times (T,)) -> the forecast wind averaged over the positions at each time,
-# (T, 3) [m/s] (fleet.world.wind.forecast.Forecast.mean_times)
+# (A point sets (A, K, 3), times (T,)) -> the forecast wind averaged over each set at each
+# time, (A, T, 3) [m/s] (fleet.world.wind.forecast.Forecast.box_means); a set's row must not
+# depend on the others given with it (a process averages all its agents' boxes in one call)
 ForecastFn = Callable[[Array, Array], Array]
 # (positions (M, 3), times (M,)) -> the ensemble members' deviations from the forecast at each
 # position at its time, (n_members, M, 3) [m/s] (Forecast.member_deviations)
@@ -62,6 +63,28 @@ def _unit_box(m: int, ts: float, gamma_min: float, gamma_max: float, n: int) -> 
     return box
 
 
+def box_points(
+    states: Array, m: int, ts: float, gamma_min: float, gamma_max: float, n: int = 4
+) -> Array:
+    """The grid of n^3 points of the box of (5.4) around each aircraft, (A, n^3, 3), for the
+    states (A, 7): [-V Ts, V M Ts] x [-V Ts M/2, V Ts M/2] x [V Ts M sin(gamma_min), V Ts M
+    sin(gamma_max)] in the aircraft's frame, rotated by Rz(psi_k) Ry(gamma_k). Element by
+    element: each aircraft's points are the same bits alone or among others."""
+    box = _unit_box(m, ts, gamma_min, gamma_max, n)
+    rot = np.empty((len(states), 3, 3))
+    for r, (psi, gam) in zip(rot, states[:, [PSI, GAMMA]].tolist(), strict=True):
+        cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
+        r[:] = ((cp * cg, -sp, -cp * sg), (sp * cg, cp, -sp * sg), (sg, 0.0, cg))  # Rz Ry
+    vb = states[:, V, None, None] * box  # (A, K, 3)
+    out = np.empty_like(vb)
+    for c in range(3):
+        r = rot[:, c, :, None]  # (A, 3, 1): row c of each rotation
+        out[:, :, c] = states[:, c, None] + (
+            vb[:, :, 0] * r[:, 0] + vb[:, :, 1] * r[:, 1] + vb[:, :, 2] * r[:, 2]
+        )
+    return out
+
+
 def box_average_forecast(
     forecast: ForecastFn,
     state: Array,
@@ -72,14 +95,28 @@ def box_average_forecast(
     gamma_max: float,
     n: int = 4,
 ) -> Array:
-    """(5.4): the forecast averaged over the box [-V Ts, V M Ts] x [-V Ts M/2, V Ts M/2] x
-    [V Ts M sin(gamma_min), V Ts M sin(gamma_max)] around the aircraft, oriented by psi_k and
-    gamma_k, at each time k+i, i = 0..M-1 (a grid of n^3 points). Returns (M, 3)."""
-    v, psi, gam = float(state[V]), float(state[PSI]), float(state[GAMMA])
-    cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
-    rot = np.array([[cp * cg, -sp, -cp * sg], [sp * cg, cp, -sp * sg], [sg, 0.0, cg]])  # Rz Ry
-    pts = state[0:3] + (v * _unit_box(m, ts, gamma_min, gamma_max, n)) @ rot.T
-    return forecast(pts, t + ts * np.arange(m))
+    """(5.4): the forecast averaged over the box of :func:`box_points` around the aircraft at
+    each time k+i, i = 0..M-1. Returns (M, 3)."""
+    pts = box_points(np.asarray(state, dtype=float)[None], m, ts, gamma_min, gamma_max, n)
+    return forecast(pts, t + ts * np.arange(m))[0]
+
+
+def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[Array | None]:
+    """Each agent's :meth:`Agent.forecast_model` at its state (7,) and time t, (M, 3) each, in
+    one forecast call per forecast and horizon shared (the same bits as one by one); None for
+    an agent without a forecast (it makes its own zeros)."""
+    out: list[Array | None] = [None] * len(agents)
+    groups: dict[tuple, list[int]] = {}
+    for i, ag in enumerate(agents):
+        if ag.forecast is not None:
+            key = (ag.forecast, ag.m, ag.ts, ag.p.gamma_min_rad, ag.p.gamma_max_rad)
+            groups.setdefault(key, []).append(i)
+    for (fn, m, ts, g_lo, g_hi), members in groups.items():
+        st = np.array([states[i] for i in members], dtype=float).reshape(-1, 7)
+        winds = fn(box_points(st, m, ts, g_lo, g_hi), t + ts * np.arange(m))
+        for i, w in zip(members, winds, strict=True):
+            out[i] = w
+    return out
 
 
 @dataclass
@@ -190,7 +227,7 @@ class Agent:
         ok = np.all(rows.G @ u <= rows.h + 1e-9) and speed <= lim.v_max[0]
         return u if ok else np.zeros(3)
 
-    def _forecast_model(self, state: Array, t: float) -> Array:
+    def forecast_model(self, state: Array, t: float) -> Array:
         """The deterministic wind model of the horizon, (5.4): (M, 3)."""
         if self.forecast is None:
             return np.zeros((self.m, 3))
@@ -286,10 +323,15 @@ class Agent:
         return (pos[i0 : i0 + len(tt)], psi[i0 : i0 + len(tt)]) if on_grid else p.track(tt)
 
     def step(
-        self, t: float, state: Array, traffic: Picture | list[OtherAircraft] | None = None
+        self,
+        t: float,
+        state: Array,
+        traffic: Picture | list[OtherAircraft] | None = None,
+        wf: Array | None = None,
     ) -> AgentStep:
         """The control for [t, t + Ts) from the measured state (7,), and with ``traffic`` (the
-        other aircraft of the picture) conflict detection and resolution.
+        other aircraft of the picture) conflict detection and resolution. ``wf``: this step's
+        :meth:`forecast_model`, when the host made it (:func:`forecast_models`).
 
         With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
         linearization (6.1) and the limits use it, and the mismatch acts as an extra
@@ -307,7 +349,8 @@ class Agent:
             self.ar.update(ws)
             self.field.update(x_prev[0:3], t - self.ts, ws)
             self._ws_last = ws
-        wf = self._forecast_model(state, t)
+        if wf is None:
+            wf = self.forecast_model(state, t)
         winds = self._winds(wf, state, t)
         ref_pos, psi_r = self._plan_track(t + self.ts * np.arange(1, self.m + 1))
         rest = None

@@ -707,11 +707,11 @@ def test_ensemble_wind_model_uses_the_members_as_scenarios(tmp_path):
     sc = load_scenario(_ensemble_scenario(tmp_path))
     assert sc.aircraft[0].controller.wind_model == "ensemble"
     fc = build_truth_wind(sc).forecast
-    agent = make_agent(sc, sc.aircraft[0], plan_aircraft(sc.aircraft[0]), fc.mean_times,
+    agent = make_agent(sc, sc.aircraft[0], plan_aircraft(sc.aircraft[0]), fc.box_means,
                        ensemble_of(fc))  # fmt: skip
     ac = sc.aircraft[0]
     state = np.array([*ac.initial.position_m, ac.speed_ms, 0.0, 0.0, ac.params.mass_kg])
-    wf = agent._forecast_model(state, 0.0)
+    wf = agent.forecast_model(state, 0.0)
     winds = agent._winds(wf, state, 0.0)
     assert winds.shape == (4, agent.m, 3)
     np.testing.assert_allclose(winds - wf[None], fc.member_deviations(

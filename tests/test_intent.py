@@ -233,13 +233,13 @@ class Spy:
         real_take = agent_node.AgentNode.take_step
         real_control = agent_node.AgentNode.control
 
-        def control(node, k, t, state):  # noqa: ANN001, ANN202
+        def control(node, k, t, state, wf=None):  # noqa: ANN001, ANN202
             spy.plans[node.id] = node.agent.plan.tws
             node.agent._spy = (node.id, k)
-            return real_control(node, k, t, state)
+            return real_control(node, k, t, state, wf)
 
-        def step(agent, t, state, traffic=None):  # noqa: ANN001, ANN202
-            st = real_step(agent, t, state, traffic)
+        def step(agent, t, state, traffic=None, wf=None):  # noqa: ANN001, ANN202
+            st = real_step(agent, t, state, traffic, wf)
             aid, k = agent._spy
             spy.steps[aid][k] = st
             return st
@@ -247,18 +247,19 @@ class Spy:
         def took(real):  # noqa: ANN001, ANN202
             # a step comes as a payload (_on_state) or as a host's decoded table (take_step,
             # which falls back to _on_state for rows it cannot share): recorded once
-            def took_in(node, *a):  # noqa: ANN001, ANN002, ANN202
+            def took_in(node, *a, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
                 if getattr(node, "_spy_in", False):
-                    return real(node, *a)
+                    return real(node, *a, **kw)
                 before = node.steps_done
                 node._spy_in = True
                 try:
-                    real(node, *a)
+                    out = real(node, *a, **kw)
                 finally:
                     node._spy_in = False
                 spy.pictures[node.id].append(
                     (before, dict(node.intents), dict(node.dec.counts.as_dict()))
                 )
+                return out
 
             return took_in
 

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fleet.scenario import load_scenario, resolve_scenario_path
+from fleet.scenario import load_scenario, parse_scenario, resolve_scenario_path
 from fleet.world.wind.build import build_truth_wind
 from fleet.world.wind.forecast import JetParams, synthetic_forecast
 from fleet.world.wind.grid import WindGrid, interpolate
@@ -335,6 +335,54 @@ def test_box_mean_of_the_forecast_equals_the_mean_of_its_samples():
         np.testing.assert_allclose(
             fc.mean_times(pts, t), fc.sample_times(pts, t).mean(axis=1), atol=1e-12
         )
+
+
+def test_box_means_of_many_sets_are_each_sets_own_bits():
+    """Forecast.box_means of 40 point sets at once: each set's row is mean_times of that set
+    alone, bit for bit, and a slice of the sets gives the same rows (a process averages all
+    its agents' boxes in one call; workers 1 and 2 must fly the same bits)."""
+    sc = load_scenario(resolve_scenario_path("thesis-sim2"))
+    fc = build_truth_wind(sc).forecast
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-1, 1, (40, 64, 3)) * [20e3, 10e3, 500] + [-5e4, -4e4, 6e3]
+    for t0 in (-50.0, 1234.5, 1e6):
+        t = t0 + 2.0 * np.arange(20)
+        every = fc.box_means(pts, t)
+        assert every.shape == (40, 20, 3)
+        for a in (0, 17, 39):
+            np.testing.assert_array_equal(every[a], fc.mean_times(pts[a], t))
+        np.testing.assert_array_equal(fc.box_means(pts[11:29], t), every[11:29])
+        np.testing.assert_allclose(every[5], fc.sample_times(pts[5], t).mean(axis=1), atol=1e-12)
+
+
+def test_the_agents_forecast_models_at_once_equal_each_agents_own():
+    """agents.agent.forecast_models (one forecast call for a host's agents) against each
+    agent's forecast_model, bit for bit; the box points against (5.4)'s rotation Rz(psi)
+    Ry(gamma) of the unit box scaled by V, as a matrix product."""
+    from agents.agent import _unit_box, box_points, forecast_models
+    from fleet.run.agents import make_agent
+    from fleet.scenario.planning import plan_aircraft
+    from fleet.scenario.traffic import TrafficSpec, generate
+
+    sc = parse_scenario(generate(TrafficSpec(6, 3)), "<traffic>")
+    fc = build_truth_wind(sc).forecast
+    agents = [make_agent(sc, ac, plan_aircraft(ac), fc.box_means) for ac in sc.aircraft]
+    rng = np.random.default_rng(2)
+    states = [np.array([*ac.initial.position_m, 230.0, rng.uniform(-3, 3),
+                        rng.uniform(-0.05, 0.05), 6e4]) for ac in sc.aircraft]  # fmt: skip
+    together = forecast_models(agents, states, 36.0)
+    for ag, st, w in zip(agents, states, together, strict=True):
+        np.testing.assert_array_equal(w, ag.forecast_model(st, 36.0))
+    np.testing.assert_array_equal(forecast_models(agents[2:4], states[2:4], 36.0)[1], together[3])
+    st = states[1]
+    p = agents[1].p
+    cp, sp, cg, sg = np.cos(st[4]), np.sin(st[4]), np.cos(st[5]), np.sin(st[5])
+    rot = np.array([[cp * cg, -sp, -cp * sg], [sp * cg, cp, -sp * sg], [sg, 0.0, cg]])
+    box = _unit_box(20, 2.0, p.gamma_min_rad, p.gamma_max_rad, 4)
+    np.testing.assert_allclose(box_points(st[None], 20, 2.0, p.gamma_min_rad, p.gamma_max_rad)[0],
+                               st[0:3] + (st[3] * box) @ rot.T, rtol=0, atol=1e-9)  # fmt: skip
+    assert forecast_models([make_agent(sc, sc.aircraft[0], agents[0].plan, None)], states[:1],
+                           0.0) == [None]  # fmt: skip
 
 
 def _two_truths(g, step_s=3.7):

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {a.scenario}: no aircraft {', '.join(unknown)}", file=sys.stderr)
         return 2
     fc = agent_forecast(sc)
-    forecast = fc.mean_times if fc is not None else None
+    forecast = fc.box_means if fc is not None else None
     o = sc.origin
     origin = (o.lat_deg, o.lon_deg, o.alt_m)
     bus = ZenohBus(connect=a.connect, router=a.router)

@@ -34,7 +34,7 @@ class InProcessHost:
     ) -> WorldRecord:
         sc, bus, pub = prep.scenario, recording.bus, recording.publisher
         fc = prep.wind.forecast
-        forecast = fc.mean_times if fc is not None else None
+        forecast = fc.box_means if fc is not None else None
         # every ADSB_VEHICLE and intent frame decoded once, not once per agent (the world's
         # decoder takes the intents from the commands into it)
         frames = FrameCache(self.key)

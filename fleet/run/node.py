@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.agent import Agent, AgentStep
+from agents.agent import Agent, AgentStep, forecast_models
 from agents.avoidance import OtherAircraft, Picture, TheirResolution, expected_paths
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
@@ -303,18 +303,59 @@ def delivery(
     to each receiver's own parse): an error there is the caller's."""
     by_id = {nd.id: nd for nd in nodes}
 
+    def guarded(fn: Callable[[], object]) -> object:
+        try:
+            return fn()
+        except Exception as exc:
+            if on_error is None:
+                raise
+            on_error(exc)
+            return None
+
     def deliver(step: StepTraffic) -> None:
         table = shared_traffic(step, dec, origin)
+        took: list[tuple[AgentNode, list]] = []
         for row in step.agents:
-            aid, others, state = row
-            try:
-                by_id[aid].take_step(table, others, state, lambda r=row: step.payload(r))
-            except Exception as exc:
-                if on_error is None:
-                    raise
-                on_error(exc)
+            nd = by_id[row[0]]
+            todo = guarded(lambda nd=nd, row=row: nd.take_step(
+                table, row[1], row[2], lambda: step.payload(row), defer=True))  # fmt: skip
+            if todo is not None:
+                took.append((nd, todo))
+        wf = ahead_forecasts(took)
+        for (nd, todo), w in zip(took, wf, strict=True):
+            guarded(lambda nd=nd, todo=todo, w=w: nd.run_states(todo, w))
 
     return deliver
+
+
+def control_state(m: object) -> np.ndarray:
+    """The state (7,) of a TWFLEET_STATE message (agents.models layout)."""
+    return np.array([m.x, m.y, m.z, m.tas, m.psi, m.gamma, m.mass])  # type: ignore[attr-defined]
+
+
+def ahead_forecasts(took: list[tuple[AgentNode, list]]) -> list[np.ndarray | None]:
+    """The forecast model (5.4) of each node's first control step among its TWFLEET_STATEs
+    ``took``, for all in one call per forecast (agents.agent.forecast_models; the same bits
+    as each agent's own). None where there is no step, or for all when the batch raises (a
+    bad state): each agent then makes its own, and only that one fails."""
+    out: list[np.ndarray | None] = [None] * len(took)
+    at, agents, states, times = [], [], [], []
+    for i, (nd, todo) in enumerate(took):
+        m = next((m for m in todo if m.step != END), None)
+        if m is not None:
+            at.append(i)
+            agents.append(nd.agent)
+            states.append(control_state(m))
+            times.append(float(m.t))
+    if not at or any(t != times[0] for t in times):
+        return out
+    try:
+        made = forecast_models(agents, states, times[0])
+    except Exception:  # noqa: BLE001 (each agent's own step reports it)
+        return out
+    for i, w in zip(at, made, strict=True):
+        out[i] = w
+    return out
 
 
 class AgentNode:
@@ -387,6 +428,10 @@ class AgentNode:
     def _on_state(self, key: str, payload: bytes) -> None:
         """One payload per step: the traffic (ADSB_VEHICLE of every aircraft in range), their
         intents, then this aircraft's TWFLEET_STATE; step END ends the run."""
+        self.run_states(self._take_payload(payload))
+
+    def _take_payload(self, payload: bytes) -> list:
+        """:meth:`_on_state`'s parse: the picture kept, the TWFLEET_STATEs it brought."""
         todo = []
         with self._lock:
             # the ADSB_VEHICLEs this process already took in come with their TrafficReport,
@@ -427,20 +472,34 @@ class AgentNode:
                 self._velocity = {r.icao: v for r, _, v in entries}
                 self._shared = None
                 self._intents_in = self._intents(parts, adsb) if parts else {}
-        self._run(todo)
+        return todo
 
     def take_step(
-        self, table: SharedTable, others: list[int], state: bytes, payload: Callable[[], bytes]
-    ) -> None:
+        self,
+        table: SharedTable,
+        others: list[int],
+        state: bytes,
+        payload: Callable[[], bytes],
+        defer: bool = False,
+    ) -> list:
         """A step as a process that decoded its traffic once hands it over (shared_traffic):
         the table, the aircraft in range (the world's order) and this agent's TWFLEET_STATE
         frame. Equal to ``_on_state`` of the payload they make (``payload()``), counts
         included; with a row that could not be shared (or this aircraft's own), that payload
-        is taken whole."""
+        is taken whole. ``defer``: the TWFLEET_STATEs are returned for :meth:`run_states`
+        instead of run (a host that batches its agents' work of the step)."""
         rows = table.rows(others)
         if not table.shared[rows].all() or np.any(table.icao[rows] == self._own_icao):
-            self._on_state(self._state_key, payload())
-            return
+            todo = self._take_payload(payload())
+        else:
+            todo = self._take_table(table, rows, state)
+        if not defer:
+            self.run_states(todo)
+            return []
+        return todo
+
+    def _take_table(self, table: SharedTable, rows: np.ndarray, state: bytes) -> list:
+        """:meth:`take_step`'s parse of this agent's rows of the table and its state frame."""
         todo = []
         with self._lock:
             for m in self.dec.decode(state):
@@ -457,18 +516,19 @@ class AgentNode:
                 bad = int(table.bad[rows].sum())
                 if bad:
                     self.dec.reject("bad_intent", bad)
-        self._run(todo)
+        return todo
 
-    def _run(self, todo: list) -> None:
-        """The TWFLEET_STATEs a payload brought: control steps, or the end of the run."""
+    def run_states(self, todo: list, wf: np.ndarray | None = None) -> None:
+        """The TWFLEET_STATEs a payload brought: control steps, or the end of the run. ``wf``:
+        the first control step's forecast model, made by the host (forecast_models)."""
         if todo:
             self.started.set()
         for m in todo:
             if m.step == END:
                 self.ended.set()
                 continue
-            state = np.array([m.x, m.y, m.z, m.tas, m.psi, m.gamma, m.mass])
-            self.control(int(m.step), float(m.t), state)
+            self.control(int(m.step), float(m.t), control_state(m), wf)
+            wf = None
 
     # -- the control step --------------------------------------------------------------------
 
@@ -620,12 +680,13 @@ class AgentNode:
         self.telemetry.publish_message(self.id, "traffic", msg)
         self.published += 1
 
-    def control(self, k: int, t: float, state: np.ndarray) -> None:
+    def control(self, k: int, t: float, state: np.ndarray, wf: np.ndarray | None = None) -> None:
         """Control step k from the measured state: telemetry, then the intent and the command
         (last, so that the world, once it has every command, has every agent's telemetry of
-        the step too). The intent changes nothing in the flight: the world forwards it."""
+        the step too). The intent changes nothing in the flight: the world forwards it.
+        ``wf``: the step's forecast model if the host made it."""
         t_start = time.perf_counter()
-        st = self.agent.step(t, state, traffic=self._picture())
+        st = self.agent.step(t, state, traffic=self._picture(), wf=wf)
         status = STATUS_SOLVED
         if st.fallback:
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL

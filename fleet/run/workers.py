@@ -169,7 +169,7 @@ class WorkersHost:
         groups = split(len(sc.aircraft), self.workers)
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         fc = prep.wind.forecast
-        forecast = fc.mean_times if fc is not None else None
+        forecast = fc.box_means if fc is not None else None
         conns: list[Connection] = []
         procs: list[mp.process.BaseProcess] = []
         owner: dict[str, int] = {}

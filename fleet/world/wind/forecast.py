@@ -122,22 +122,29 @@ class Forecast:
 
     def mean_times(self, pos: Array, times: Array) -> Array:
         """The forecast averaged over the points ``pos`` (K, 3) at each of the times (T,):
-        (T, 3), equal to ``sample_times(pos, times).mean(axis=1)``. Interpolation in time and
-        the mean over the points are both linear: each forecast field's mean over the points
-        is computed once and the times interpolate between those means."""
-        idx, w = self.grid.weights(pos)
-        w = w / len(pos)
+        (T, 3), equal to ``sample_times(pos, times).mean(axis=1)``: :meth:`box_means` of one
+        point set."""
+        return self.box_means(np.asarray(pos, dtype=float)[None], times)[0]
+
+    def box_means(self, pos: Array, times: Array) -> Array:
+        """:meth:`mean_times` of each of A point sets ``pos`` (A, K, 3) at the same times
+        (T,): (A, T, 3). Interpolation in time and the mean over the points are both linear:
+        each forecast field's mean over a set is computed once (one (1, 8K) x (8K, 3) product
+        per set) and the times interpolate between those means. A set's row is the same bits
+        alone or among others (a process averages all its agents' boxes in one call)."""
+        a, k = pos.shape[0], pos.shape[1]
+        idx, w = self.grid.weights(pos.reshape(-1, 3))
+        w = (w / k).reshape(a, 1, 8 * k)
+        idx = idx.reshape(a, 8 * k)
         ts = self.times_s
         t = np.minimum(np.maximum(np.asarray(times, dtype=float), ts[0]), ts[-1])
         if len(ts) == 1:
-            return np.broadcast_to(np.einsum("kj,kjc->c", w, self.wind[0][idx]), (len(t), 3))
+            return np.broadcast_to(w @ self.wind[0][idx], (a, len(t), 3))
         i0 = np.minimum(np.maximum(np.searchsorted(ts, t, side="right") - 1, 0), len(ts) - 2)
         f = ((t - ts[i0]) / (ts[i0 + 1] - ts[i0]))[:, None]
         first, last = int(i0.min()), int(i0.max()) + 1
-        means = np.array(
-            [np.einsum("kj,kjc->c", w, self.wind[i][idx]) for i in range(first, last + 1)]
-        )
-        return (1.0 - f) * means[i0 - first] + f * means[i0 - first + 1]
+        means = np.concatenate([w @ self.wind[i][idx] for i in range(first, last + 1)], axis=1)
+        return (1.0 - f) * means[:, i0 - first] + f * means[:, i0 - first + 1]
 
 
 @dataclass(frozen=True)
