@@ -27,7 +27,7 @@ from agents.params import AircraftParams
 from agents.statespace_mpc import StateSpaceComponentwiseMPC, StateSpaceTwoNormMPC
 from agents.trajectory.planner import PlanError, Trajectory
 from agents.trajectory.replan import replan
-from agents.wind_ar import ARRLS, reconstruct_wind
+from agents.wind_ar import ARRLS, impulse_matrices, reconstruct_wind
 from agents.wind_field_models import FieldModel, FieldReconstruction, ar1_scenarios
 
 WIND_MODELS = ("ar-rls", "field", "ar1", "none", "ensemble")
@@ -120,6 +120,33 @@ def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[
 
 
 @dataclass
+class Ahead:
+    """What a host made for an agent's step together with its other agents' (the same bits as
+    the agent's own): its forecast model (5.4) and its AR model's impulse-response matrices."""
+
+    wf: Array | None = None
+    psi: Array | None = None
+
+
+def steps_ahead(agents: list[Agent], states: list[Array], t: float) -> list[Ahead]:
+    """Start every agent's step at t from its state (7,) (:meth:`Agent.observe`: the RLS and
+    field updates), then make their forecast models and their AR models' Psi in one call each
+    (:func:`forecast_models`, agents.wind_ar.impulse_matrices); hand each its Ahead."""
+    for ag, st in zip(agents, states, strict=True):
+        ag.observe(t, st)
+    out = [Ahead(wf) for wf in forecast_models(agents, states, t)]
+    by_m: dict[int, list[int]] = {}
+    for i, ag in enumerate(agents):
+        if ag.uses_ar_scenarios:
+            by_m.setdefault(ag.m, []).append(i)
+    for m, members in by_m.items():
+        for i, psi in zip(members, impulse_matrices([agents[i].ar for i in members], m),
+                          strict=True):  # fmt: skip
+            out[i].psi = psi
+    return out
+
+
+@dataclass
 class AgentStep:
     inputs: Array  # (4,) original inputs (agents.models layout)
     u: Array  # (3,) applied FL input
@@ -205,6 +232,7 @@ class Agent:
         self.field = FieldReconstruction(field_model)
         self._ws_last = np.zeros(3)
         self._prev: tuple[Array, Array, Array] | None = None  # (x_lin, u, w_f used for [k-1, k))
+        self._observed: tuple[float, Array, Array] | None = None  # (t, state, x): observe()
         self._last: MPCResult | None = None
         self._age = 0  # steps since the last solved MPC
         self.tws = list(plan.tws)  # the scenario's TWs (a re-plan starts from the state)
@@ -243,7 +271,7 @@ class Agent:
             u[: self.m - 1] = self._last.u[1:]
         return np.vstack([state[None, 0:3], predict(linear_state(state), u, self.ts)[0][:-1]])
 
-    def _winds(self, wf: Array, state: Array, t: float) -> Array:
+    def _winds(self, wf: Array, state: Array, t: float, psi: Array | None = None) -> Array:
         m, n = self.m, self.n_scenarios + self.n_rest
         if not programs.program(self.program).uses_wind:
             return np.zeros((1, m, 3))
@@ -255,7 +283,7 @@ class Agent:
             return wf[None] + self.ensemble(pos, t + self.ts * np.arange(m))
         ar = None
         if self.wind_model == "ar-rls" and self.ar.ready:
-            ar = self.ar.scenarios(n, m, self.rng)  # None while the fit is explosive
+            ar = self.ar.scenarios(n, m, self.rng, psi)  # None while the fit is explosive
         if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and ar is None):
             # (5.12) from the field's known parameters; for "ar-rls" also the prior of the
             # first order + 1 steps, before RLS has the data to identify (5.7) (without it
@@ -322,25 +350,15 @@ class Agent:
                    and abs(tt[-1] - tt[0] - self.ts * (len(tt) - 1)) <= 1e-6)  # fmt: skip
         return (pos[i0 : i0 + len(tt)], psi[i0 : i0 + len(tt)]) if on_grid else p.track(tt)
 
-    def step(
-        self,
-        t: float,
-        state: Array,
-        traffic: Picture | list[OtherAircraft] | None = None,
-        wf: Array | None = None,
-    ) -> AgentStep:
-        """The control for [t, t + Ts) from the measured state (7,), and with ``traffic`` (the
-        other aircraft of the picture) conflict detection and resolution. ``wf``: this step's
-        :meth:`forecast_model`, when the host made it (:func:`forecast_models`).
-
-        With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
-        linearization (6.1) and the limits use it, and the mismatch acts as an extra
-        disturbance that the AR-RLS model of the reconstructed winds absorbs, as in (6.7)."""
+    def observe(self, t: float, state: Array) -> tuple[Array, Array]:
+        """The start of the step at t from the measured state (7,): the state as the controller
+        knows it (m_hat, Ch. 6) and its linear state, with the wind of the last step
+        reconstructed by (5.6) and taken in by the RLS (5.7)-(5.8) and the field. The step at
+        t (:meth:`step`) takes these; a host may call it first for all its agents."""
         if self.mass_error != 1.0:
             state = state.copy()
             state[MASS] = state[MASS] / self.mass_error
         x = linear_state(state)
-        events: list[tuple[str, str]] = []
         if self._prev is not None:
             # (5.6), minus the deterministic model that was used for that step, so that the
             # stochastic model identifies exactly what the deterministic one left out
@@ -349,9 +367,42 @@ class Agent:
             self.ar.update(ws)
             self.field.update(x_prev[0:3], t - self.ts, ws)
             self._ws_last = ws
+        self._observed = (t, state, x)
+        return state, x
+
+    @property
+    def uses_ar_scenarios(self) -> bool:
+        """Whether this step draws its scenarios from the identified AR model (5.7)."""
+        return (self.wind_model == "ar-rls" and self.ar.ready
+                and programs.program(self.program).uses_wind)  # fmt: skip
+
+    def step(
+        self,
+        t: float,
+        state: Array,
+        traffic: Picture | list[OtherAircraft] | None = None,
+        ahead: Ahead | None = None,
+    ) -> AgentStep:
+        """The control for [t, t + Ts) from the measured state (7,), and with ``traffic`` (the
+        other aircraft of the picture) conflict detection and resolution. ``ahead``: what the
+        host made for this step with its other agents' (:func:`steps_ahead`, which observed
+        the state already).
+
+        With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
+        linearization (6.1) and the limits use it, and the mismatch acts as an extra
+        disturbance that the AR-RLS model of the reconstructed winds absorbs, as in (6.7)."""
+        obs = self._observed
+        if obs is None or obs[0] != t:
+            obs = self.observe(t, state)
+            state, x = obs
+        else:
+            state, x = obs[1], obs[2]
+        self._observed = None
+        events: list[tuple[str, str]] = []
+        wf = ahead.wf if ahead is not None else None
         if wf is None:
             wf = self.forecast_model(state, t)
-        winds = self._winds(wf, state, t)
+        winds = self._winds(wf, state, t, None if ahead is None else ahead.psi)
         ref_pos, psi_r = self._plan_track(t + self.ts * np.arange(1, self.m + 1))
         rest = None
         if self.n_rest and self.wind_model == "ensemble":  # the members serve every step

@@ -116,7 +116,13 @@ class ARRLS:
         )
         return np.maximum(ss / self._sweight, 0.0)
 
-    def scenarios(self, n: int, horizon: int, rng: np.random.Generator) -> Array | None:
+    def impulse(self, horizon: int) -> Array:
+        """Psi = T^-1 (3, M, M) of :meth:`scenarios`: :func:`impulse_matrices` of this model."""
+        return impulse_matrices([self], horizon)[0]
+
+    def scenarios(
+        self, n: int, horizon: int, rng: np.random.Generator, psi: Array | None = None
+    ) -> Array | None:
         """n realizations (n, horizon, 3) of the stochastic wind at k, ..., k + horizon - 1,
         started from the last reconstructed winds (the model "initialized with the last
         available data").
@@ -130,15 +136,14 @@ class ARRLS:
         None when the identified model is explosive: an impulse response above IMPULSE_MAX
         within the horizon (an AR root outside the unit circle; RLS from its diffuse start,
         S_0 = 1e3 I, can give one on the first few samples, and its scenarios then reach
-        thousands of m/s at the far steps)."""
+        thousands of m/s at the far steps). ``psi``: :meth:`impulse` of the current model, when
+        the host made it for all its agents at once (:func:`impulse_matrices`)."""
         lam = np.sqrt(self.noise_variance())
         e = rng.standard_normal((horizon, n, 3))  # the same draws, in the same order
         ma = self.order
         a, c = self.theta[:, :ma], self.theta[:, ma]
-        g = np.zeros((3, horizon + 1))  # g[:, horizon] stays 0: the upper triangle
-        g[:, 0] = 1.0
-        g[:, 1 : min(ma, horizon) + 1] = -a[:, :horizon]
-        psi = np.linalg.inv(g[:, _toeplitz_index(horizon)])  # (3, M, M)
+        if psi is None:
+            psi = self.impulse(horizon)
         if np.abs(psi[:, :, 0]).max() > IMPULSE_MAX:
             return None
         r = np.repeat(c[:, None], horizon, axis=1)
@@ -149,3 +154,18 @@ class ARRLS:
         free = np.matmul(psi, r[:, :, None])[:, :, 0]  # (3, M)
         noise = np.matmul(psi * lam[:, None, None], e.transpose(2, 0, 1))  # (3, M, n)
         return (noise + free[:, :, None]).transpose(2, 1, 0)
+
+
+def impulse_matrices(models: list[ARRLS], horizon: int) -> list[Array]:
+    """Each model's Psi = T^-1 (3, M, M), the lower-triangular Toeplitz matrix of its impulse
+    response (:meth:`ARRLS.scenarios`), in one inversion of all the T (LAPACK inverts each
+    matrix on its own: a model's Psi is the same bits alone or among others)."""
+    if not models:
+        return []
+    g = np.zeros((len(models), 3, horizon + 1))  # g[..., horizon] stays 0: the upper triangle
+    g[:, :, 0] = 1.0
+    for gi, ar in zip(g, models, strict=True):
+        ma = ar.order
+        gi[:, 1 : min(ma, horizon) + 1] = -ar.theta[:, :ma][:, :horizon]
+    psi = np.linalg.inv(g[:, :, _toeplitz_index(horizon)].reshape(-1, horizon, horizon))
+    return list(psi.reshape(len(models), 3, horizon, horizon))

@@ -322,10 +322,10 @@ def test_an_agent_that_stops_answering_is_lost_in_process(four: Path, monkeypatc
 
     real = agent_node.AgentNode.control
 
-    def hang(self, k, t, state, wf=None):  # noqa: ANN001
+    def hang(self, k, t, state, ahead=None):  # noqa: ANN001
         if self.id == "AC3" and k >= 7:
             raise RuntimeError("stuck")  # the bus counts it; no command comes
-        return real(self, k, t, state, wf)
+        return real(self, k, t, state, ahead)
 
     monkeypatch.setattr(agent_node.AgentNode, "control", hang)
     sc = load_scenario(four)
@@ -354,10 +354,10 @@ def test_an_agent_lost_between_its_telemetry_and_its_command_is_logged_as_flown(
                 raise RuntimeError("died before the command")
             self.bus.publish(key, payload)
 
-    def die_late(self, k, t, state, wf=None):  # noqa: ANN001
+    def die_late(self, k, t, state, ahead=None):  # noqa: ANN001
         if self.id == "AC3" and k >= 7 and not isinstance(self.bus, NoCommand):
             self.bus = NoCommand(self.bus)
-        return real(self, k, t, state, wf)
+        return real(self, k, t, state, ahead)
 
     monkeypatch.setattr(agent_node.AgentNode, "control", die_late)
     sc = load_scenario(four)

@@ -233,13 +233,13 @@ class Spy:
         real_take = agent_node.AgentNode.take_step
         real_control = agent_node.AgentNode.control
 
-        def control(node, k, t, state, wf=None):  # noqa: ANN001, ANN202
+        def control(node, k, t, state, ahead=None):  # noqa: ANN001, ANN202
             spy.plans[node.id] = node.agent.plan.tws
             node.agent._spy = (node.id, k)
-            return real_control(node, k, t, state, wf)
+            return real_control(node, k, t, state, ahead)
 
-        def step(agent, t, state, traffic=None, wf=None):  # noqa: ANN001, ANN202
-            st = real_step(agent, t, state, traffic, wf)
+        def step(agent, t, state, traffic=None, ahead=None):  # noqa: ANN001, ANN202
+            st = real_step(agent, t, state, traffic, ahead)
             aid, k = agent._spy
             spy.steps[aid][k] = st
             return st

@@ -385,6 +385,36 @@ def test_the_agents_forecast_models_at_once_equal_each_agents_own():
                            0.0) == [None]  # fmt: skip
 
 
+def test_agents_stepped_with_a_hosts_ahead_fly_their_own_bits():
+    """steps_ahead (the RLS updates, then the forecast models and the AR models' Psi of a
+    host's agents in one call each) then Agent.step with each one's Ahead: the same inputs and
+    bounds, bit for bit, as twin agents stepping alone, over steps past the AR's start."""
+    from agents.agent import steps_ahead
+    from fleet.run.agents import make_agent
+    from fleet.scenario.planning import plan_aircraft
+    from fleet.scenario.traffic import TrafficSpec, generate
+
+    sc = parse_scenario(generate(TrafficSpec(4, 5)), "<traffic>")
+    fc = build_truth_wind(sc).forecast
+    plans = [plan_aircraft(ac) for ac in sc.aircraft]
+    hosted, alone = ([make_agent(sc, ac, pl, fc.box_means) for ac, pl in
+                      zip(sc.aircraft, plans, strict=True)] for _ in range(2))  # fmt: skip
+    states = [np.array([*ac.initial.position_m, ac.speed_ms, 0.3 * i, 0.0, ac.params.mass_kg])
+              for i, ac in enumerate(sc.aircraft)]  # fmt: skip
+    used_psi = 0
+    for k in range(8):
+        t = 2.0 * k
+        made = steps_ahead(hosted, states, t)
+        used_psi += sum(a.psi is not None for a in made)
+        for ag, twin, st, a in zip(hosted, alone, states, made, strict=True):
+            got, want = ag.step(t, st, ahead=a), twin.step(t, st)
+            np.testing.assert_array_equal(got.mpc.u, want.mpc.u)
+            np.testing.assert_array_equal(got.mpc.h, want.mpc.h)
+        for st in states:  # straight on, with a little wind in the reconstructions
+            st[0:3] += 2.0 * st[3] * np.array([np.cos(st[4]), np.sin(st[4]), 0.0]) + 0.7 * k
+    assert used_psi > 0  # the AR models were identified and their Psi made ahead
+
+
 def _two_truths(g, step_s=3.7):
     """Two identical truth winds (forecast with several times, stochastic field)."""
     jet = JetParams.random(np.random.default_rng(3))

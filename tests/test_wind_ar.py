@@ -142,6 +142,36 @@ def test_scenarios_by_impulse_response_equal_the_recursion():
             np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
 
 
+def test_impulse_matrices_of_many_models_are_each_models_own():
+    """impulse_matrices (one inversion for a host's agents): each model's Psi the same bits as
+    its own, a sub-batch the same rows, Psi T = I, and the scenarios from a given Psi equal
+    those the model makes itself."""
+    from agents.wind_ar import _toeplitz_index, impulse_matrices
+
+    rng = np.random.default_rng(3)
+    models = []
+    for _ in range(9):
+        ar, x = ARRLS(3, 0.99), np.zeros(3)
+        for _ in range(30):
+            x = rng.uniform(0.3, 0.9) * x + rng.normal(0, 1, 3)
+            ar.update(x)
+        models.append(ar)
+    every = impulse_matrices(models, 20)
+    for ar, psi in zip(models, every, strict=True):
+        np.testing.assert_array_equal(psi, ar.impulse(20))
+        g = np.zeros((3, 21))
+        g[:, 0], g[:, 1:4] = 1.0, -ar.theta[:, :3]
+        np.testing.assert_allclose(psi @ g[:, _toeplitz_index(20)], np.tile(np.eye(20), (3, 1, 1)),
+                                   atol=1e-9)  # fmt: skip
+    for a, b in zip(impulse_matrices(models[3:6], 20), every[3:6], strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(
+        models[4].scenarios(6, 20, np.random.default_rng(1), every[4]),
+        models[4].scenarios(6, 20, np.random.default_rng(1)),
+    )
+    assert impulse_matrices([], 20) == []
+
+
 def test_an_explosive_fit_gives_no_scenarios_and_the_agent_takes_the_prior():
     """An AR(3) whose polynomial has a root at 1.6 (impulse response 1.6^19 ~ 7600 at the far
     step) is no wind model: scenarios() gives None. A stable one (roots 0.9, 0.5, -0.3) gives

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.agent import Agent, AgentStep, forecast_models
+from agents.agent import Agent, AgentStep, Ahead, steps_ahead
 from agents.avoidance import OtherAircraft, Picture, TheirResolution, expected_paths
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
@@ -321,9 +321,9 @@ def delivery(
                 table, row[1], row[2], lambda: step.payload(row), defer=True))  # fmt: skip
             if todo is not None:
                 took.append((nd, todo))
-        wf = ahead_forecasts(took)
-        for (nd, todo), w in zip(took, wf, strict=True):
-            guarded(lambda nd=nd, todo=todo, w=w: nd.run_states(todo, w))
+        made = ahead_of(took)
+        for (nd, todo), ahead in zip(took, made, strict=True):
+            guarded(lambda nd=nd, todo=todo, ahead=ahead: nd.run_states(todo, ahead))
 
     return deliver
 
@@ -333,12 +333,12 @@ def control_state(m: object) -> np.ndarray:
     return np.array([m.x, m.y, m.z, m.tas, m.psi, m.gamma, m.mass])  # type: ignore[attr-defined]
 
 
-def ahead_forecasts(took: list[tuple[AgentNode, list]]) -> list[np.ndarray | None]:
-    """The forecast model (5.4) of each node's first control step among its TWFLEET_STATEs
-    ``took``, for all in one call per forecast (agents.agent.forecast_models; the same bits
-    as each agent's own). None where there is no step, or for all when the batch raises (a
-    bad state): each agent then makes its own, and only that one fails."""
-    out: list[np.ndarray | None] = [None] * len(took)
+def ahead_of(took: list[tuple[AgentNode, list]]) -> list[Ahead | None]:
+    """agents.agent.steps_ahead for each node's first control step among the TWFLEET_STATEs
+    ``took`` (all at the same time: the lockstep's), the same bits as each agent's own. None
+    where there is no step, or for all when it raises (a bad state): each agent then makes
+    its own, and only that one fails."""
+    out: list[Ahead | None] = [None] * len(took)
     at, agents, states, times = [], [], [], []
     for i, (nd, todo) in enumerate(took):
         m = next((m for m in todo if m.step != END), None)
@@ -350,11 +350,11 @@ def ahead_forecasts(took: list[tuple[AgentNode, list]]) -> list[np.ndarray | Non
     if not at or any(t != times[0] for t in times):
         return out
     try:
-        made = forecast_models(agents, states, times[0])
-    except Exception:  # noqa: BLE001 (each agent's own step reports it)
+        made = steps_ahead(agents, states, times[0])
+    except Exception:  # noqa: BLE001 (each agent's own step reports it; those observed keep it)
         return out
-    for i, w in zip(at, made, strict=True):
-        out[i] = w
+    for i, a in zip(at, made, strict=True):
+        out[i] = a
     return out
 
 
@@ -518,17 +518,17 @@ class AgentNode:
                     self.dec.reject("bad_intent", bad)
         return todo
 
-    def run_states(self, todo: list, wf: np.ndarray | None = None) -> None:
-        """The TWFLEET_STATEs a payload brought: control steps, or the end of the run. ``wf``:
-        the first control step's forecast model, made by the host (forecast_models)."""
+    def run_states(self, todo: list, ahead: Ahead | None = None) -> None:
+        """The TWFLEET_STATEs a payload brought: control steps, or the end of the run.
+        ``ahead``: what the host made for the first control step (ahead_of)."""
         if todo:
             self.started.set()
         for m in todo:
             if m.step == END:
                 self.ended.set()
                 continue
-            self.control(int(m.step), float(m.t), control_state(m), wf)
-            wf = None
+            self.control(int(m.step), float(m.t), control_state(m), ahead)
+            ahead = None
 
     # -- the control step --------------------------------------------------------------------
 
@@ -680,13 +680,13 @@ class AgentNode:
         self.telemetry.publish_message(self.id, "traffic", msg)
         self.published += 1
 
-    def control(self, k: int, t: float, state: np.ndarray, wf: np.ndarray | None = None) -> None:
+    def control(self, k: int, t: float, state: np.ndarray, ahead: Ahead | None = None) -> None:
         """Control step k from the measured state: telemetry, then the intent and the command
         (last, so that the world, once it has every command, has every agent's telemetry of
         the step too). The intent changes nothing in the flight: the world forwards it.
-        ``wf``: the step's forecast model if the host made it."""
+        ``ahead``: what the host made for the step with its other agents' (ahead_of)."""
         t_start = time.perf_counter()
-        st = self.agent.step(t, state, traffic=self._picture(), wf=wf)
+        st = self.agent.step(t, state, traffic=self._picture(), ahead=ahead)
         status = STATUS_SOLVED
         if st.fallback:
             status = STATUS_ZERO if not np.any(st.u) else STATUS_TAIL
