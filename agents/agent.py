@@ -18,7 +18,14 @@ from numpy.typing import NDArray
 
 from agents import linearization as fl
 from agents import programs
-from agents.avoidance import AvoidanceStep, Minima, OtherAircraft, Picture, SeparationAssurance
+from agents.avoidance import (
+    AvoidanceStep,
+    Minima,
+    OtherAircraft,
+    Picture,
+    Reach,
+    SeparationAssurance,
+)
 from agents.constraints import condensed_rows, step_limits
 from agents.discrete import predict
 from agents.models import GAMMA, MASS, PSI, V, linear_state
@@ -122,10 +129,12 @@ def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[
 @dataclass
 class Ahead:
     """What a host made for an agent's step together with its other agents' (the same bits as
-    the agent's own): its forecast model (5.4) and its AR model's impulse-response matrices."""
+    the agent's own): its forecast model (5.4), its AR model's impulse-response matrices and
+    its picture's reach mask (the host makes that one: it holds the pictures)."""
 
     wf: Array | None = None
     psi: Array | None = None
+    near: NDArray[np.bool_] | None = None  # the reach mask of its picture (agents.avoidance)
 
 
 def steps_ahead(agents: list[Agent], states: list[Array], t: float) -> list[Ahead]:
@@ -302,13 +311,30 @@ class Agent:
         return wf[None] + self.field.scenarios(pos, t + self.ts * np.arange(m), n, self.rng)
 
     def _assure(
-        self, t: float, state: Array, wf: Array, traffic: Picture | list[OtherAircraft]
+        self,
+        t: float,
+        state: Array,
+        wf: Array,
+        traffic: Picture | list[OtherAircraft],
+        near: NDArray[np.bool_] | None = None,
     ) -> AvoidanceStep:
-        """Detection and resolution on the traffic picture (agents.avoidance)."""
+        """Detection and resolution on the traffic picture (agents.avoidance); ``near``: its
+        reach mask if the host made it (:meth:`reach`)."""
         x = linear_state(state)
-        ground_v = x[3:6] + wf[0] + self._ws_last  # air velocity plus the wind estimate
+        return self.assurance.step(t, x[0:3], self._ground_velocity(x, wf), self._plan_at,
+                                   traffic, near)  # fmt: skip
 
-        return self.assurance.step(t, x[0:3], ground_v, self._plan_at, traffic)
+    def _ground_velocity(self, x: Array, wf: Array) -> Array:
+        """The air velocity plus the wind estimate: the forecast's now and the last
+        reconstructed stochastic wind."""
+        return x[3:6] + wf[0] + self._ws_last
+
+    def reach(self, t: float, wf: Array) -> Reach:
+        """The query of agents.avoidance.reach_masks of this step (after :meth:`observe`):
+        a host asks it for all its agents at once."""
+        assert self._observed is not None and self._observed[0] == t
+        x = self._observed[2]
+        return self.assurance.reach(t, x[0:3], self._ground_velocity(x, wf), self._plan_at)
 
     def _replan(self, t: float, state: Array, wf: Array) -> tuple[str, str] | None:
         """Re-plan from the state through the remaining TWs when it is over REPLAN_M from the
@@ -317,7 +343,7 @@ class Agent:
         off = float(np.linalg.norm(x[0:3] - self.plan.track(np.array([t]))[0][0]))
         if off <= REPLAN_M:
             return None
-        ground_v = x[3:6] + wf[0] + self._ws_last
+        ground_v = self._ground_velocity(x, wf)
         try:
             new, index = replan(self.tws, self.plan, t, x[0:3], ground_v, REPLAN_LEAD_S)
         except PlanError as exc:
@@ -409,7 +435,8 @@ class Agent:
             rest = winds
         elif self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
-        assured = None if traffic is None else self._assure(t, state, wf, traffic)
+        near = None if ahead is None else ahead.near
+        assured = None if traffic is None else self._assure(t, state, wf, traffic, near)
         sep = None
         if assured is not None:
             events += assured.events

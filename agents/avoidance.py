@@ -326,7 +326,7 @@ class Picture:
         return cls([o.key for o in others], p, v, others.__getitem__, span, mine)
 
 
-def reach_mask(
+def reach_masks(
     own_p: Array,
     own_v: Array,
     p: Array,
@@ -334,31 +334,33 @@ def reach_mask(
     r_m: float,
     lookahead_s: float,
     vr_m: float = np.inf,
-    own_z: tuple[float, float] | None = None,
+    own_z: Array | None = None,
     z_span: Array | None = None,
 ) -> NDArray[np.bool_]:
-    """Which of the aircraft at p, v (n, 3) come within r_m horizontally of own_p, own_v in
-    [0, lookahead] on straight lines, and within vr_m vertically at some time of it (level
-    flight as level; the altitudes also span ``own_z`` (lo, hi), the own plan's, and each
-    one's ``z_span`` (n, 2), its intent's, where not NaN) (vectorized; the candidates of the
-    path detection)."""
-    dp, dv = p[:, 0:2] - own_p[0:2], v[:, 0:2] - own_v[0:2]
-    vv = np.einsum("nc,nc->n", dv, dv)
-    tc = np.clip(-np.einsum("nc,nc->n", dp, dv) / np.maximum(vv, 1e-12), 0.0, lookahead_s)
-    d = dp + tc[:, None] * dv
-    near = np.hypot(d[:, 0], d[:, 1]) < r_m
+    """Which of the aircraft at p, v (n, 3) come within r_m horizontally of each own aircraft
+    at own_p, own_v (A, 3) in [0, lookahead] on straight lines, and within vr_m vertically at
+    some time of it (level flight as level; the altitudes also span ``own_z`` (A, 2), (lo,
+    hi) of each own plan, and each one's ``z_span`` (n, 2), its intent's, where not NaN):
+    (A, n), the candidates of the path detection. Element by element: a pair's answer is the
+    same alone or among others (a host asks it for all its agents at once)."""
+    dx, dy = p[None, :, 0] - own_p[:, 0, None], p[None, :, 1] - own_p[:, 1, None]
+    ux, uy = v[None, :, 0] - own_v[:, 0, None], v[None, :, 1] - own_v[:, 1, None]
+    vv = ux * ux + uy * uy
+    tc = np.minimum(np.maximum(-(dx * ux + dy * uy) / np.maximum(vv, 1e-12), 0.0), lookahead_s)
+    near = np.hypot(dx + tc * ux, dy + tc * uy) < r_m
     if np.isfinite(vr_m):
         vz = np.where(np.abs(v[:, 2]) < VS_LEVEL_MS, 0.0, v[:, 2])
-        own_vz = own_v[2] if abs(own_v[2]) >= VS_LEVEL_MS else 0.0
+        own_vz = np.where(np.abs(own_v[:, 2]) < VS_LEVEL_MS, 0.0, own_v[:, 2])
         z1 = p[:, 2] + vz * lookahead_s
         b_lo, b_hi = np.minimum(p[:, 2], z1), np.maximum(p[:, 2], z1)
         if z_span is not None and len(z_span):
             b_lo, b_hi = np.fmin(b_lo, z_span[:, 0]), np.fmax(b_hi, z_span[:, 1])
-        a0, a1 = own_p[2], own_p[2] + own_vz * lookahead_s
-        a_lo, a_hi = min(a0, a1), max(a0, a1)
+        a0 = own_p[:, 2]
+        a1 = a0 + own_vz * lookahead_s
+        a_lo, a_hi = np.minimum(a0, a1), np.maximum(a0, a1)
         if own_z is not None:
-            a_lo, a_hi = min(a_lo, own_z[0]), max(a_hi, own_z[1])
-        apart = (b_lo - a_hi >= vr_m) | (a_lo - b_hi >= vr_m)
+            a_lo, a_hi = np.minimum(a_lo, own_z[:, 0]), np.maximum(a_hi, own_z[:, 1])
+        apart = (b_lo[None] - a_hi[:, None] >= vr_m) | (a_lo[:, None] - b_hi[None] >= vr_m)
         near &= ~apart
     return near
 
@@ -408,6 +410,20 @@ def half_space_normal(
         else:
             n = both if own_key < other_key else -both
     return n / np.hypot(n[0], n[1]), False
+
+
+@dataclass(frozen=True)
+class Reach:
+    """One own aircraft's query of :func:`reach_masks`: its ground position and velocity (3,),
+    its plan's altitudes over the look-ahead (lo, hi), the horizontal and vertical reach [m]
+    and the look-ahead [s]."""
+
+    own_p: Array
+    own_v: Array
+    own_z: tuple[float, float]
+    r_m: float
+    vr_m: float
+    lookahead_s: float
 
 
 @dataclass
@@ -464,6 +480,21 @@ class SeparationAssurance:
         self.active: dict[str, Resolution] = {}
         self._known: dict[str, int] = {}  # intruders in conflict: steps since last seen
 
+    def reach(self, t: float, own_p: Array, own_v: Array, plan: Callable[[Array], Array]) -> Reach:
+        """What :meth:`step` at t asks of :func:`reach_masks` for the own aircraft: a host
+        asks it for all its agents at once and hands each its mask (``near``)."""
+        return self._reach(own_p, own_v, plan(self.times(t)))
+
+    def _reach(self, own_p: Array, own_v: Array, own_path: Array) -> Reach:
+        mn, z = self.minima, own_path[:, 2]
+        return Reach(np.asarray(own_p, dtype=float), np.asarray(own_v, dtype=float),
+                     (float(z.min()), float(z.max())), mn.h_m + REACH_MARGIN_M,
+                     mn.v_m + VERTICAL_REACH_MARGIN_M, mn.lookahead_s)  # fmt: skip
+
+    def times(self, t: float) -> Array:
+        """The look-ahead's sample times from t, every Ts."""
+        return t + self.ts * np.arange(int(np.floor(self.minima.lookahead_s / self.ts)) + 1)
+
     def step(
         self,
         t: float,
@@ -471,24 +502,27 @@ class SeparationAssurance:
         own_v: Array,
         plan: Callable[[Array], Array],
         picture: Picture | list[OtherAircraft],
+        near: NDArray[np.bool_] | None = None,
     ) -> AvoidanceStep:
         """Detection and resolution at time t: own ground position and velocity, ``plan``
-        (times -> positions (T, 3)) its reference."""
+        (times -> positions (T, 3)) its reference. ``near``: the picture's reach mask if the
+        host made it (:meth:`reach`, :func:`reach_masks`)."""
         if not len(picture.keys if isinstance(picture, Picture) else picture) and not (
             self.active or self._known or self.mode == "mvp"
         ):  # nothing in range, nothing to clear: what the full pass would find, at once
             return AvoidanceStep(SeparationRows.none(), conflicts=[])
         mn = self.minima
-        n_t = int(np.floor(mn.lookahead_s / self.ts)) + 1
-        times = t + self.ts * np.arange(n_t)
+        times = self.times(t)
         if not isinstance(picture, Picture):
             picture = Picture.of(picture)
         own_path = plan(times)
-        near = reach_mask(own_p, own_v, picture.positions, picture.velocities,
-                          mn.h_m + REACH_MARGIN_M, mn.lookahead_s,
-                          mn.v_m + VERTICAL_REACH_MARGIN_M,
-                          (float(own_path[:, 2].min()), float(own_path[:, 2].max())),
-                          picture.z_span)  # fmt: skip
+        if near is None:
+            r = self._reach(own_p, own_v, own_path)
+            near = reach_masks(r.own_p[None], r.own_v[None], picture.positions,
+                               picture.velocities, r.r_m, r.lookahead_s, r.vr_m,
+                               np.array([r.own_z]), picture.z_span)[0]  # fmt: skip
+        else:
+            near = near.copy()
         if picture.resolving is not None:  # those resolving with this one stay candidates
             near[picture.resolving] = True
         if self.active:  # ... and those it resolves with

@@ -238,3 +238,48 @@ def test_the_rows_hold_over_the_states_window_and_a_kept_level_from_now():
     sa.active["AC1"] = Resolution("AC1", np.array([1.0, 0.0, 0.0]), False, 0.0, (100.0, 200.0))
     w = sa._window(c, state, 10.0, 400.0)
     assert (w.t_in, w.t_out) == (60.0, 200.0)
+
+
+def test_reach_masks_of_many_own_aircraft_are_each_ones_own_and_the_straight_lines_closest():
+    """reach_masks for 30 own aircraft against 80 others: each row is that own aircraft's
+    alone, bit for bit (a host asks it for all its agents at once), a subset of the
+    others gives the same columns, and without the vertical test a pair is near exactly when
+    its straight lines come within r_m in [0, lookahead] (sampled every 0.1 s; pairs within
+    5 m of r_m left out)."""
+    from agents.avoidance import reach_masks
+
+    def reach_mask(p0, v0, p, v, r, lookahead, vr, own_z, span):  # noqa: ANN001, ANN202
+        return reach_masks(p0[None], v0[None], p, v, r, lookahead, vr, np.array([own_z]), span)[0]
+
+    rng = np.random.default_rng(4)
+    own_p = rng.uniform(-60e3, 60e3, (30, 3)) * [1, 1, 0.05] + [0, 0, 9e3]
+    own_v = rng.normal(0, 150, (30, 3)) * [1, 1, 0.02]
+    p = rng.uniform(-60e3, 60e3, (80, 3)) * [1, 1, 0.05] + [0, 0, 9e3]
+    v = rng.normal(0, 150, (80, 3)) * [1, 1, 0.02]
+    own_z = np.sort(own_p[:, 2, None] + rng.normal(0, 300, (30, 2)), axis=1)
+    span = np.sort(p[:, 2, None] + rng.normal(0, 300, (80, 2)), axis=1)
+    span[::7] = np.nan  # no intent
+    args = (29.26e3, 300.0, 704.8)
+    every = reach_masks(own_p, own_v, p, v, *args, own_z, span)
+    assert every.shape == (30, 80) and 0 < every.sum() < every.size
+    cols = np.arange(5, 61, 3)
+    for a in range(30):
+        np.testing.assert_array_equal(
+            every[a], reach_mask(own_p[a], own_v[a], p, v, *args, tuple(own_z[a]), span)
+        )
+        np.testing.assert_array_equal(
+            every[a, cols],
+            reach_mask(own_p[a], own_v[a], p[cols], v[cols], *args, tuple(own_z[a]), span[cols]),
+        )
+    flat = reach_masks(own_p, own_v, p, v, args[0], args[1])
+    tt = np.arange(0.0, 300.0 + 1e-9, 0.1)
+    d = np.hypot(
+        *(
+            (p - own_p[:, None])[..., None, 0:2]
+            + tt[:, None] * (v - own_v[:, None])[..., None, 0:2]
+        ).transpose(3, 0, 1, 2)
+    )
+    closest = d.min(axis=2)  # (30, 80)
+    clear = np.abs(closest - args[0]) > 5.0
+    np.testing.assert_array_equal(flat[clear], (closest < args[0])[clear])
+    assert not np.any(every & ~flat)  # the vertical test only takes candidates away

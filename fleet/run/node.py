@@ -29,7 +29,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from agents.agent import Agent, AgentStep, Ahead, steps_ahead
-from agents.avoidance import OtherAircraft, Picture, TheirResolution, expected_paths
+from agents.avoidance import (
+    OtherAircraft,
+    Picture,
+    Reach,
+    TheirResolution,
+    expected_paths,
+    reach_masks,
+)
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
 from comms.bus import Bus
 from comms.geodetic import directions_of, geodetic_to_enu, local_axes
@@ -351,11 +358,36 @@ def ahead_of(took: list[tuple[AgentNode, list]]) -> list[Ahead | None]:
         return out
     try:
         made = steps_ahead(agents, states, times[0])
+        reach_ahead([took[i][0] for i in at], made, states, times[0])
     except Exception:  # noqa: BLE001 (each agent's own step reports it; those observed keep it)
         return out
     for i, a in zip(at, made, strict=True):
         out[i] = a
     return out
+
+
+def reach_ahead(nodes: list[AgentNode], made: list[Ahead], states: list, t: float) -> None:
+    """The reach masks (agents.avoidance.reach_masks) of the nodes whose picture is their rows
+    of the step's SharedTable, against the whole table in one call per table and reach, each
+    node's mask its rows of it (the same bits as its own, element by element): into its
+    Ahead."""
+    groups: dict[tuple, list[tuple[int, Reach]]] = {}
+    for i, (nd, a) in enumerate(zip(nodes, made, strict=True)):
+        if nd._shared is None:
+            continue
+        if a.wf is None:  # no forecast: the zeros it would make itself
+            a.wf = nd.agent.forecast_model(states[i], t)
+        r = nd.agent.reach(t, a.wf)
+        groups.setdefault((id(nd._shared[0]), r.r_m, r.vr_m, r.lookahead_s), []).append((i, r))
+    for (_, r_m, vr_m, lookahead), members in groups.items():
+        table = nodes[members[0][0]]._shared[0]  # type: ignore[index]
+        masks = reach_masks(
+            np.array([r.own_p for _, r in members]), np.array([r.own_v for _, r in members]),
+            table.pos, table.vel, r_m, lookahead, vr_m,
+            np.array([r.own_z for _, r in members]), table.span,
+        )  # fmt: skip
+        for (i, _), mask in zip(members, masks, strict=True):
+            made[i].near = mask[nodes[i]._shared[1]]  # type: ignore[index]
 
 
 class AgentNode:
