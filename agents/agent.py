@@ -22,6 +22,7 @@ from agents.avoidance import (
     AvoidanceStep,
     Minima,
     OtherAircraft,
+    OwnDetections,
     Picture,
     Reach,
     SeparationAssurance,
@@ -130,11 +131,12 @@ def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[
 class Ahead:
     """What a host made for an agent's step together with its other agents' (the same bits as
     the agent's own): its forecast model (5.4), its AR model's impulse-response matrices and
-    its picture's reach mask (the host makes that one: it holds the pictures)."""
+    its picture's reach mask and detections (the host makes those: it holds the pictures)."""
 
     wf: Array | None = None
     psi: Array | None = None
     near: NDArray[np.bool_] | None = None  # the reach mask of its picture (agents.avoidance)
+    found: OwnDetections | None = None  # the detections on those candidates
 
 
 def steps_ahead(agents: list[Agent], states: list[Array], t: float) -> list[Ahead]:
@@ -316,13 +318,14 @@ class Agent:
         state: Array,
         wf: Array,
         traffic: Picture | list[OtherAircraft],
-        near: NDArray[np.bool_] | None = None,
+        ahead: Ahead | None = None,
     ) -> AvoidanceStep:
-        """Detection and resolution on the traffic picture (agents.avoidance); ``near``: its
-        reach mask if the host made it (:meth:`reach`)."""
+        """Detection and resolution on the traffic picture (agents.avoidance), with its reach
+        mask and detections if the host made them (:meth:`reach`)."""
         x = linear_state(state)
-        return self.assurance.step(t, x[0:3], self._ground_velocity(x, wf), self._plan_at,
-                                   traffic, near)  # fmt: skip
+        near, found = (None, None) if ahead is None else (ahead.near, ahead.found)
+        return self.assurance.step(t, x[0:3], self._ground_velocity(x, wf), self.plan_at,
+                                   traffic, near, found)  # fmt: skip
 
     def _ground_velocity(self, x: Array, wf: Array) -> Array:
         """The air velocity plus the wind estimate: the forecast's now and the last
@@ -334,7 +337,7 @@ class Agent:
         a host asks it for all its agents at once."""
         assert self._observed is not None and self._observed[0] == t
         x = self._observed[2]
-        return self.assurance.reach(t, x[0:3], self._ground_velocity(x, wf), self._plan_at)
+        return self.assurance.reach(t, x[0:3], self._ground_velocity(x, wf), self.plan_at)
 
     def _replan(self, t: float, state: Array, wf: Array) -> tuple[str, str] | None:
         """Re-plan from the state through the remaining TWs when it is over REPLAN_M from the
@@ -356,7 +359,7 @@ class Agent:
                              + (f"; TW {', '.join(map(str, missed))} out of reach, missed"
                                 if missed else ""))  # fmt: skip
 
-    def _plan_at(self, tt: Array) -> Array:
+    def plan_at(self, tt: Array) -> Array:
         """The plan's positions at times tt (the assurance's look-ahead, every Ts)."""
         return self._plan_track(tt)[0]
 
@@ -435,8 +438,7 @@ class Agent:
             rest = winds
         elif self.n_rest and len(winds) > 1:  # multi-chance: N for step 1, N' for the others
             winds, rest = winds[: self.n_scenarios], winds[self.n_scenarios :]
-        near = None if ahead is None else ahead.near
-        assured = None if traffic is None else self._assure(t, state, wf, traffic, near)
+        assured = None if traffic is None else self._assure(t, state, wf, traffic, ahead)
         sep = None
         if assured is not None:
             events += assured.events

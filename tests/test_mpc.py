@@ -344,7 +344,7 @@ def test_the_agents_plan_lookups_are_the_plans_track():
         got_pos, got_psi = agent._plan_track(tt)
         np.testing.assert_allclose(got_pos, want_pos, rtol=0, atol=1e-6)
         np.testing.assert_allclose(got_psi, want_psi, rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(agent._plan_at(tt), got_pos)
+        np.testing.assert_array_equal(agent.plan_at(tt), got_pos)
     assert np.ptp(got_pos[:, 0]) > 1e3  # 40 s of flight, not one point
     agent.plan = other = plan_aircraft(
         load_scenario(resolve_scenario_path("thesis-sim1")).aircraft[0]

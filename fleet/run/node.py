@@ -30,11 +30,15 @@ import numpy as np
 
 from agents.agent import Agent, AgentStep, Ahead, steps_ahead
 from agents.avoidance import (
+    VS_LEVEL_MS,
     OtherAircraft,
+    OwnDetections,
     Picture,
     Reach,
     TheirResolution,
     expected_paths,
+    level,
+    own_detections,
     reach_masks,
 )
 from agents.traffic import Intent, Resolving, horizon_bounds, next_tw
@@ -373,7 +377,7 @@ def reach_ahead(nodes: list[AgentNode], made: list[Ahead], states: list, t: floa
     Ahead."""
     groups: dict[tuple, list[tuple[int, Reach]]] = {}
     for i, (nd, a) in enumerate(zip(nodes, made, strict=True)):
-        if nd._shared is None:
+        if nd._shared is None or not len(nd._shared[1]):  # nobody in range: its own at once
             continue
         if a.wf is None:  # no forecast: the zeros it would make itself
             a.wf = nd.agent.forecast_model(states[i], t)
@@ -388,6 +392,37 @@ def reach_ahead(nodes: list[AgentNode], made: list[Ahead], states: list, t: floa
         )  # fmt: skip
         for (i, _), mask in zip(members, masks, strict=True):
             made[i].near = mask[nodes[i]._shared[1]]  # type: ignore[index]
+        detect_ahead([nodes[i] for i, _ in members], [r for _, r in members],
+                     [made[i] for i, _ in members], table, t)  # fmt: skip
+
+
+def detect_ahead(
+    nodes: list[AgentNode], reach: list[Reach], made: list[Ahead], table: SharedTable, t: float
+) -> None:
+    """agents.avoidance.own_detections of the nodes (their picture the rows of ``table``) on
+    the candidates of their reach masks, in one pass over all their pairs per minima: into
+    their Ahead (``found``)."""
+    groups: dict[tuple, list[int]] = {}
+    for a, nd in enumerate(nodes):
+        mn, ts = nd.agent.assurance.minima, nd.agent.assurance.ts
+        groups.setdefault((mn.h_m, mn.v_m, mn.lookahead_s, ts), []).append(a)
+    for (h_m, v_m, lookahead, _), members in groups.items():
+        times = nodes[members[0]].agent.assurance.times(t)
+        own_paths, paths, own_states, states, cands = [], [], [], [], []
+        for a in members:
+            rows = nodes[a]._shared[1]  # type: ignore[index]
+            sel = rows[np.flatnonzero(made[a].near)]
+            lv = table.vel[sel].copy()
+            lv[np.abs(lv[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
+            own_paths.append(nodes[a].agent.plan_at(times))
+            paths.append(table.expected(sel, times, t))
+            own_states.append((reach[a].own_p, level(reach[a].own_v)))
+            states.append((table.pos[sel], lv))
+            cands.append(np.flatnonzero(made[a].near))
+        found = own_detections(own_paths, paths, times - t, own_states, states, h_m, v_m,
+                               lookahead)  # fmt: skip
+        for a, idx, (by_intent, by_state) in zip(members, cands, found, strict=True):
+            made[a].found = OwnDetections(idx, by_intent, by_state)
 
 
 class AgentNode:
