@@ -60,7 +60,7 @@ from dataclasses import KW_ONLY, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.detection import Detection, intent_based_own, intent_pairs, state_based_own, state_pairs
+from agents.detection import Detection, intent_based_own, state_based_own, state_pairs
 from agents.mpc import SeparationRows
 from agents.mvp import MVPSettings, mvp_velocity, still_active
 from agents.traffic import altitude_span
@@ -260,21 +260,19 @@ def detect(
     h_m: float | Array,
     v_m: float | Array,
     q: Array | None = None,
-    det: Detection | None = None,
 ) -> list[Conflict]:
     """Conflicts of the own path (positions (T, 3) at times own_t, own_t[0] = now) with each
     other aircraft's expected path (``q`` (n, T, 3) if given, else :func:`expected_paths`):
     the intent-based detection of the analysis (agents.detection.intent_based_own), with
     minima per other when arrays (n,) (one pass at their largest, then each candidate at its
-    own). ``det``: that first pass, when the host made it (:func:`own_detections`)."""
+    own)."""
     if not others:
         return []
     if q is None:
         q = expected_paths(others, own_t, t_now)  # (n, T, 3)
     tau = own_t - t_now
     h, v = np.broadcast_to(h_m, len(others)), np.broadcast_to(v_m, len(others))
-    if det is None:
-        det = intent_based_own(own_path, q, tau, float(h.max()), float(v.max()), tau[-1])
+    det = intent_based_own(own_path, q, tau, float(h.max()), float(v.max()), tau[-1])
     out = []
     for row, jj in enumerate(det.pairs[:, 1]):
         j = int(jj) - 1
@@ -369,41 +367,33 @@ def reach_masks(
 
 @dataclass(frozen=True)
 class OwnDetections:
-    """A step's detections of one own aircraft against its candidates ``idx`` (indices into
-    its picture): intent_based_own of its plan against their expected paths, state_based_own
-    of its state against their ADS-B states (level flight as level), pairs (0, 1 + j)."""
+    """A step's state-based detection of one own aircraft against its candidates ``idx``
+    (indices into its picture): state_based_own of its state against their ADS-B states (level
+    flight as level), pairs (0, 1 + j)."""
 
     idx: NDArray[np.intp]
-    intent: Detection
     state: Detection
 
 
 def own_detections(
-    own_paths: list[Array],
-    paths: list[Array],
-    tau: Array,
     own_states: list[tuple[Array, Array]],
     states: list[tuple[Array, Array]],
     h_m: float,
     v_m: float,
     lookahead_s: float,
-) -> list[tuple[Detection, Detection]]:
-    """intent_based_own(own_paths[a], paths[a], tau, h, v, tau[-1]) and state_based_own of
-    own_states[a] (ground position, velocity) against states[a] ((n_a, 3) positions and
-    velocities), for every own aircraft a in one pass of each test over all their pairs (the
-    tests are pair by pair: each aircraft's result is the same bits as its own)."""
-    use = tau <= tau[-1] + 1e-9
-    sizes = [len(q) for q in paths]
+) -> list[Detection]:
+    """state_based_own of each own aircraft's (ground position, velocity) own_states[a]
+    against states[a] ((n_a, 3) positions and velocities), for all in one pass over all their
+    pairs (the test is pair by pair: each aircraft's Detection is the same bits as its own).
+    The intent-based test stays each agent's: it reads every pair's whole look-ahead, so a
+    pass over all pairs costs as much as one per agent (measured)."""
+    sizes = [len(p) for p, _ in states]
     pairs = np.column_stack([np.repeat(np.arange(len(sizes)), sizes),
                              np.concatenate([np.arange(1, n + 1) for n in sizes])
                              if sizes else np.zeros(0)]).astype(np.intp)  # fmt: skip
-    d = np.concatenate([q[:, use] - own[None, use] for own, q in zip(own_paths, paths,
-                                                                     strict=True)])  # fmt: skip
-    by_intent = intent_pairs(pairs, d, tau[use], h_m, v_m)
     dp = np.concatenate([p - o[0] for o, (p, _) in zip(own_states, states, strict=True)])
     dv = np.concatenate([v - o[1] for o, (_, v) in zip(own_states, states, strict=True)])
-    by_state = state_pairs(pairs, dp, dv, h_m, v_m, lookahead_s)
-    return list(zip(_split(by_intent, len(sizes)), _split(by_state, len(sizes)), strict=True))
+    return _split(state_pairs(pairs, dp, dv, h_m, v_m, lookahead_s), len(sizes))
 
 
 def _split(det: Detection, n: int) -> list[Detection]:
@@ -560,8 +550,8 @@ class SeparationAssurance:
     ) -> AvoidanceStep:
         """Detection and resolution at time t: own ground position and velocity, ``plan``
         (times -> positions (T, 3)) its reference. ``near``: the picture's reach mask if the
-        host made it (:meth:`reach`, :func:`reach_masks`); ``found``: its detections on those
-        candidates (:func:`own_detections`), taken when they are this step's candidates."""
+        host made it (:meth:`reach`, :func:`reach_masks`); ``found``: its state-based detection
+        on those candidates (:func:`own_detections`), taken when they are this step's."""
         if not len(picture.keys if isinstance(picture, Picture) else picture) and not (
             self.active or self._known or self.mode == "mvp"
         ):  # nothing in range, nothing to clear: what the full pass would find, at once
@@ -588,8 +578,7 @@ class SeparationAssurance:
         others = [picture.make(int(j)) for j in idx]
         pos, vel = picture.positions[idx], picture.velocities[idx]
         q = picture.expected(idx, others, times, t) if others else None
-        plain = detect(t, times, own_path, others, mn.h_m, mn.v_m, q,
-                       None if found is None else found.intent)  # fmt: skip
+        plain = detect(t, times, own_path, others, mn.h_m, mn.v_m, q)
         by_state: dict[str, Conflict] = {}  # the state-based detection on the ADS-B states
         if others:
             lv = vel.copy()

@@ -286,29 +286,24 @@ def test_reach_masks_of_many_own_aircraft_are_each_ones_own_and_the_straight_lin
 
 
 def test_own_detections_of_many_aircraft_are_each_ones_own():
-    """own_detections (a host's agents in one pass of each test): each aircraft's intent- and
-    state-based detections are intent_based_own's and state_based_own's of it alone, bit for
-    bit, with an aircraft of no candidates among them; conflicts are found."""
+    """own_detections (the state-based test of a host's agents in one pass): each aircraft's
+    Detection is state_based_own's of it alone, bit for bit, with an aircraft of no
+    candidates among them; conflicts are found."""
     from agents.avoidance import own_detections
-    from agents.detection import intent_based_own, state_based_own
+    from agents.detection import state_based_own
 
     rng = np.random.default_rng(8)
-    tau = 2.0 * np.arange(151)
-    own_paths, paths, own_states, states = [], [], [], []
-    for n in (5, 0, 9, 3):
+    own_states, states = [], []
+    for n in (5, 0, 9, 3, 12):
         p0, v0 = rng.uniform(-20e3, 20e3, 3) * [1, 1, 0.02], rng.normal(0, 200, 3) * [1, 1, 0]
-        own_paths.append(p0 + tau[:, None] * v0)
         p, v = p0 + rng.normal(0, 15e3, (n, 3)) * [1, 1, 0.02], rng.normal(0, 200, (n, 3))
-        paths.append(p[:, None] + tau[None, :, None] * v[:, None] * [1, 1, 0.01])
         own_states.append((p0, v0))
         states.append((p, v * [1, 1, 0.01]))
-    got = own_detections(own_paths, paths, tau, own_states, states, 9260.0, 304.8, 300.0)
+    got = own_detections(own_states, states, 9260.0, 304.8, 300.0)
     hits = 0
-    for a, (by_intent, by_state) in enumerate(got):
-        want_i = intent_based_own(own_paths[a], paths[a], tau, 9260.0, 304.8, tau[-1])
-        want_s = state_based_own(*own_states[a], *states[a], 9260.0, 304.8, 300.0)
-        for g, w in ((by_intent, want_i), (by_state, want_s)):
-            for f in ("pairs", "t_cpa", "d_cpa", "t_in", "t_out"):
-                np.testing.assert_array_equal(getattr(g, f), getattr(w, f))
-            hits += len(w.pairs)
-    assert len(got[1][0].pairs) == len(got[1][1].pairs) == 0 and hits > 0
+    for a, det in enumerate(got):
+        want = state_based_own(*own_states[a], *states[a], 9260.0, 304.8, 300.0)
+        for f in ("pairs", "t_cpa", "d_cpa", "t_in", "t_out"):
+            np.testing.assert_array_equal(getattr(det, f), getattr(want, f))
+        hits += len(want.pairs)
+    assert len(got[1].pairs) == 0 and hits >= 3

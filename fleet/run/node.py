@@ -393,36 +393,29 @@ def reach_ahead(nodes: list[AgentNode], made: list[Ahead], states: list, t: floa
         for (i, _), mask in zip(members, masks, strict=True):
             made[i].near = mask[nodes[i]._shared[1]]  # type: ignore[index]
         detect_ahead([nodes[i] for i, _ in members], [r for _, r in members],
-                     [made[i] for i, _ in members], table, t)  # fmt: skip
+                     [made[i] for i, _ in members], table)  # fmt: skip
 
 
 def detect_ahead(
-    nodes: list[AgentNode], reach: list[Reach], made: list[Ahead], table: SharedTable, t: float
+    nodes: list[AgentNode], reach: list[Reach], made: list[Ahead], table: SharedTable
 ) -> None:
-    """agents.avoidance.own_detections of the nodes (their picture the rows of ``table``) on
-    the candidates of their reach masks, in one pass over all their pairs per minima: into
-    their Ahead (``found``)."""
+    """agents.avoidance.own_detections (the state-based test) of the nodes (their picture the
+    rows of ``table``) on the candidates of their reach masks, in one pass over all their
+    pairs per minima: into their Ahead (``found``)."""
     groups: dict[tuple, list[int]] = {}
     for a, nd in enumerate(nodes):
-        mn, ts = nd.agent.assurance.minima, nd.agent.assurance.ts
-        groups.setdefault((mn.h_m, mn.v_m, mn.lookahead_s, ts), []).append(a)
-    for (h_m, v_m, lookahead, _), members in groups.items():
-        times = nodes[members[0]].agent.assurance.times(t)
-        own_paths, paths, own_states, states, cands = [], [], [], [], []
-        for a in members:
-            rows = nodes[a]._shared[1]  # type: ignore[index]
-            sel = rows[np.flatnonzero(made[a].near)]
-            lv = table.vel[sel].copy()
-            lv[np.abs(lv[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
-            own_paths.append(nodes[a].agent.plan_at(times))
-            paths.append(table.expected(sel, times, t))
-            own_states.append((reach[a].own_p, level(reach[a].own_v)))
-            states.append((table.pos[sel], lv))
-            cands.append(np.flatnonzero(made[a].near))
-        found = own_detections(own_paths, paths, times - t, own_states, states, h_m, v_m,
+        mn = nd.agent.assurance.minima
+        groups.setdefault((mn.h_m, mn.v_m, mn.lookahead_s), []).append(a)
+    level_v = table.vel.copy()
+    level_v[np.abs(level_v[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
+    for (h_m, v_m, lookahead), members in groups.items():
+        cands = [np.flatnonzero(made[a].near) for a in members]
+        sel = [nodes[a]._shared[1][c] for a, c in zip(members, cands, strict=True)]  # type: ignore[index]
+        found = own_detections([(reach[a].own_p, level(reach[a].own_v)) for a in members],
+                               [(table.pos[r], level_v[r]) for r in sel], h_m, v_m,
                                lookahead)  # fmt: skip
-        for a, idx, (by_intent, by_state) in zip(members, cands, found, strict=True):
-            made[a].found = OwnDetections(idx, by_intent, by_state)
+        for a, idx, by_state in zip(members, cands, found, strict=True):
+            made[a].found = OwnDetections(idx, by_state)
 
 
 class AgentNode:
