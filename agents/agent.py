@@ -76,21 +76,14 @@ def box_points(
 ) -> Array:
     """The grid of n^3 points of the box of (5.4) around each aircraft, (A, n^3, 3), for the
     states (A, 7): [-V Ts, V M Ts] x [-V Ts M/2, V Ts M/2] x [V Ts M sin(gamma_min), V Ts M
-    sin(gamma_max)] in the aircraft's frame, rotated by Rz(psi_k) Ry(gamma_k). Element by
-    element: each aircraft's points are the same bits alone or among others."""
+    sin(gamma_max)] in the aircraft's frame, rotated by Rz(psi_k) Ry(gamma_k). One (n^3, 3) x
+    (3, 3) product per aircraft: each one's points are the same bits alone or among others."""
     box = _unit_box(m, ts, gamma_min, gamma_max, n)
-    rot = np.empty((len(states), 3, 3))
-    for r, (psi, gam) in zip(rot, states[:, [PSI, GAMMA]].tolist(), strict=True):
+    rot_t = np.empty((len(states), 3, 3))  # each rotation transposed, contiguous
+    for r, (psi, gam) in zip(rot_t, states[:, [PSI, GAMMA]].tolist(), strict=True):
         cp, sp, cg, sg = math.cos(psi), math.sin(psi), math.cos(gam), math.sin(gam)
-        r[:] = ((cp * cg, -sp, -cp * sg), (sp * cg, cp, -sp * sg), (sg, 0.0, cg))  # Rz Ry
-    vb = states[:, V, None, None] * box  # (A, K, 3)
-    out = np.empty_like(vb)
-    for c in range(3):
-        r = rot[:, c, :, None]  # (A, 3, 1): row c of each rotation
-        out[:, :, c] = states[:, c, None] + (
-            vb[:, :, 0] * r[:, 0] + vb[:, :, 1] * r[:, 1] + vb[:, :, 2] * r[:, 2]
-        )
-    return out
+        r[:] = ((cp * cg, sp * cg, sg), (-sp, cp, 0.0), (-cp * sg, -sp * sg, cg))  # (Rz Ry)^T
+    return states[:, None, 0:3] + (states[:, V, None, None] * box) @ rot_t
 
 
 def box_average_forecast(

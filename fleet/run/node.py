@@ -347,8 +347,8 @@ def control_state(m: object) -> np.ndarray:
 def ahead_of(took: list[tuple[AgentNode, list]]) -> list[Ahead | None]:
     """agents.agent.steps_ahead for each node's first control step among the TWFLEET_STATEs
     ``took`` (all at the same time: the lockstep's), the same bits as each agent's own. None
-    where there is no step, or for all when it raises (a bad state): each agent then makes
-    its own, and only that one fails."""
+    where there is no step, for a lone agent, or for all when it raises (a bad state): each
+    agent then makes its own, and only that one fails."""
     out: list[Ahead | None] = [None] * len(took)
     at, agents, states, times = [], [], [], []
     for i, (nd, todo) in enumerate(took):
@@ -358,7 +358,7 @@ def ahead_of(took: list[tuple[AgentNode, list]]) -> list[Ahead | None]:
             agents.append(nd.agent)
             states.append(control_state(m))
             times.append(float(m.t))
-    if not at or any(t != times[0] for t in times):
+    if len(at) < 2 or any(t != times[0] for t in times):  # a lone agent: its own, as fast
         return out
     try:
         made = steps_ahead(agents, states, times[0])
