@@ -334,6 +334,9 @@ class Agent:
                 sep = assured.rows
         res = (self.mpc.solve(state, ref_pos, psi_r, winds, rest) if sep is None
                else self.mpc.solve(state, ref_pos, psi_r, winds, rest, separation=sep))  # fmt: skip
+        if assured is not None and self.assurance.mode == "mpc":  # its rows' shortfalls
+            self.assurance.note_slack(res.extra.get("separation_slack_rows") if sep is not None
+                                      and res.status == "solved" else None)  # fmt: skip
         slack = res.extra.get("separation_slack_m", 0.0)
         if slack > SLACK_EVENT_M:
             events.append(("separation_slack", f"{slack:.1f} m short of the half-spaces of "

@@ -44,6 +44,13 @@ last, plus the plan's bend over the same time (_bend: what continues is the devi
 the plan, along its turns and level changes).
 The rows are soft (an exact-penalty slack, recorded when positive), each row's penalty the
 heavier the nearer its time (slack_penalty): a squeezed aircraft gives up the far rows first.
+Escapes (SeparationAssurance._escapes): a conflict of the two ADS-B states beginning within
+ESCAPE_S that no resolution keeps apart (none yet, or the rows of a horizontal one short by
+over ESCAPE_SHORT_M, the program's slack, for ESCAPE_SHORT_STEPS steps) is resolved from the
+states: vertically in the order the two are in now, about the level plane through their
+midpoint, from now on. The plans' half-spaces are chosen minutes ahead; an aircraft already
+kilometres off its plan may not reach them, and under a minute ahead only a vertical
+separation is within reach.
 A resolution ends once the plan itself has been clear of that intruder for CLEAR_STEPS steps:
 the MPC then tracks the plan again.
 
@@ -101,6 +108,21 @@ PENALTY_FLOOR = 0.1
 # an intruder's normal within this of -n (per component; its intent carries it as float32)
 # is already the other side of the own one
 ADOPT_ATOL = 1e-4
+# a state-based conflict (the two ADS-B states) beginning within this [s] escapes: resolved
+# vertically from the current states (SeparationAssurance._escapes), whatever the plans say
+ESCAPE_S = 60.0
+# ... in the order the two are in now; when closer than this [m] vertically, the smaller key
+# goes up (the two views of the altitudes differ by the sensor noise)
+ESCAPE_TIE_M = 15.0
+# ... when it has no resolution yet, or the rows of its resolution were short by more than
+# this [m] at the last step (their slack: out of the aircraft's reach; a resolution that
+# keeps them apart is left alone, though the states, straight on, meet in its turns)
+ESCAPE_SHORT_M = 100.0
+ESCAPE_SHORT_STEPS = 3  # ... at this many steps in a row (one short solve is no trend)
+# ... and in the other order when that one squeezes either aircraft and this one does not, if
+# closer than this [m] vertically (swapping levels farther apart under a minute ahead would
+# take them through each other)
+ESCAPE_SWAP_M = 100.0
 
 
 @dataclass(frozen=True)
@@ -421,6 +443,9 @@ class Resolution:
     clear: int = 0  # consecutive steps with the plan clear of this intruder
     follower: bool = False  # it keeps to the other side of the intruder's plane (-n)
     plane: tuple[float, float] = (0.0, 0.0)  # n . p = c0 + c1 (tau - t) at the last step t
+    # an escape (a state-based conflict under ESCAPE_S ahead): its plane, level through the
+    # midpoint of the two ADS-B states when it began, n . p = c0 + c1 (tau - t0): (c0, c1, t0)
+    fixed: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -463,6 +488,9 @@ class SeparationAssurance:
         self._mvp_v: Array | None = None  # the resolution velocity being flown (mvp)
         self.active: dict[str, Resolution] = {}
         self._known: dict[str, int] = {}  # intruders in conflict: steps since last seen
+        self._row_keys: list[str] = []  # the intruder of each row of the last step's rows
+        # the steps in a row each intruder's rows were short by over ESCAPE_SHORT_M
+        self._short: dict[str, int] = {}
 
     def step(
         self,
@@ -573,6 +601,7 @@ class SeparationAssurance:
                 r.normal, r.vertical, r.follower = n, bool(abs(n[2]) > 0.5), True
                 out.events.append(("resolution_adopted", f"{key} n = ({n[0]:.3f}, {n[1]:.3f}, "
                                    f"{n[2]:.3f}): the other side of its half-space"))  # fmt: skip
+        self._escapes(t, own_p, own_v, by_key, by_state, out)
         for key in list(self.active):
             if key in conflicts:
                 continue
@@ -595,6 +624,16 @@ class SeparationAssurance:
         out.resolving = [(k, (r := self.active[k]).started_s, r.window, r.normal, r.plane)
                          for k in out.active]  # fmt: skip
         return out
+
+    def note_slack(self, slack: Array | None) -> None:
+        """The slack [m] of each of the last step's rows as the program left it (None: no
+        rows, or no solution): the steps in a row each intruder's rows were short by over
+        ESCAPE_SHORT_M, what ``_escapes`` asks."""
+        if slack is None or len(slack) != len(self._row_keys):
+            self._short = {}
+            return
+        short = {k for k, s in zip(self._row_keys, slack, strict=True) if s > ESCAPE_SHORT_M}
+        self._short = {k: self._short.get(k, 0) + 1 for k in short}
 
     def _mvp(
         self, t: float, own_p: Array, own_v: Array, others: list[OtherAircraft], pos: Array,
@@ -631,6 +670,58 @@ class SeparationAssurance:
             out.reference = (own_p[None] + tt[:, None] * v[None],
                              np.full(self.m, np.arctan2(v[1], v[0])))  # fmt: skip
         return out
+
+    def _escapes(
+        self, t: float, own_p: Array, own_v: Array, by_key: dict[str, OtherAircraft],
+        by_state: dict[str, Conflict], out: AvoidanceStep,
+    ) -> None:  # fmt: skip
+        """Resolve from the current states each state-based conflict beginning within
+        ESCAPE_S that no resolution keeps apart (none, one begun this step, or a horizontal
+        one whose rows were short by over ESCAPE_SHORT_M at the last ESCAPE_SHORT_STEPS
+        steps: the plans' half-spaces out of reach): vertically (``_escape``), a new
+        resolution or the horizontal one turned vertical; an intruder's vertical half-space
+        against this aircraft is taken on its other side (-n), so that the pair keeps one
+        plane."""
+        for key, c in by_state.items():
+            if c.t_in - t > ESCAPE_S:
+                continue
+            o, r = by_key[key], self.active.get(key)
+            if r is not None and r.vertical:
+                continue  # vertical already (escaping, or its order kept: _window)
+            their = o.resolving
+            if their is not None and abs(their.normal[2]) > 0.5:  # its vertical escape
+                n = -np.asarray(their.normal, dtype=float)
+            elif r is None or r.started_s >= t or self._short.get(key, 0) >= ESCAPE_SHORT_STEPS:
+                n = self._escape(own_p, o)
+            else:
+                continue  # its half-spaces are met: they keep the two apart
+            fixed = (float(0.5 * (own_p[2] + o.position[2]) * n[2]), 0.0, t)  # level, midway
+            detail = f"({n[0]:.3f}, {n[1]:.3f}, {n[2]:.3f})"
+            if r is None:
+                self.active[key] = Resolution(key, n, True, t, (c.t_in, c.t_out), o,
+                                              fixed=fixed)  # fmt: skip
+                out.events.append(("resolution_started", f"{key} {self.mode} vertical n = "
+                                   f"{detail} escape, in {c.t_in - t:.0f} s"))  # fmt: skip
+            else:
+                r.normal, r.vertical, r.fixed, r.follower = n, True, fixed, False
+                r.window = (min(r.window[0], c.t_in), max(r.window[1], c.t_out))
+                out.events.append(("resolution_adopted", f"{key} n = {detail}: escape, "
+                                   f"vertical, in {c.t_in - t:.0f} s"))  # fmt: skip
+
+    def _escape(self, own_p: Array, o: OtherAircraft) -> Array:
+        """The normal of an escape from the two ADS-B states: vertical in the order they are
+        in now (under a minute ahead, the one separation in reach: a horizontal one asks
+        kilometres; when a climb or descent makes the conflict, stopping it), the smaller key
+        up when within ESCAPE_TIE_M of each other; the other order when within ESCAPE_SWAP_M
+        and only that one squeezes neither aircraft between two intruders (_score: the
+        pair's, the intruder finds the same). Antisymmetric as the other rules."""
+        dz = float(own_p[2] - o.position[2])
+        up = dz > 0 if abs(dz) >= ESCAPE_TIE_M else self.key < o.key
+        n = np.array([0.0, 0.0, 1.0 if up else -1.0])
+        if (self._score(n, o) < -SQUEEZE_DOT and abs(dz) < ESCAPE_SWAP_M
+                and self._score(-n, o) >= -SQUEEZE_DOT):  # fmt: skip
+            n = -n
+        return n
 
     def _score(self, n: Array, o: OtherAircraft) -> float:
         """How well a new normal n against ``o`` agrees with the half-spaces already kept:
@@ -678,6 +769,8 @@ class SeparationAssurance:
         leads = t0 < r.started_s - 1e-9 or (abs(t0 - r.started_s) <= 1e-9 and other.key < self.key)
         if not leads or np.allclose(r.normal, -np.asarray(n), atol=ADOPT_ATOL):
             return None
+        if r.fixed is not None and r.vertical and abs(n[2]) <= 0.5:  # an escape stays vertical
+            return None
         return -np.asarray(n, dtype=float)
 
     def _plane(
@@ -694,6 +787,10 @@ class SeparationAssurance:
             c0, c1, t_ref = their.plane
             r.plane = (-(c0 + c1 * (t - t_ref)), -c1)
             return -(c0 + c1 * (at_t - t_ref))
+        if r.fixed is not None:  # an escape: through the two states' midpoint when it began
+            c0, c1, t0 = r.fixed
+            r.plane = (c0 + c1 * (t - t0), c1)
+            return c0 + c1 * (at_t - t0)
         o0 = r.other0 if r.other0 is not None else o
         raw = 0.5 * (plan(at_t) + o0.positions(at_t, r.started_s)) @ r.normal
         dt = at_t - t
@@ -709,12 +806,12 @@ class SeparationAssurance:
         (the aircraft off their plans may meet before their plans would), and for a vertical
         half-space whose order the two keep now (dz own altitude minus the intruder's), from
         now on (keeping a level costs little; the plans' window is late when either is off its
-        plan vertically)."""
+        plan vertically), as for a vertical escape in either order (under a minute ahead)."""
         lo, hi = c.t_in, c.t_out
         if state is not None:
             lo, hi = min(lo, state.t_in), max(hi, state.t_out)
         r = self.active[c.key]
-        if r.vertical and dz * r.normal[2] > 0:
+        if r.vertical and (dz * r.normal[2] > 0 or r.fixed is not None):  # or an escape's
             lo = min(lo, t)
         return replace(c, t_in=lo, t_out=hi)
 
@@ -736,6 +833,8 @@ class SeparationAssurance:
         mn, ts, m = self.minima, self.ts, self.m
         t_steps = t + ts * np.arange(1, m + 1)
         steps, taus, normals, offsets, penalty = [], [], [], [], []
+        keys: list[str] = []
+        self._row_keys = keys
         for c in conflicts:
             r, o = self.active[c.key], by_key[c.key]
             lo, hi = c.t_in - ts, c.t_out + ts
@@ -764,6 +863,7 @@ class SeparationAssurance:
                     else 0.5 * mn.h_m * (1 + RESO_MARGIN) + bh)  # fmt: skip
             tau = np.maximum(at_t - t_steps[st_i], 0.0)
             steps += st_i.tolist()
+            keys += [c.key] * len(at_t)
             taus += tau.tolist()
             penalty += slack_penalty(at_t - t, m * ts, ts).tolist()
             normals += [r.normal] * len(at_t)

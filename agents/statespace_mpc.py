@@ -603,6 +603,9 @@ class _StateSpaceProgram:
         cols = self.col_sigma(step_ + 1)[np.arange(len(step_)), slot]
         self._c[cols] = SEPARATION_PENALTY * s.penalty[step_, slot]
         self._c_written = True
+        # each row's slack column in the order of ``rows`` (add() wrote them in step order)
+        self._sep_cols = np.empty_like(cols)
+        self._sep_cols[np.argsort(st, kind="stable")] = cols
 
     def _add_ball_cuts(self, steps: Index, normals: Array) -> None:
         """n . (v_k + w_i) <= (1 - inset) Vmax_i: the tangent cuts of (3.34) (BallRule). The
@@ -753,10 +756,12 @@ class _StateSpaceProgram:
         self, res: MPCResult, x: Array | None, separation: SeparationRows | None
     ) -> MPCResult:
         """``res`` with extra["separation_slack_m"]: the largest sigma_i of the solution (0
-        where separation is met in every scenario), when separation rows were asked."""
+        where separation is met in every scenario), and extra["separation_slack_rows"]: each
+        row's, in the order of ``separation``, when separation rows were asked."""
         if separation is not None and len(separation.steps) and x is not None:
             sig = np.asarray(x)[self.col_sigma(np.arange(1, self.m + 1))]
             res.extra["separation_slack_m"] = max(float(sig.max()), 0.0)
+            res.extra["separation_slack_rows"] = np.maximum(np.asarray(x)[self._sep_cols], 0.0)
         return res
 
     def _result(

@@ -238,3 +238,67 @@ def test_the_rows_hold_over_the_states_window_and_a_kept_level_from_now():
     sa.active["AC1"] = Resolution("AC1", np.array([1.0, 0.0, 0.0]), False, 0.0, (100.0, 200.0))
     w = sa._window(c, state, 10.0, 400.0)
     assert (w.t_in, w.t_out) == (60.0, 200.0)
+
+
+def _closing(own_z: float, other_z: float, key: str = "AC2", other_key: str = "AC1") -> tuple:
+    """Head-on on the ADS-B states, 20 km apart at 400 m/s: a state-based conflict 27 s
+    ahead; the own plan turns north (clear of the other: no intent-based conflict)."""
+    own_p = np.array([0.0, 0.0, own_z])
+    other = OtherAircraft(other_key, np.array([20e3, 0.0, other_z]), -EAST)
+    return _assurance(key), own_p, other, _straight(own_p, np.array([0.0, 200.0, 0.0]))
+
+
+LEVELS = [
+    (8000.0, 8100.0, "AC2", False),
+    (8100.0, 8000.0, "AC2", True),
+    (8005.0, 8000.0, "AC2", False),
+    (8000.0, 8005.0, "AC1", True),
+]
+
+
+@pytest.mark.parametrize(("own_z", "other_z", "key", "up"), LEVELS)
+def test_a_state_based_conflict_under_a_minute_ahead_escapes_vertically(own_z, other_z, key, up):
+    """Not on the plans at all, the ADS-B states meet 27 s ahead: a resolution starts from the
+    states, vertical in the order the two are in now (within ESCAPE_TIE_M of each other the
+    smaller key goes up), its plane through the states' midpoint, level, its rows from now:
+    the own side of it, half the grown minimum away (the other gives no bound)."""
+    other_key = "AC1" if key == "AC2" else "AC2"
+    sa, own_p, other, plan = _closing(own_z, other_z, key, other_key)
+    out = sa.step(0.0, own_p, EAST, plan, [other])
+    assert [c.method for c in out.conflicts] == ["state"]
+    started = [d for k, d in out.events if k == "resolution_started"]
+    assert len(started) == 1 and "vertical" in started[0] and "escape, in 27 s" in started[0]
+    n = sa.active[other_key].normal
+    assert n.tolist() == [0.0, 0.0, 1.0 if up else -1.0]
+    np.testing.assert_array_equal(out.rows.steps[:M], np.arange(M))  # from now on
+    mid = 0.5 * (own_z + other_z)
+    need = 0.5 * 304.8 * 1.05
+    np.testing.assert_allclose(out.rows.offsets, n[2] * mid + need)
+    assert out.resolving[0][4] == (pytest.approx(n[2] * mid), 0.0)
+    # the other aircraft, from its side, finds the other side of the same plane
+    p_b = np.array([20e3, 0.0, other_z])
+    sb = _assurance(other_key)
+    sb.step(0.0, p_b, -EAST, _straight(p_b, np.array([0.0, -200.0, 0.0])),
+            [OtherAircraft(key, own_p, EAST)])  # fmt: skip
+    assert sb.active[key].normal.tolist() == (-n).tolist()
+
+
+def test_a_resolution_whose_rows_are_met_is_not_escaped_until_they_fall_short():
+    """A horizontal resolution of the same pair whose half-spaces the program meets is left
+    alone though the states meet 27 s ahead (its turns keep them apart); short by over
+    ESCAPE_SHORT_M for ESCAPE_SHORT_STEPS steps in a row, it turns vertical (adopted)."""
+    from agents.avoidance import ESCAPE_SHORT_M, ESCAPE_SHORT_STEPS
+
+    sa, own_p, other, plan = _closing(8000.0, 8100.0)
+    sa.active["AC1"] = Resolution("AC1", np.array([0.0, -1.0, 0.0]), False, -10.0, (20.0, 40.0),
+                                  other)  # fmt: skip
+    for k in range(ESCAPE_SHORT_STEPS + 2):  # short after each step but the first
+        out = sa.step(0.0, own_p, EAST, plan, [other])
+        escaped = k == ESCAPE_SHORT_STEPS + 1
+        assert sa.active["AC1"].vertical == escaped, k
+        assert escaped == any(kind == "resolution_adopted" and "escape" in d
+                              for kind, d in out.events)  # fmt: skip
+        sa.note_slack(np.full(len(out.rows.steps), ESCAPE_SHORT_M + (1.0 if k else -1.0)))
+        if k == 0:  # met: no trend
+            assert sa._short == {}
+    assert sa.active["AC1"].normal.tolist() == [0.0, 0.0, -1.0]
