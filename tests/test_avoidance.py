@@ -342,3 +342,28 @@ def test_monte_carlo_on_the_90_degree_crossing(tmp_path):
     upper = 1.0 - 1e-6 ** (1.0 / MC_RUNS)
     assert got["mpc"]["p_los_upper"] == pytest.approx(upper, rel=1e-9)
     assert clopper_pearson_upper(0, MC_RUNS, 1e-6) == pytest.approx(0.4988, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_generated_traffic_with_mpc_keeps_separation_through_escapes():
+    """Generated traffic of the README's table (20 aircraft, 4 crossings, 2 merges), seed 5,
+    flown as the bench flies it: no loss of separation with "mpc" (without the escapes,
+    f13c86b lost it 3 times: AC9 and AC12 in a state-based conflict 54 s ahead that started
+    no resolution, AC9 and AC10 50 s ahead), some of it by escapes, every limit ratio within
+    1 + 1e-9."""
+    from bench.bench_avoidance import BEYOND_LAST_TW_S, traffic_text, with_avoidance
+    from fleet.analysis.summary import summary_from_log
+    from fleet.run.session import recording_for, run
+    from fleet.scenario import parse_scenario
+
+    sc = parse_scenario(with_avoidance(traffic_text(20, 5, 4, 2), "mpc"), "<traffic seed 5>")
+    last = max(ac.tws[-1].t_s for ac in sc.aircraft)
+    ts = min(ac.controller.ts_s for ac in sc.aircraft)
+    steps = int(np.ceil((last + BEYOND_LAST_TW_S) / ts))  # the bench's flight
+    with recording_for(sc, "traffic-5") as rec:
+        recs = run(sc, steps=steps, recording=rec)
+    log = rec.log()
+    assert _losses(sc, recs) == []
+    assert any("escape" in e["reason"] for e in log.events if e["kind"].startswith("resolution"))
+    for a in summary_from_log(log)["aircraft"]:
+        assert max(a["limit_ratio_max"].values()) <= 1 + 1e-9, (a["id"], a["limit_ratio_max"])
