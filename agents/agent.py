@@ -88,7 +88,7 @@ def box_points(
 
 def box_average_forecast(
     forecast: ForecastFn,
-    state: Array,
+    states: Array,
     t: float,
     m: int,
     ts: float,
@@ -96,10 +96,9 @@ def box_average_forecast(
     gamma_max: float,
     n: int = 4,
 ) -> Array:
-    """(5.4): the forecast averaged over the box of :func:`box_points` around the aircraft at
-    each time k+i, i = 0..M-1. Returns (M, 3)."""
-    pts = box_points(np.asarray(state, dtype=float)[None], m, ts, gamma_min, gamma_max, n)
-    return forecast(pts, t + ts * np.arange(m))[0]
+    """(5.4): the forecast averaged over the box of :func:`box_points` around each aircraft of
+    the states (A, 7) at each time k+i, i = 0..M-1. Returns (A, M, 3)."""
+    return forecast(box_points(states, m, ts, gamma_min, gamma_max, n), t + ts * np.arange(m))
 
 
 def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[Array | None]:
@@ -114,8 +113,7 @@ def forecast_models(agents: list[Agent], states: list[Array], t: float) -> list[
             groups.setdefault(key, []).append(i)
     for (fn, m, ts, g_lo, g_hi), members in groups.items():
         st = np.array([states[i] for i in members], dtype=float).reshape(-1, 7)
-        winds = fn(box_points(st, m, ts, g_lo, g_hi), t + ts * np.arange(m))
-        for i, w in zip(members, winds, strict=True):
+        for i, w in zip(members, box_average_forecast(fn, st, t, m, ts, g_lo, g_hi), strict=True):
             out[i] = w
     return out
 
@@ -263,9 +261,9 @@ class Agent:
         """The deterministic wind model of the horizon, (5.4): (M, 3)."""
         if self.forecast is None:
             return np.zeros((self.m, 3))
-        return box_average_forecast(
-            self.forecast, state, t, self.m, self.ts, self.p.gamma_min_rad, self.p.gamma_max_rad
-        )
+        return box_average_forecast(self.forecast, np.asarray(state, dtype=float)[None], t,
+                                    self.m, self.ts, self.p.gamma_min_rad,
+                                    self.p.gamma_max_rad)[0]  # fmt: skip
 
     def _future_positions(self, state: Array) -> Array:
         """Positions at k..k+M-1 under the previous solution (shifted by one step), the
@@ -286,7 +284,7 @@ class Agent:
             pos = self._future_positions(state)
             return wf[None] + self.ensemble(pos, t + self.ts * np.arange(m))
         ar = None
-        if self.wind_model == "ar-rls" and self.ar.ready:
+        if self.uses_ar_scenarios:
             ar = self.ar.scenarios(n, m, self.rng, psi)  # None while the fit is explosive
         if self.wind_model == "ar1" or (self.wind_model == "ar-rls" and ar is None):
             # (5.12) from the field's known parameters; for "ar-rls" also the prior of the
@@ -413,12 +411,9 @@ class Agent:
         With a mass error (Ch. 6) the controller only knows m_hat = m / delta_m: the feedback
         linearization (6.1) and the limits use it, and the mismatch acts as an extra
         disturbance that the AR-RLS model of the reconstructed winds absorbs, as in (6.7)."""
-        obs = self._observed
-        if obs is None or obs[0] != t:
-            obs = self.observe(t, state)
-            state, x = obs
-        else:
-            state, x = obs[1], obs[2]
+        if self._observed is None or self._observed[0] != t:
+            self.observe(t, state)
+        _, state, x = self._observed
         self._observed = None
         events: list[tuple[str, str]] = []
         wf = ahead.wf if ahead is not None else None

@@ -409,10 +409,10 @@ def own_detections(
     pairs (the test is pair by pair: each aircraft's Detection is the same bits as its own).
     The intent-based test stays each agent's: it reads every pair's whole look-ahead, so a
     pass over all pairs costs as much as one per agent (measured)."""
-    sizes = [len(p) for p, _ in states]
+    sizes = [len(p) for p, _ in states]  # (at least one own aircraft)
     pairs = np.column_stack([np.repeat(np.arange(len(sizes)), sizes),
-                             np.concatenate([np.arange(1, n + 1) for n in sizes])
-                             if sizes else np.zeros(0)]).astype(np.intp)  # fmt: skip
+                             np.concatenate([np.arange(1, n + 1) for n in sizes])]
+                            ).astype(np.intp)  # fmt: skip
     dp = np.concatenate([p - o[0] for o, (p, _) in zip(own_states, states, strict=True)])
     dv = np.concatenate([v - o[1] for o, (_, v) in zip(own_states, states, strict=True)])
     return _split(state_pairs(pairs, dp, dv, h_m, v_m, lookahead_s), len(sizes))
@@ -431,7 +431,12 @@ def _split(det: Detection, n: int) -> list[Detection]:
 
 
 def level(v: Array) -> Array:
-    """The velocity with a vertical speed under VS_LEVEL_MS taken as 0 (level flight)."""
+    """The velocity (3,), or velocities (n, 3), with a vertical speed under VS_LEVEL_MS taken
+    as 0 (level flight)."""
+    if v.ndim > 1:
+        out = v.copy()
+        out[np.abs(out[:, 2]) < VS_LEVEL_MS, 2] = 0.0
+        return out
     if abs(v[2]) >= VS_LEVEL_MS:
         return v
     return np.array([v[0], v[1], 0.0])
@@ -609,9 +614,8 @@ class SeparationAssurance:
         plain = detect(t, times, own_path, others, mn.h_m, mn.v_m, q)
         by_state: dict[str, Conflict] = {}  # the state-based detection on the ADS-B states
         if others:
-            lv = vel.copy()
-            lv[np.abs(lv[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
-            st = (state_based_own(own_p, level(own_v), pos, lv, mn.h_m, mn.v_m, mn.lookahead_s)
+            st = (state_based_own(own_p, level(own_v), pos, level(vel), mn.h_m, mn.v_m,
+                                  mn.lookahead_s)
                   if found is None else found.state)  # fmt: skip
             for (_, j), t_in, t_out, t_cpa, d_cpa in zip(st.pairs, st.t_in, st.t_out, st.t_cpa,
                                                         st.d_cpa, strict=True):  # fmt: skip

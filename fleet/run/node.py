@@ -30,7 +30,6 @@ import numpy as np
 
 from agents.agent import Agent, AgentStep, Ahead, steps_ahead
 from agents.avoidance import (
-    VS_LEVEL_MS,
     OtherAircraft,
     OwnDetections,
     Picture,
@@ -406,8 +405,7 @@ def detect_ahead(
     for a, nd in enumerate(nodes):
         mn = nd.agent.assurance.minima
         groups.setdefault((mn.h_m, mn.v_m, mn.lookahead_s), []).append(a)
-    level_v = table.vel.copy()
-    level_v[np.abs(level_v[:, 2]) < VS_LEVEL_MS, 2] = 0.0  # level flight as level
+    level_v = level(table.vel)  # level flight as level
     for (h_m, v_m, lookahead), members in groups.items():
         cands = [np.flatnonzero(made[a].near) for a in members]
         sel = [nodes[a]._shared[1][c] for a, c in zip(members, cands, strict=True)]  # type: ignore[index]
